@@ -60,3 +60,41 @@ def main() -> None:
 
 # Commands are added below, one section per verb, each importing its stage lazily so that
 # `capfloor --help` stays fast.
+
+
+# --- demos / tasks (tabletop owner) ---
+
+
+@app.command("demos")
+def demos(
+    taskset: str = typer.Argument("tabletop", help="Task set with a scripted expert (tabletop or a suite)."),
+    out: str = typer.Option(..., "--out", help="Directory of the new LeRobot dataset."),
+    suites: list[str] = typer.Option(None, "--suites", help="Only these suites (repeatable)."),
+    episodes_per_task: int = typer.Option(None, "--episodes-per-task", help="Successful episodes per task."),
+    resolution: int = typer.Option(None, "--resolution", help="Camera resolution in pixels (default 64)."),
+    noise: float = typer.Option(None, "--noise", help="Std of the expert's action noise."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing --out."),
+):
+    """Record scripted-expert demos as a LeRobot v3 dataset (video storage)."""
+    from capfloor.demos import DEFAULT_EPISODES_PER_TASK, DEFAULT_NOISE, record_demos
+    from capfloor.tasksets import get_taskset
+
+    ts = get_taskset(taskset)
+    if suites:
+        from capfloor.tasksets.tabletop import TabletopTaskSet
+
+        if not isinstance(ts, TabletopTaskSet):
+            raise CapfloorError(f"--suites applies to tabletop only (got task set {taskset!r})")
+        ts = TabletopTaskSet(suites=suites, seed=ts.seed)
+    summary = record_demos(
+        ts,
+        out,
+        episodes_per_task=episodes_per_task or DEFAULT_EPISODES_PER_TASK,
+        resolution=resolution,
+        noise=DEFAULT_NOISE if noise is None else noise,
+        overwrite=overwrite,
+    )
+    typer.echo(
+        f"wrote {summary.episodes} episodes ({summary.frames} frames, {summary.attempts} attempts) "
+        f"to {summary.root} in {summary.seconds:.0f} s"
+    )

@@ -1,0 +1,253 @@
+"""Demonstrations as a LeRobot v3 dataset: a generic writer and the scripted-expert recorder.
+
+Dataset schema written by :func:`record_demos` (lerobot 0.4.4 ``LeRobotDataset``, video storage):
+
+==============================  =========  ==========================================================
+feature                         dtype      shape / meaning
+==============================  =========  ==========================================================
+``observation.images.image``    video      ``(R, R, 3)`` agent view, R = resolution (64 for tabletop)
+``observation.images.wrist_image``  video  ``(R, R, 3)`` wrist view
+``observation.state``           float32    ``(8,)`` eef position, eef axis-angle, two finger positions
+``action``                      float32    ``(7,)`` in [-1, 1]: delta position, delta rotation, gripper
+``task`` (per frame)            string     the task's instruction (``meta/tasks``; ``task_index`` column)
+==============================  =========  ==========================================================
+
+Frame ``t`` holds the observation before action ``t``; an episode ends at the step its success
+predicate first holds, and only successful episodes are kept. The expert's executed actions are
+perturbed by noise (so episodes contain recoveries) while the recorded action is its noise-free label
+for the same state. ``fps`` is the task set's control rate (20 for tabletop), so ``delta_timestamps``
+in multiples of ``1 / fps`` select the observation history and the action chunk.
+
+Video: ``libsvtav1`` (lerobot's default) encodes and decodes here through PyAV; read the dataset with
+``video_backend="pyav"`` unless torchcodec's FFmpeg libraries are installed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import os
+import shutil
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from capfloor.errors import CapfloorError
+from capfloor.tasksets.base import ACTION, OBS_STATE, TaskSet, image_key
+
+__all__ = ["DemoSummary", "LeRobotWriter", "demo_features", "record_demos"]
+
+DEFAULT_EPISODES_PER_TASK = 40
+DEFAULT_NOISE = 0.1
+DEFAULT_VCODEC = "libsvtav1"
+
+
+def demo_features(views: tuple[str, ...], resolution: int, state_dim: int, action_dim: int) -> dict:
+    """The LeRobot ``features`` dict for the schema above (one video stream per view)."""
+    features: dict[str, dict] = {}
+    for view in views:
+        features[image_key(view)] = {
+            "dtype": "video",
+            "shape": (resolution, resolution, 3),
+            "names": ["height", "width", "channels"],
+        }
+    features[OBS_STATE] = {"dtype": "float32", "shape": (state_dim,), "names": None}
+    features[ACTION] = {"dtype": "float32", "shape": (action_dim,), "names": None}
+    return features
+
+
+class LeRobotWriter:
+    """Writes whole episodes into a new LeRobot v3 dataset at ``root``; call :meth:`finalize` at the end.
+
+    Works for any task set: frames are dicts with the keys of ``features`` (images uint8 ``(H, W, 3)``).
+
+    Args:
+        root: dataset directory; must not exist unless ``overwrite`` (then it is replaced).
+        fps: frames per second (the control rate).
+        features: LeRobot features, e.g. from :func:`demo_features`.
+        repo_id: the dataset's name in its metadata (nothing is pushed anywhere).
+        vcodec: video codec for lerobot's encoder (``libsvtav1``, ``h264``, ``hevc``).
+        overwrite: replace an existing ``root``.
+    """
+
+    def __init__(
+        self,
+        root: str | Path,
+        fps: int,
+        features: dict,
+        repo_id: str = "capfloor/demos",
+        vcodec: str = DEFAULT_VCODEC,
+        overwrite: bool = False,
+    ):
+        from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+        root = Path(root)
+        if root.exists() and any(root.iterdir()):
+            if not overwrite:
+                raise CapfloorError(
+                    f"{root} already exists and is not empty (pick another --out or pass --overwrite)"
+                )
+            shutil.rmtree(root)
+        elif root.exists():
+            root.rmdir()
+        self.root = root
+        self.features = features
+        self._finalized = False
+        with _quiet_lerobot():
+            self.dataset = LeRobotDataset.create(
+                repo_id=repo_id,
+                fps=fps,
+                features=features,
+                root=root,
+                use_videos=True,
+                vcodec=vcodec,
+                video_backend="pyav",
+                streaming_encoding=True,
+            )
+
+    def add_episode(self, frames: list[dict[str, np.ndarray]], task: str) -> None:
+        """Append one episode: ``frames[t]`` maps each feature key to its value at step ``t``."""
+        if not frames:
+            raise ValueError("an episode needs at least one frame")
+        with _quiet_lerobot():
+            for frame in frames:
+                self.dataset.add_frame({**{k: frame[k] for k in self.features}, "task": task})
+            self.dataset.save_episode()
+
+    def finalize(self) -> None:
+        """Close the parquet writers and the encoder (without this the dataset does not load)."""
+        if not self._finalized:
+            with _quiet_lerobot():
+                self.dataset.finalize()
+            self._finalized = True
+
+    def __enter__(self) -> LeRobotWriter:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.finalize()
+
+
+@contextlib.contextmanager
+def _quiet_lerobot():
+    """lerobot, datasets, SVT-AV1 and libav each log per episode; keep the progress bar readable."""
+    import av
+    import datasets
+
+    os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1 reads it when an encoder starts: errors only
+    av.logging.set_libav_level(av.logging.ERROR)  # lerobot restores the stderr callback after each video
+    datasets.disable_progress_bars()
+    logger = logging.getLogger()
+    level = logger.level
+    logger.setLevel(logging.ERROR)
+    try:
+        yield
+    finally:
+        logger.setLevel(level)
+
+
+@dataclass
+class DemoSummary:
+    """What :func:`record_demos` wrote (also saved as ``meta/capfloor_demos.json`` in the dataset)."""
+
+    root: str
+    taskset: str
+    episodes: int
+    frames: int
+    attempts: int
+    per_task: dict[str, int] = field(default_factory=dict)
+    seconds: float = 0.0
+
+
+def _reset_demo(env, index: int):
+    reset_demo = getattr(env, "reset_demo", None)
+    return reset_demo(index) if reset_demo is not None else env.reset(index)
+
+
+def record_demos(
+    taskset: TaskSet,
+    out: str | Path,
+    episodes_per_task: int = DEFAULT_EPISODES_PER_TASK,
+    resolution: int | None = None,
+    noise: float = DEFAULT_NOISE,
+    max_attempts_per_episode: int = 3,
+    vcodec: str = DEFAULT_VCODEC,
+    overwrite: bool = False,
+    progress: bool = True,
+) -> DemoSummary:
+    """Roll out ``taskset``'s scripted expert on demo init states and write the successful episodes.
+
+    The env's ``reset_demo(i)`` (when it has one) gives init states disjoint from the evaluation ones.
+    """
+    make_expert = getattr(taskset, "make_expert", None)
+    if make_expert is None:
+        raise CapfloorError(f"task set {taskset.name!r} has no scripted expert (record demos another way)")
+    if episodes_per_task < 1:
+        raise CapfloorError(f"--episodes-per-task must be at least 1, got {episodes_per_task}")
+    resolution = resolution or taskset.resolution
+    features = demo_features(taskset.views, resolution, taskset.state_dim, taskset.action_dim)
+    started = time.perf_counter()
+    summary = DemoSummary(root=str(out), taskset=taskset.name, episodes=0, frames=0, attempts=0)
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    columns = (
+        TextColumn("[bold]demos[/] {task.fields[name]}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[rate]}"),
+        TimeRemainingColumn(),
+    )
+    total = episodes_per_task * len(taskset.tasks)
+    writer = LeRobotWriter(
+        out, taskset.fps, features, repo_id=f"capfloor/{taskset.name}", vcodec=vcodec, overwrite=overwrite
+    )
+    with writer, Progress(*columns, disable=not progress, transient=False) as bar:
+        job = bar.add_task("demos", total=total, name="", rate="")
+        for task in taskset.tasks:
+            env = taskset.make_env(task, resolution=resolution)
+            expert = make_expert(env, noise=noise, seed=task.task_id)
+            kept, index = 0, 0
+            try:
+                while kept < episodes_per_task:
+                    if index >= episodes_per_task * max_attempts_per_episode:
+                        raise CapfloorError(
+                            f"the expert succeeded on only {kept} of {index} demo episodes of {task.name!r} "
+                            "(lower --noise or check the task's success predicate)"
+                        )
+                    frames = _rollout(env, expert, task.max_steps, _reset_demo(env, index))
+                    index += 1
+                    summary.attempts += 1
+                    if frames is None:
+                        continue
+                    writer.add_episode(frames, task.instruction)
+                    kept += 1
+                    summary.episodes += 1
+                    summary.frames += len(frames)
+                    bar.update(
+                        job, advance=1, name=task.name, rate=f"{summary.episodes}/{summary.attempts} ok"
+                    )
+            finally:
+                env.close()
+            summary.per_task[task.name] = kept
+    summary.seconds = time.perf_counter() - started
+    (Path(out) / "meta" / "capfloor_demos.json").write_text(json.dumps(asdict(summary), indent=2))
+    return summary
+
+
+def _rollout(env, expert, max_steps: int, obs: dict) -> list[dict] | None:
+    """One expert episode; the frames (observation + clean action label) if it succeeded, else None."""
+    expert.reset()
+    frames = []
+    for _ in range(max_steps):
+        executed = expert.act(obs)
+        label = getattr(expert, "label", executed)
+        frames.append({**obs, ACTION: np.asarray(label, dtype=np.float32)})
+        obs, success, done = env.step(executed)
+        if success:
+            return frames
+        if done:
+            return None
+    return None

@@ -1,0 +1,144 @@
+"""A scripted tabletop expert on privileged state (object and pad positions read from the simulator).
+
+For each subgoal it runs approach -> descend -> grasp -> lift -> carry -> lower -> release -> retreat,
+with a saturated proportional controller on the mocap target. It re-plans from the current state every
+step, so a dropped object sends it back to the approach phase: with ``noise > 0`` the executed actions
+are perturbed and the demos contain such recoveries, while :attr:`TabletopExpert.label` keeps the clean
+action for the same state (the label a dataset should record, DART-style).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from capfloor.tasksets.tabletop_scene import MAX_DELTA_POS, MAX_DELTA_YAW
+
+__all__ = ["TabletopExpert"]
+
+CARRY_Z = 0.10  # gripper height while moving between objects
+SPEED = 0.8  # fraction of the maximum step the expert uses
+GRASP_STEPS = 3
+RELEASE_STEPS = 2
+
+
+class TabletopExpert:
+    """Scripted policy for a :class:`capfloor.tasksets.tabletop.TabletopEnv`.
+
+    Args:
+        env: the env it acts in (read for privileged state: objects, pads, gripper).
+        noise: std of Gaussian noise on the executed position/yaw action (action units).
+        seed: seed of the noise.
+    """
+
+    def __init__(self, env, noise: float = 0.0, seed: int = 0):
+        self.env = env
+        self.noise = noise
+        self.rng = np.random.default_rng(seed)
+        self.label = np.zeros(7, dtype=np.float32)
+        self.reset()
+
+    def reset(self) -> None:
+        self.goal_index = 0
+        self.phase = "approach"
+        self.count = 0
+
+    def _in_hand(self, obj_pos: np.ndarray, eef: np.ndarray) -> bool:
+        return bool(np.linalg.norm(obj_pos[:2] - eef[:2]) < 0.025 and abs(obj_pos[2] - eef[2]) < 0.02)
+
+    def _goal_xyz(self, goal) -> np.ndarray:
+        p = self.env.physics
+        if goal.stack:
+            below = p.object_pos(goal.onto)
+            return np.array([below[0], below[1], below[2] + 0.043])
+        xy = p.pad_pos(goal.onto)[:2] + np.asarray(goal.offset)
+        return np.array([xy[0], xy[1], 0.023])
+
+    def _plan(self) -> tuple[np.ndarray, float]:
+        """Advance the phase machine; return the gripper target position and the gripper command."""
+        goals = self.env.task.subgoals
+        p = self.env.physics
+        eef = p.eef_pos()
+        while True:
+            if self.goal_index >= len(goals):
+                return np.array([eef[0], eef[1], CARRY_Z]), -1.0
+            goal = goals[self.goal_index]
+            obj = p.object_pos(goal.obj)
+            dest = self._goal_xyz(goal)
+            above_obj = np.array([obj[0], obj[1], CARRY_Z])
+            if self.phase == "approach":
+                if self.env.subgoal_done(goal) and self.goal_index < len(goals) - 1:
+                    self.goal_index += 1
+                    continue
+                if np.linalg.norm(eef[:2] - obj[:2]) < 0.01:
+                    self.phase = "descend"
+                    continue
+                # Rise first when low, so the fingers do not sweep other objects.
+                target = above_obj if eef[2] > CARRY_Z - 0.03 else np.array([eef[0], eef[1], CARRY_Z])
+                return target, -1.0
+            if self.phase == "descend":
+                if np.linalg.norm(eef[:2] - obj[:2]) > 0.02:
+                    self.phase = "approach"
+                    continue
+                target = np.array([obj[0], obj[1], obj[2]])
+                if np.linalg.norm(eef - target) < 0.006:
+                    self.phase, self.count = "grasp", 0
+                    continue
+                return target, -1.0
+            if self.phase == "grasp":
+                if self.count >= GRASP_STEPS:
+                    self.phase = "lift"
+                    continue
+                self.count += 1
+                return eef.copy(), 1.0
+            if self.phase in ("lift", "carry", "lower"):
+                if not self._in_hand(obj, eef):
+                    self.phase = "approach"
+                    continue
+                if self.phase == "lift":
+                    if eef[2] > CARRY_Z - 0.015:
+                        self.phase = "carry"
+                        continue
+                    return np.array([eef[0], eef[1], CARRY_Z]), 1.0
+                if self.phase == "carry":
+                    if np.linalg.norm(eef[:2] - dest[:2]) < 0.006:
+                        self.phase = "lower"
+                        continue
+                    return np.array([dest[0], dest[1], CARRY_Z]), 1.0
+                if abs(eef[2] - dest[2]) < 0.005 and np.linalg.norm(eef[:2] - dest[:2]) < 0.01:
+                    self.phase, self.count = "release", 0
+                    continue
+                return dest, 1.0
+            if self.phase == "release":
+                if self.count >= RELEASE_STEPS:
+                    self.phase = "retreat"
+                    continue
+                self.count += 1
+                return eef.copy(), -1.0
+            if self.phase == "retreat":
+                if eef[2] > CARRY_Z - 0.04:
+                    # A placement that did not hold (toppled, slid off) is simply tried again.
+                    self.goal_index += int(self.env.subgoal_done(goal))
+                    self.phase = "approach"
+                    continue
+                return np.array([eef[0], eef[1], CARRY_Z]), -1.0
+            raise AssertionError(f"unknown phase {self.phase}")
+
+    def act(self, obs=None) -> np.ndarray:
+        """The executed action ``(7,)`` in [-1, 1]; :attr:`label` holds its noise-free version."""
+        target, grip = self._plan()
+        p = self.env.physics
+        # Steer the commanded target, not the lagging hand, so the weld's lag causes no overshoot.
+        delta = (target - p.target_pos) / MAX_DELTA_POS
+        norm = np.linalg.norm(delta)
+        if norm > SPEED:
+            delta *= SPEED / norm
+        label = np.zeros(7)
+        label[:3] = delta
+        label[5] = np.clip(-p.target_yaw / MAX_DELTA_YAW, -1.0, 1.0)
+        label[6] = grip
+        self.label = np.clip(label, -1.0, 1.0).astype(np.float32)
+        action = label.copy()
+        if self.noise > 0:
+            action[:3] += self.rng.normal(0.0, self.noise, size=3)
+            action[5] += self.rng.normal(0.0, self.noise)
+        return np.clip(action, -1.0, 1.0).astype(np.float32)
