@@ -1,0 +1,292 @@
+"""Study definitions: the YAML files under ``studies/`` loaded into typed dataclasses.
+
+A study fixes everything a capacity-floor search needs to be repeatable: the task set and target, the
+search space (a few knobs over the MINERVA family), the training and evaluation budgets of one trial,
+and the decision rule (sequential test, confirmation seeds, bracket resolution, trial budget).
+Every bad field raises :class:`capfloor.errors.CapfloorError` with one line naming the file, the
+field and the bad value.
+
+Example (``studies/tabletop.yaml``)::
+
+    name: tabletop
+    tasks: tabletop
+    target: 0.9
+    space: {base: minerva-0.5m, width: [0.1, 1.0], anchors: [0.1, 1.0]}
+    train: {steps: 1500, batch_size: 64}
+    eval: {batch_inits: 2, max_inits: 10}
+    decision: {seeds: 3, resolution: 1.5, max_trainings: 9}
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from capfloor.errors import CapfloorError
+
+__all__ = [
+    "SpaceConfig",
+    "EvalBudget",
+    "DecisionConfig",
+    "StudyConfig",
+    "load_study",
+    "study_from_dict",
+    "STUDIES_DIR",
+]
+
+STUDIES_DIR = Path(__file__).resolve().parent.parent / "studies"
+
+
+def _range(name: str, value: Any) -> tuple[float, float]:
+    if not (isinstance(value, (list, tuple)) and len(value) == 2):
+        raise ValueError(f"{name}={value!r} (give [low, high])")
+    low, high = (float(v) for v in value)
+    if not (0 < low <= high):
+        raise ValueError(f"{name}={list(value)!r} (needs 0 < low <= high)")
+    return low, high
+
+
+@dataclass
+class SpaceConfig:
+    """The search space: knobs over one MINERVA preset.
+
+    Attributes:
+        base: the preset the knobs scale (``minerva_models.get_preset`` name).
+        width: [low, high] multiplier on the CNN stage widths (``scale_config(width=...)``, which also
+            scales keypoints and head width with it); searched on a log scale.
+        keypoints: optional [low, high] extra multiplier on the keypoints, decoupled from the width;
+            left out, keypoints follow the width.
+        head_width: optional [low, high] extra multiplier on the head width (the vision/head split);
+            left out, the head follows the width.
+        anchors: widths evaluated first, in order, before bisection starts; empty means the geometric
+            middle of the width range.
+        overrides: preset fields set before scaling (``head``, ``image_size``, ``crop_size``, ...).
+    """
+
+    base: str = "minerva-0.5m"
+    width: tuple[float, float] = (0.25, 4.0)
+    keypoints: tuple[float, float] | None = None
+    head_width: tuple[float, float] | None = None
+    anchors: tuple[float, ...] = ()
+    overrides: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.width = _range("space.width", self.width)
+        if self.keypoints is not None:
+            self.keypoints = _range("space.keypoints", self.keypoints)
+        if self.head_width is not None:
+            self.head_width = _range("space.head_width", self.head_width)
+        if not isinstance(self.anchors, (list, tuple)):
+            raise ValueError(f"space.anchors={self.anchors!r} (give a list of widths)")
+        self.anchors = tuple(float(a) for a in self.anchors)
+        low, high = self.width
+        for a in self.anchors:
+            if not (low <= a <= high):
+                raise ValueError(f"space.anchors has {a} (anchors must lie in space.width [{low}, {high}])")
+        if not isinstance(self.overrides, dict):
+            raise ValueError(f"space.overrides={self.overrides!r} (give a mapping of preset fields)")
+
+    def first_anchors(self) -> tuple[float, ...]:
+        """Anchor widths in evaluation order (default: the geometric middle of the range)."""
+        if self.anchors:
+            return self.anchors
+        low, high = self.width
+        return (math.sqrt(low * high),)
+
+
+@dataclass
+class EvalBudget:
+    """How one trained candidate is evaluated: all tasks x batches of init states, sequentially.
+
+    Attributes:
+        batch_inits: init states per batch (each batch runs every task on these init states); the
+            sequential test looks at the counts after each batch.
+        max_inits: init states at most (the paper: 50 per task); capped by the task set's count.
+        workers: parallel rollout processes.
+    """
+
+    batch_inits: int = 5
+    max_inits: int = 50
+    workers: int = 1
+
+    def __post_init__(self) -> None:
+        for name in ("batch_inits", "max_inits", "workers"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"eval.{name}={value!r} (must be an integer >= 1)")
+        if self.batch_inits > self.max_inits:
+            raise ValueError(
+                f"eval.batch_inits={self.batch_inits} (must be <= eval.max_inits={self.max_inits})"
+            )
+
+
+@dataclass
+class DecisionConfig:
+    """When a candidate passes, when it is the floor, and when the search stops.
+
+    Attributes:
+        indifference: half-width of the sequential test's indifference zone around the target: the
+            SPRT tells ``success <= target - indifference`` from ``success >= target + indifference``
+            (success rates inside the zone may go either way; a training seed moves success by about
+            one point, so finer zones buy nothing).
+        alpha: SPRT error rate of passing a candidate at ``target - indifference``.
+        beta: SPRT error rate of failing a candidate at ``target + indifference``.
+        ucb_confidence: a candidate whose Wilson upper bound at this confidence is below
+            ``target - indifference`` is hopeless and stops at once.
+        seeds: training seeds the finalist is confirmed with (including its first), ``--seeds``.
+        confirm_margin: the finalist is the floor when its mean success over ``seeds`` trainings is at
+            least ``target - confirm_margin``.
+        resolution: stop when the floor and the largest failing candidate below it differ by at most
+            this parameter ratio, ``--resolution``.
+        max_trainings: the trial budget in trainings (confirmation seeds included), ``--trials``.
+    """
+
+    indifference: float = 0.01
+    alpha: float = 0.05
+    beta: float = 0.05
+    ucb_confidence: float = 0.99
+    seeds: int = 3
+    confirm_margin: float = 0.005
+    resolution: float = 1.25
+    max_trainings: int = 12
+
+    def __post_init__(self) -> None:
+        if not (0 < self.indifference < 0.5):
+            raise ValueError(f"decision.indifference={self.indifference!r} (must be in (0, 0.5))")
+        for name in ("alpha", "beta"):
+            if not (0 < getattr(self, name) < 0.5):
+                raise ValueError(f"decision.{name}={getattr(self, name)!r} (must be in (0, 0.5))")
+        if not (0.5 < self.ucb_confidence < 1):
+            raise ValueError(f"decision.ucb_confidence={self.ucb_confidence!r} (must be in (0.5, 1))")
+        if not isinstance(self.seeds, int) or self.seeds < 1:
+            raise ValueError(f"decision.seeds={self.seeds!r} (--seeds must be an integer >= 1)")
+        if not (0 <= self.confirm_margin < 0.5):
+            raise ValueError(f"decision.confirm_margin={self.confirm_margin!r} (must be in [0, 0.5))")
+        if not (self.resolution > 1):
+            raise ValueError(f"decision.resolution={self.resolution!r} (--resolution must be > 1, e.g. 1.25)")
+        if not isinstance(self.max_trainings, int) or self.max_trainings < 1:
+            raise ValueError(
+                f"decision.max_trainings={self.max_trainings!r} (--trials must be an integer >= 1)"
+            )
+
+
+@dataclass
+class StudyConfig:
+    """One capacity-floor study.
+
+    Attributes:
+        name: study name; the run directory is ``runs/<name>/`` and the Optuna study has this name.
+        tasks: task set (``capfloor.tasksets.get_taskset`` name or ``module:factory``).
+        target: success rate the floor must reach, in (0, 1].
+        space: the search space.
+        train: fields of ``capfloor.train.TrainConfig`` for one trial's training (steps, batch size, ...).
+        eval: evaluation budget of one trial.
+        decision: decision and stop rule.
+        teacher: optional checkpoint dir every candidate is distilled from.
+        seed: base seed (GP sampler, training seeds are ``seed + i``).
+    """
+
+    name: str
+    tasks: str
+    target: float
+    space: SpaceConfig = field(default_factory=SpaceConfig)
+    train: dict[str, Any] = field(default_factory=dict)
+    eval: EvalBudget = field(default_factory=EvalBudget)
+    decision: DecisionConfig = field(default_factory=DecisionConfig)
+    teacher: str | None = None
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name or any(c in self.name for c in "/\\ "):
+            raise ValueError(f"name={self.name!r} (a non-empty name without slashes or spaces)")
+        if not isinstance(self.tasks, str) or not self.tasks:
+            raise ValueError(f"tasks={self.tasks!r} (a task-set name, e.g. tabletop or libero)")
+        check_target(self.target)
+        self.target = float(self.target)
+        if not isinstance(self.train, dict):
+            raise ValueError(f"train={self.train!r} (give a mapping of TrainConfig fields)")
+        if not isinstance(self.seed, int):
+            raise ValueError(f"seed={self.seed!r} (must be an integer)")
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able form (stored in the Optuna study so remote workers need no YAML)."""
+        return dataclasses.asdict(self)
+
+    def with_overrides(self, **changes: Any) -> StudyConfig:
+        """A copy with top-level fields or ``decision`` fields (``seeds``, ``resolution``, ...) replaced."""
+        decision_fields = {f.name for f in dataclasses.fields(DecisionConfig)}
+        top = {k: v for k, v in changes.items() if v is not None and k not in decision_fields}
+        dec = {k: v for k, v in changes.items() if v is not None and k in decision_fields}
+        try:
+            decision = dataclasses.replace(self.decision, **dec)
+            return dataclasses.replace(self, decision=decision, **top)
+        except ValueError as exc:
+            raise CapfloorError(str(exc)) from exc
+
+
+def check_target(target: Any) -> float:
+    """``target`` as a float in (0, 1], or a ``ValueError`` saying why not."""
+    if isinstance(target, bool) or not isinstance(target, (int, float)) or not (0 < target <= 1):
+        raise ValueError(f"target={target!r} (--target is a success rate in (0, 1], e.g. 0.95)")
+    return float(target)
+
+
+_SECTIONS = {"space": SpaceConfig, "eval": EvalBudget, "decision": DecisionConfig}
+
+
+def _build(cls: type, data: Any, where: str) -> Any:
+    if not isinstance(data, dict):
+        raise ValueError(f"{where} must be a mapping, got {data!r}")
+    valid = [f.name for f in dataclasses.fields(cls)]
+    unknown = sorted(set(data) - set(valid))
+    if unknown:
+        raise ValueError(f"unknown field {where}.{unknown[0]} (valid: {', '.join(valid)})")
+    try:
+        return cls(**data)
+    except TypeError as exc:
+        raise ValueError(f"{where}: {exc}") from exc
+
+
+def study_from_dict(data: Any, source: str = "study") -> StudyConfig:
+    """Build a :class:`StudyConfig` from a parsed mapping; errors name ``source``."""
+    try:
+        if not isinstance(data, dict):
+            raise ValueError(f"the file must hold a mapping, got {type(data).__name__}")
+        valid = [f.name for f in dataclasses.fields(StudyConfig)]
+        unknown = sorted(set(data) - set(valid))
+        if unknown:
+            raise ValueError(f"unknown field {unknown[0]!r} (valid: {', '.join(valid)})")
+        missing = [k for k in ("name", "tasks", "target") if k not in data]
+        if missing:
+            raise ValueError(f"missing field {missing[0]!r}")
+        kwargs = dict(data)
+        for key, cls in _SECTIONS.items():
+            if key in kwargs:
+                kwargs[key] = _build(cls, kwargs[key] if kwargs[key] is not None else {}, key)
+        return StudyConfig(**kwargs)
+    except ValueError as exc:
+        raise CapfloorError(f"{source}: {exc}") from exc
+
+
+def load_study(name_or_path: str | Path) -> StudyConfig:
+    """Load ``studies/<name>.yaml`` (or a path to a YAML file) into a :class:`StudyConfig`."""
+    import yaml
+
+    path = Path(name_or_path)
+    if not path.suffix:
+        path = STUDIES_DIR / f"{name_or_path}.yaml"
+    if not path.is_file():
+        known = sorted(p.stem for p in STUDIES_DIR.glob("*.yaml"))
+        raise CapfloorError(
+            f"no study file {path} (use one of: {', '.join(known)}, or a path to a YAML file)"
+        )
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        line = getattr(getattr(exc, "problem_mark", None), "line", None)
+        where = f" at line {line + 1}" if line is not None else ""
+        raise CapfloorError(f"{path.name}: not valid YAML{where} (fix the syntax)") from exc
+    return study_from_dict(data, source=path.name)
