@@ -1,0 +1,147 @@
+"""Perception: the shared from-scratch CNN over all views, and the image preprocessing before it.
+
+One CNN serves every view. Four stride-2 stages (a stride-2 layer, then depthwise-separable residual
+blocks); every residual block is FiLM-modulated by the task embedding plus a learned view embedding,
+so the shared weights know which task and which camera they look at. Spatial softmax turns the last
+feature map into (x, y) keypoints, and a per-view linear layer projects them to the view feature.
+The keypoint parameter count does not depend on the image size.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from minerva_models.config import MinervaConfig
+
+__all__ = ["VisionEncoder", "preprocess_images"]
+
+
+def preprocess_images(
+    images: torch.Tensor,
+    image_size: int,
+    crop_size: int,
+    random_crop: bool,
+    generator: torch.Generator | None,
+) -> torch.Tensor:
+    """uint8 frames -> float crops in [0, 1], vectorised on the frames' device.
+
+    ``(B, T, V, 3, H, W)`` uint8 (or float in [0, 255]) -> ``(B, T, V, 3, crop, crop)`` float32.
+    Frames whose H x W differs from ``image_size`` are resized first (bilinear, antialiased). In
+    training each (sample, view) gets one random crop offset, shared across its T observation steps
+    (the camera does not jump between consecutive frames); otherwise the centre crop.
+    """
+    b, t, v, c, h, w = images.shape
+    x = images
+    if h != image_size or w != image_size:
+        x = x.reshape(b * t * v, c, h, w).float()
+        x = F.interpolate(
+            x, size=(image_size, image_size), mode="bilinear", antialias=True, align_corners=False
+        )
+        x = x.clamp(0, 255).reshape(b, t, v, c, image_size, image_size)
+    margin = image_size - crop_size
+    if margin == 0:
+        crop = x
+    elif random_crop:
+        dev = x.device
+        rng_dev = generator.device if generator is not None else dev
+        oy = torch.randint(0, margin + 1, (b, 1, v, 1, 1, 1), generator=generator, device=rng_dev).to(dev)
+        ox = torch.randint(0, margin + 1, (b, 1, v, 1, 1, 1), generator=generator, device=rng_dev).to(dev)
+        ar = torch.arange(crop_size, device=dev)
+        rows = (oy + ar.view(1, 1, 1, 1, crop_size, 1)).expand(b, t, v, c, crop_size, image_size)
+        crop = torch.gather(x, 4, rows)  # (B, T, V, 3, crop, W)
+        cols = (ox + ar.view(1, 1, 1, 1, 1, crop_size)).expand(b, t, v, c, crop_size, crop_size)
+        crop = torch.gather(crop, 5, cols)  # (B, T, V, 3, crop, crop)
+    else:
+        top = margin // 2
+        crop = x[..., top : top + crop_size, top : top + crop_size]
+    return crop.float() * (1.0 / 255.0)
+
+
+class _FiLMResBlock(nn.Module):
+    """x + pw(SiLU(FiLM(BN(dw(x))))): one depthwise-separable residual block."""
+
+    def __init__(self, channels: int, cond_dim: int):
+        super().__init__()
+        self.dw = nn.Conv2d(channels, channels, 3, padding=1, groups=channels, bias=False)
+        self.norm = nn.BatchNorm2d(channels, affine=False)
+        self.film = nn.Linear(cond_dim, 2 * channels)
+        self.pw = nn.Conv2d(channels, channels, 1)
+        nn.init.zeros_(self.film.weight)
+        nn.init.zeros_(self.film.bias)
+
+    def forward(self, x: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+        gamma, beta = self.film(cond).chunk(2, dim=-1)  # (N, C) each
+        h = self.norm(self.dw(x))
+        h = h * (1.0 + gamma[:, :, None, None]) + beta[:, :, None, None]
+        return x + self.pw(F.silu(h))
+
+
+class _Downsample(nn.Sequential):
+    """Stride-2 depthwise-separable conv: (N, C_in, H, W) -> (N, C_out, H/2, W/2)."""
+
+    def __init__(self, c_in: int, c_out: int):
+        super().__init__(
+            nn.Conv2d(c_in, c_in, 3, stride=2, padding=1, groups=c_in, bias=False),
+            nn.Conv2d(c_in, c_out, 1, bias=False),
+            nn.BatchNorm2d(c_out),
+            nn.SiLU(),
+        )
+
+
+class _SpatialSoftmax(nn.Module):
+    """(N, C, h, w) -> (N, K, 2): expected (x, y) in [-1, 1] of K learned keypoint maps."""
+
+    def __init__(self, channels: int, n_keypoints: int):
+        super().__init__()
+        self.to_maps = nn.Conv2d(channels, n_keypoints, 1)
+        self.log_temperature = nn.Parameter(torch.zeros(()))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        maps = self.to_maps(x)
+        n, k, h, w = maps.shape
+        attn = torch.softmax(maps.reshape(n, k, h * w).float() / self.log_temperature.exp(), dim=-1)
+        ys = torch.linspace(-1.0, 1.0, h, device=x.device)
+        xs = torch.linspace(-1.0, 1.0, w, device=x.device)
+        grid_y, grid_x = torch.meshgrid(ys, xs, indexing="ij")
+        grid = torch.stack([grid_x.reshape(-1), grid_y.reshape(-1)], dim=-1)  # (h*w, 2)
+        return attn @ grid  # (N, K, 2)
+
+
+class VisionEncoder(nn.Module):
+    """Shared CNN: ``(M, V, 3, crop, crop)`` images + ``(M, E)`` task embeddings -> ``(M, V, F)``.
+
+    All M*V images go through the CNN as one batch; the view axis selects the view embedding (added
+    to the task embedding for FiLM) and the per-view linear projection.
+    """
+
+    def __init__(self, cfg: MinervaConfig):
+        super().__init__()
+        w0 = cfg.cnn_widths[0]
+        film_dim = cfg.task_embed_dim
+        self.view_embed = nn.Parameter(torch.randn(cfg.n_views, film_dim) * 0.02)
+        self.stem = nn.Sequential(
+            nn.Conv2d(3, w0, 3, stride=2, padding=1, bias=False), nn.BatchNorm2d(w0), nn.SiLU()
+        )
+        self.downs = nn.ModuleList()
+        self.stages = nn.ModuleList()
+        c_prev = w0
+        for i, (width, n_blocks) in enumerate(zip(cfg.cnn_widths, cfg.cnn_blocks, strict=True)):
+            self.downs.append(nn.Identity() if i == 0 else _Downsample(c_prev, width))
+            self.stages.append(nn.ModuleList(_FiLMResBlock(width, film_dim) for _ in range(n_blocks)))
+            c_prev = width
+        self.keypoints = _SpatialSoftmax(c_prev, cfg.n_keypoints)
+        self.proj = nn.ModuleList(nn.Linear(2 * cfg.n_keypoints, cfg.view_feature_dim) for _ in cfg.views)
+
+    def forward(self, images: torch.Tensor, task_embed: torch.Tensor) -> torch.Tensor:
+        """images (M, V, 3, S, S) float in [0, 1]; task_embed (M, E) -> (M, V, F)."""
+        m, v = images.shape[:2]
+        cond = (task_embed[:, None, :] + self.view_embed[None]).reshape(m * v, -1)  # (M*V, E)
+        x = self.stem(images.reshape(m * v, *images.shape[2:]) * 2.0 - 1.0)
+        for down, blocks in zip(self.downs, self.stages, strict=True):
+            x = down(x)
+            for block in blocks:
+                x = block(x, cond)
+        kp = self.keypoints(x).reshape(m, v, -1)  # (M, V, 2K)
+        return torch.stack([proj(kp[:, i]) for i, proj in enumerate(self.proj)], dim=1)  # (M, V, F)

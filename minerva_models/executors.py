@@ -1,0 +1,369 @@
+"""Execution strategies: how a chunk-predicting policy turns observations into one action per step.
+
+Every executor has the same interface::
+
+    ex = make_executor("temporal_ensembling", policy, seed=0)
+    ex.reset(task_index)            # int, or a (B,) array for B environments stepped together
+    action = ex.act(obs)            # obs: lerobot keys, "observation.images.<view>" uint8 (H, W, 3)
+                                    # per view and "observation.state" (state_dim,) -> np (action_dim,)
+                                    # (with a leading B axis on every entry -> (B, action_dim))
+
+Strategies (``EXECUTORS``):
+
+- ``temporal_ensembling``: replan every step; the executed action is the exponentially weighted
+  average of every chunk's prediction for the current step, ``w_i = exp(-coeff * i)`` with ``i = 0``
+  the oldest chunk (ACT's convention; ``coeff=0.01``).
+- ``chunking``: predict a chunk and execute its first ``horizon`` actions, then replan.
+- ``bid``: BID-style selection (flow head): sample ``n_candidates`` chunks and execute the one that
+  minimises backward incoherence with the chunk being executed plus its mean distance to the other
+  candidates (a consensus stand-in for BID's weak-model contrast).
+- ``rtc``: RTC-style soft inpainting (flow head): during the Euler integration the predicted clean
+  chunk is pulled toward the not-yet-executed part of the previous chunk with RTC's exponentially
+  decaying prefix weights (the Jacobian-free form: the velocity is recomputed from the edited
+  estimate).
+
+Incremental encoding (default): each step only the newest frame is encoded and the previous steps'
+features are reused; ``incremental=False`` re-encodes the whole observation history every step (for
+benchmarking). At reset, the history is filled with copies of the first frame and state.
+Executors put the policy in ``eval()`` mode at ``reset``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from typing import Any
+
+import numpy as np
+import torch
+
+from minerva_models.errors import MinervaError
+from minerva_models.policy import OBS_STATE, MinervaPolicy
+
+__all__ = [
+    "EXECUTORS",
+    "Executor",
+    "TemporalEnsembler",
+    "TemporalEnsemblingExecutor",
+    "ChunkingExecutor",
+    "BIDExecutor",
+    "RTCExecutor",
+    "make_executor",
+    "rtc_prefix_weights",
+]
+
+
+class TemporalEnsembler:
+    """ACT-style online ensembling over the last ``chunk_size`` chunks (pure tensor bookkeeping).
+
+    ``update(chunk (B, H, A))`` at every step returns the action for that step ``(B, A)``: the
+    weighted mean of the predictions for this step from all chunks made in the last H steps, with
+    weights ``exp(-coeff * i)``, i = 0 for the oldest chunk.
+    """
+
+    def __init__(self, chunk_size: int, coeff: float = 0.01):
+        self.chunk_size = chunk_size
+        self.coeff = float(coeff)
+        self._chunks: deque[torch.Tensor] = deque(maxlen=chunk_size)
+
+    def reset(self) -> None:
+        self._chunks.clear()
+
+    def update(self, chunk: torch.Tensor) -> torch.Tensor:
+        self._chunks.append(chunk)
+        n = len(self._chunks)
+        # the chunk made `age` steps ago predicts the current step at its index `age`
+        preds = torch.stack(
+            [c[:, n - 1 - i] for i, c in enumerate(self._chunks)], dim=1
+        )  # (B, n, A) oldest first
+        w = torch.exp(-self.coeff * torch.arange(n, dtype=preds.dtype, device=preds.device))
+        return (preds * w[None, :, None]).sum(1) / w.sum()
+
+
+class Executor:
+    """Shared machinery: observation history, incremental encoding, obs conversion, seeding."""
+
+    name = "base"
+    needs_flow = False
+
+    def __init__(
+        self,
+        policy: MinervaPolicy,
+        incremental: bool = True,
+        seed: int | None = None,
+        temperature: float | None = None,
+    ):
+        if not isinstance(policy, MinervaPolicy):
+            raise MinervaError(f"executors need a MinervaPolicy, got {type(policy).__name__}")
+        if self.needs_flow and policy.config.head != "flow":
+            raise MinervaError(
+                f"executor {self.name!r} samples from the flow head, but this policy has head="
+                f"{policy.config.head!r} (use temporal_ensembling or chunking)"
+            )
+        self.policy = policy
+        self.config = policy.config
+        self.incremental = incremental
+        self.seed = seed
+        self.temperature = temperature
+        self.generator: torch.Generator | None = None
+        self._task: torch.Tensor | None = None
+        self._frames: deque[torch.Tensor] = deque(maxlen=self.config.n_obs_steps)  # (B, V, 3, H, W)
+        self._states: deque[torch.Tensor] = deque(maxlen=self.config.n_obs_steps)  # (B, sd)
+        self._feats: deque[torch.Tensor | None] = deque(maxlen=self.config.n_obs_steps)  # (B, V, F)
+        self._batched = False
+        self.t = 0
+
+    def reset(self, task_index: int | np.ndarray | torch.Tensor) -> None:
+        """Start an episode (or B episodes) for ``task_index``."""
+        self.policy.eval()
+        task = torch.as_tensor(np.asarray(task_index), dtype=torch.long).reshape(-1)
+        if task.numel() == 0 or task.min() < 0 or task.max() >= self.config.n_tasks:
+            raise MinervaError(
+                f"task index {task.tolist()} outside 0..{self.config.n_tasks - 1} (the policy's n_tasks)"
+            )
+        self._task = task.to(self.policy.device)
+        self._frames.clear()
+        self._states.clear()
+        self._feats.clear()
+        self.t = 0
+        if self.seed is not None:
+            self.generator = torch.Generator(device=self.policy.device)
+            self.generator.manual_seed(self.seed)
+        self._reset_strategy()
+
+    def act(self, obs: dict[str, Any]) -> np.ndarray:
+        """One control step: observation -> action ``(action_dim,)`` (or ``(B, action_dim)``)."""
+        if self._task is None:
+            raise MinervaError("executor.act called before reset (call reset(task_index) at episode start)")
+        with torch.inference_mode():
+            self._push(obs)
+            action = self._step()
+        self.t += 1
+        out = action.float().cpu().numpy()
+        return out if self._batched else out[0]
+
+    def _reset_strategy(self) -> None:
+        pass
+
+    def _step(self) -> torch.Tensor:
+        raise NotImplementedError
+
+    def _push(self, obs: dict[str, Any]) -> None:
+        cfg = self.config
+        dev = self.policy.device
+        views = []
+        for view in cfg.views:
+            key = f"observation.images.{view}"
+            if key not in obs:
+                raise MinervaError(f"observation has no {key!r} (keys: {sorted(obs)})")
+            img = torch.as_tensor(np.asarray(obs[key]))
+            if img.ndim == 3:
+                img = img[None]
+            if img.shape[-1] == 3:  # (B, H, W, 3) -> (B, 3, H, W)
+                img = img.permute(0, 3, 1, 2)
+            views.append(img)
+        frame = torch.stack(views, dim=1).to(dev)  # (B, V, 3, H, W)
+        if OBS_STATE not in obs:
+            raise MinervaError(f"observation has no {OBS_STATE!r} (keys: {sorted(obs)})")
+        state = torch.as_tensor(np.asarray(obs[OBS_STATE], dtype=np.float32)).to(dev)
+        self._batched = state.ndim == 2
+        state = state.reshape(frame.shape[0], cfg.state_dim)
+        if self._task.numel() == 1 and frame.shape[0] > 1:
+            self._task = self._task.expand(frame.shape[0])
+        first = len(self._frames) == 0
+        for _ in range(cfg.n_obs_steps if first else 1):
+            self._frames.append(frame)
+            self._states.append(state)
+            self._feats.append(None)
+
+    def _observation(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """(features (B, T, V, F), states (B, T, sd)) for the current history."""
+        if self.incremental:
+            missing = [i for i, f in enumerate(self._feats) if f is None]
+            if missing:
+                frames = torch.stack([self._frames[i] for i in missing], dim=1)  # (B, m, V, 3, H, W)
+                if len(missing) == len(self._frames) and all(
+                    self._frames[i] is self._frames[0] for i in missing
+                ):
+                    # reset padding: one frame repeated, encode it once
+                    enc = self.policy.encode_frames(frames[:, :1], self._task)
+                    enc = enc.expand(-1, len(missing), -1, -1)
+                else:
+                    enc = self.policy.encode_frames(frames, self._task)  # (B, m, V, F)
+                for j, i in enumerate(missing):
+                    self._feats[i] = enc[:, j]
+            feats = torch.stack(list(self._feats), dim=1)
+        else:
+            feats = self.policy.encode_frames(torch.stack(list(self._frames), dim=1), self._task)
+        return feats, torch.stack(list(self._states), dim=1)
+
+    def _predict_normalized(self, inpaint: Any = None) -> torch.Tensor:
+        """Normalised chunk (B, H, A) for the current history."""
+        feats, states = self._observation()
+        cond = self.policy.conditioning(feats, states, self._task)
+        return self.policy.head.sample(
+            cond, generator=self.generator, temperature=self.temperature, inpaint=inpaint
+        )
+
+    def _predict(self) -> torch.Tensor:
+        return self.policy.unnormalize_action(self._predict_normalized())
+
+
+class TemporalEnsemblingExecutor(Executor):
+    """Replan every step and average overlapping predictions (ACT temporal ensembling)."""
+
+    name = "temporal_ensembling"
+
+    def __init__(self, policy: MinervaPolicy, coeff: float = 0.01, **kwargs: Any):
+        super().__init__(policy, **kwargs)
+        self.ensembler = TemporalEnsembler(policy.config.chunk_size, coeff)
+
+    def _reset_strategy(self) -> None:
+        self.ensembler.reset()
+
+    def _step(self) -> torch.Tensor:
+        return self.ensembler.update(self._predict())
+
+
+class _HorizonExecutor(Executor):
+    """Replans every ``horizon`` steps and executes the current plan in between."""
+
+    def __init__(self, policy: MinervaPolicy, horizon: int = 1, **kwargs: Any):
+        super().__init__(policy, **kwargs)
+        if (
+            isinstance(horizon, bool)
+            or not isinstance(horizon, int)
+            or not 1 <= horizon <= policy.config.chunk_size
+        ):
+            raise MinervaError(
+                f"executor horizon={horizon!r} must be an integer in 1..chunk_size={policy.config.chunk_size}"
+            )
+        self.horizon = horizon
+        self._plan: torch.Tensor | None = None  # normalised (B, H, A)
+        self._since = 0  # steps executed from the current plan
+
+    def _reset_strategy(self) -> None:
+        self._plan = None
+        self._since = 0
+
+    def _step(self) -> torch.Tensor:
+        if self._plan is None or self._since >= self.horizon:
+            self._plan = self._replan()
+            self._since = 0
+        action = self._plan[:, self._since]
+        self._since += 1
+        return self.policy.unnormalize_action(action)
+
+    def _replan(self) -> torch.Tensor:
+        return self._predict_normalized()
+
+
+class ChunkingExecutor(_HorizonExecutor):
+    """Plain chunking: execute the first ``horizon`` actions of each chunk, then replan."""
+
+    name = "chunking"
+
+
+class BIDExecutor(_HorizonExecutor):
+    """BID-style candidate selection (see the module docstring)."""
+
+    name = "bid"
+    needs_flow = True
+
+    def __init__(self, policy: MinervaPolicy, n_candidates: int = 16, decay: float = 0.5, **kwargs: Any):
+        super().__init__(policy, **kwargs)
+        if isinstance(n_candidates, bool) or not isinstance(n_candidates, int) or n_candidates < 1:
+            raise MinervaError(f"bid n_candidates={n_candidates!r} must be a positive integer")
+        self.n_candidates = n_candidates
+        self.decay = float(decay)
+
+    def _replan(self) -> torch.Tensor:
+        feats, states = self._observation()
+        cond = self.policy.conditioning(feats, states, self._task)  # (B, C)
+        b, n = cond.shape[0], self.n_candidates
+        cands = self.policy.head.sample(
+            cond.repeat_interleave(n, dim=0), generator=self.generator, temperature=self.temperature
+        ).reshape(b, n, *self._plan_shape())  # (B, N, H, A)
+        flat = cands.flatten(2)
+        # forward: mean squared distance to the other candidates (low = near the mode)
+        forward = torch.cdist(flat, flat).pow(2).sum(-1) / max(n - 1, 1)  # (B, N)
+        score = forward / flat.shape[-1]
+        if self._plan is not None:
+            h = self.config.chunk_size
+            overlap = h - self._since
+            prev = self._plan[:, self._since :]  # (B, overlap, A): the rest of the old plan
+            w = self.decay ** torch.arange(overlap, device=cands.device, dtype=cands.dtype)
+            backward = ((cands[:, :, :overlap] - prev[:, None]).pow(2).mean(-1) * w).sum(-1) / w.sum()
+            score = score + backward
+        best = score.argmin(dim=1)  # (B,)
+        return cands[torch.arange(b, device=cands.device), best]
+
+    def _plan_shape(self) -> tuple[int, int]:
+        return self.config.chunk_size, self.config.action_dim
+
+
+def rtc_prefix_weights(chunk_size: int, horizon: int, delay: int = 0) -> torch.Tensor:
+    """RTC's soft-mask weights over the H positions of the new chunk (Black et al., 2025, eq. 5).
+
+    1 for the first ``delay`` positions (actions executed while inferring), exponentially decaying
+    over the rest of the overlap with the previous chunk (positions < H - horizon), 0 after.
+    """
+    h, s, d = chunk_size, horizon, delay
+    w = torch.zeros(h)
+    for i in range(h):
+        if i < d:
+            w[i] = 1.0
+        elif i < h - s:
+            c = (h - s - i) / (h - s - d + 1)
+            w[i] = c * (math.exp(c) - 1.0) / (math.e - 1.0)
+    return w
+
+
+class RTCExecutor(_HorizonExecutor):
+    """RTC-style soft inpainting toward the previous chunk (see the module docstring)."""
+
+    name = "rtc"
+    needs_flow = True
+
+    def __init__(self, policy: MinervaPolicy, delay: int = 0, guidance: float = 1.0, **kwargs: Any):
+        super().__init__(policy, **kwargs)
+        if isinstance(delay, bool) or not isinstance(delay, int) or not 0 <= delay < self.horizon + 1:
+            raise MinervaError(f"rtc delay={delay!r} must be an integer in 0..horizon={self.horizon}")
+        if not 0.0 <= float(guidance) <= 1.0:
+            raise MinervaError(f"rtc guidance={guidance!r} must be in [0, 1]")
+        self.delay = delay
+        self.guidance = float(guidance)
+
+    def _replan(self) -> torch.Tensor:
+        if self._plan is None:
+            return self._predict_normalized()
+        h = self.config.chunk_size
+        prev = self._plan[:, self._since :]  # (B, H - since, A)
+        target = torch.cat([prev, prev[:, -1:].expand(-1, h - prev.shape[1], -1)], dim=1)  # (B, H, A)
+        w = rtc_prefix_weights(h, self.horizon, self.delay).to(target)
+        w = (w * (torch.arange(h, device=target.device) < prev.shape[1])).mul(self.guidance)[None, :, None]
+
+        def inpaint(x1_hat: torch.Tensor, tau: float) -> torch.Tensor:
+            return x1_hat + w * (target - x1_hat)
+
+        return self._predict_normalized(inpaint=inpaint)
+
+
+EXECUTORS: dict[str, type[Executor]] = {
+    "temporal_ensembling": TemporalEnsemblingExecutor,
+    "chunking": ChunkingExecutor,
+    "bid": BIDExecutor,
+    "rtc": RTCExecutor,
+}
+
+
+def make_executor(name: str, policy: MinervaPolicy, **kwargs: Any) -> Executor:
+    """Build an execution strategy by name (``EXECUTORS``); kwargs go to its constructor
+    (``horizon`` for chunking/bid/rtc, ``coeff`` for temporal ensembling, ``seed``, ``temperature``,
+    ``incremental`` for all)."""
+    if name not in EXECUTORS:
+        raise MinervaError(f"unknown executor {name!r} (choose one of {', '.join(EXECUTORS)})")
+    try:
+        return EXECUTORS[name](policy, **kwargs)
+    except TypeError as exc:
+        raise MinervaError(f"executor {name!r}: {exc} (see minerva_models.executors)") from None

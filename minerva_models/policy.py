@@ -1,0 +1,403 @@
+"""``MinervaPolicy``: encoder + state MLP + task embedding + action head, with normalisation inside.
+
+Batch layout (lerobot keys; see :meth:`MinervaPolicy.compute_loss`)::
+
+    "observation.images": uint8 (B, T, V, 3, H, W)   T = n_obs_steps, V in config.views order
+    "observation.state":  float (B, T, state_dim)     raw; the policy standardises it
+    "action":             float (B, chunk_size, action_dim) raw; mapped to [-1, 1] by min/max
+    "action_is_pad":      bool  (B, chunk_size)       padded steps are masked out of every loss
+    "task_index":         long  (B,)
+    "progress":           float (B,) in [0, 1]        optional, trains the progress head
+    "loss_weight":        float (B,)                  optional per-sample loss weight
+
+Cropping and the /255 scaling happen here, on the images' device: random crop in ``train()``,
+centre crop in ``eval()``. Images at another H x W than ``config.image_size`` are resized first.
+
+Incremental encoding: :meth:`encode_frames` turns frames into per-view features; a control loop
+encodes only the newest frame each step and passes the cached history to
+:meth:`predict_chunk_from_features` (see :mod:`minerva_models.executors`).
+
+Parameter convention (:func:`count_parameters`): ``total`` counts the inference parameters, i.e.
+everything except the training-only progress head; buffers (normalisation stats, BatchNorm running
+statistics) are not parameters. ``vision`` is the CNN with its FiLM layers, view embedding,
+keypoints and per-view projections; ``head`` is the action head (modulation, time embedding and
+token/channel MLPs); ``conditioning`` is the state MLP plus the task embedding table.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterator, Mapping
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from minerva_models.config import MinervaConfig
+from minerva_models.encoder import VisionEncoder, preprocess_images
+from minerva_models.errors import MinervaError
+from minerva_models.head import FlowHead, make_head
+
+__all__ = ["MinervaPolicy", "count_parameters", "OBS_IMAGES", "OBS_STATE", "ACTION"]
+
+OBS_IMAGES = "observation.images"
+OBS_STATE = "observation.state"
+ACTION = "action"
+
+_PROGRESS_PARAM_LIMIT = 9000
+
+
+@contextlib.contextmanager
+def _seeded(seed: int | None) -> Iterator[None]:
+    if seed is None:
+        yield
+        return
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        yield
+
+
+def _progress_hidden(cond_dim: int) -> int:
+    """Widest hidden layer (<= 32) that keeps the progress head under 9k parameters."""
+    return max(1, min(32, (_PROGRESS_PARAM_LIMIT - 1) // (cond_dim + 2) - 1))
+
+
+class MinervaPolicy(nn.Module):
+    """One MINERVA policy.
+
+    Args:
+        config: the architecture and objective.
+        seed: when given, parameters are initialised from this seed without touching the global RNG
+            (same seed, same weights); otherwise from the global torch RNG.
+    """
+
+    def __init__(self, config: MinervaConfig, seed: int | None = None):
+        super().__init__()
+        if not isinstance(config, MinervaConfig):
+            raise MinervaError(
+                f"MinervaPolicy needs a MinervaConfig, got {type(config).__name__} (use get_preset(...))"
+            )
+        self.config = config
+        cfg = config
+        with _seeded(seed):
+            self.task_embed = nn.Embedding(cfg.n_tasks, cfg.task_embed_dim)
+            self.encoder = VisionEncoder(cfg)
+            s = cfg.state_hidden_dim
+            self.state_mlp = nn.Sequential(nn.Linear(cfg.state_dim, s), nn.SiLU(), nn.Linear(s, s))
+            self.head = make_head(cfg)
+            self.progress: nn.Module | None = None
+            if cfg.progress_head:
+                ph = _progress_hidden(cfg.cond_dim)
+                self.progress = nn.Sequential(nn.Linear(cfg.cond_dim, ph), nn.SiLU(), nn.Linear(ph, 1))
+        self.register_buffer("state_mean", torch.zeros(cfg.state_dim))
+        self.register_buffer("state_std", torch.ones(cfg.state_dim))
+        self.register_buffer("action_min", -torch.ones(cfg.action_dim))
+        self.register_buffer("action_max", torch.ones(cfg.action_dim))
+
+    @property
+    def device(self) -> torch.device:
+        return self.state_mean.device
+
+    def set_normalization(self, stats: Mapping[str, Mapping[str, Any]]) -> None:
+        """Store dataset statistics: ``{"observation.state": {"mean", "std"}, "action": {"min", "max"}}``.
+
+        Either key may be missing (that part stays the identity); other keys are ignored.
+        """
+        cfg = self.config
+        if OBS_STATE in stats:
+            st = stats[OBS_STATE]
+            self.state_mean.copy_(_stat_vector(st, "mean", cfg.state_dim, OBS_STATE))
+            self.state_std.copy_(_stat_vector(st, "std", cfg.state_dim, OBS_STATE))
+        if ACTION in stats:
+            st = stats[ACTION]
+            lo = _stat_vector(st, "min", cfg.action_dim, ACTION)
+            hi = _stat_vector(st, "max", cfg.action_dim, ACTION)
+            if bool((hi < lo).any()):
+                raise MinervaError(
+                    "action stats have max < min (pass the dataset's per-dimension min and max)"
+                )
+            self.action_min.copy_(lo)
+            self.action_max.copy_(hi)
+
+    def get_normalization(self) -> dict[str, dict[str, list[float]]]:
+        """The stored statistics, in :meth:`set_normalization`'s format (plain lists)."""
+        return {
+            OBS_STATE: {"mean": self.state_mean.tolist(), "std": self.state_std.tolist()},
+            ACTION: {"min": self.action_min.tolist(), "max": self.action_max.tolist()},
+        }
+
+    def normalize_state(self, state: torch.Tensor) -> torch.Tensor:
+        return (state - self.state_mean) / self.state_std.clamp_min(self.config.state_std_floor)
+
+    def normalize_action(self, action: torch.Tensor) -> torch.Tensor:
+        span = (self.action_max - self.action_min).clamp_min(1e-6)
+        return 2.0 * (action - self.action_min) / span - 1.0
+
+    def unnormalize_action(self, action: torch.Tensor) -> torch.Tensor:
+        span = (self.action_max - self.action_min).clamp_min(1e-6)
+        return (action.float() + 1.0) * 0.5 * span + self.action_min
+
+    def encode_frames(
+        self, images: torch.Tensor, task_index: torch.Tensor, generator: torch.Generator | None = None
+    ) -> torch.Tensor:
+        """uint8 frames ``(B, T, V, 3, H, W)`` -> per-view features ``(B, T, V, view_feature_dim)``.
+
+        T may be any number of steps (1 for the newest frame of an incremental control loop).
+        """
+        images = self._check_images(images)
+        crops = preprocess_images(
+            images, self.config.image_size, self.config.crop_size, self.training, generator
+        )
+        return self._encode_crops(crops, self._task_tensor(task_index, images.shape[0]))
+
+    def conditioning(
+        self, features: torch.Tensor, state: torch.Tensor, task_index: torch.Tensor
+    ) -> torch.Tensor:
+        """features (B, T, V, F) + raw state (B, T, state_dim) + task (B,) -> cond (B, cond_dim)."""
+        cfg = self.config
+        b, t = features.shape[:2]
+        if t != cfg.n_obs_steps or state.shape[1] != cfg.n_obs_steps:
+            raise MinervaError(
+                f"got {t} feature steps and {state.shape[1]} state steps, config.n_obs_steps="
+                f"{cfg.n_obs_steps} (pass exactly n_obs_steps observation steps)"
+            )
+        s = self.state_mlp(self.normalize_state(state.to(self.state_mean.dtype)))  # (B, T, S)
+        per_step = torch.cat([features.flatten(2), s.to(features.dtype)], dim=-1)  # (B, T, V*F + S)
+        task = self.task_embed(self._task_tensor(task_index, b))
+        return torch.cat([per_step.flatten(1), task.to(per_step.dtype)], dim=-1)  # (B, cond_dim)
+
+    @torch.no_grad()
+    def predict_chunk_from_features(
+        self,
+        features: torch.Tensor,
+        state: torch.Tensor,
+        task_index: torch.Tensor,
+        generator: torch.Generator | None = None,
+        temperature: float | None = None,
+    ) -> torch.Tensor:
+        """Cached features (B, T, V, F) + raw state (B, T, sd) -> raw action chunk (B, H, action_dim)."""
+        state = torch.as_tensor(state, dtype=torch.float32, device=self.device)
+        cond = self.conditioning(features, state, task_index)
+        return self.unnormalize_action(self.head.sample(cond, generator=generator, temperature=temperature))
+
+    @torch.no_grad()
+    def predict_chunk(
+        self,
+        images: torch.Tensor,
+        state: torch.Tensor,
+        task_index: torch.Tensor,
+        generator: torch.Generator | None = None,
+        temperature: float | None = None,
+    ) -> torch.Tensor:
+        """uint8 frames (B, T, V, 3, H, W) at any H, W + raw state (B, T, sd) + task (B,) -> raw chunk.
+
+        Uses the current mode's crop (call ``eval()`` first for deployment). ``temperature`` scales
+        the flow head's initial noise (None: ``config.noise_temperature``; 0: deterministic).
+        """
+        features = self.encode_frames(images, task_index)
+        return self.predict_chunk_from_features(features, state, task_index, generator, temperature)
+
+    def forward(self, batch: Mapping[str, torch.Tensor]) -> dict[str, Any]:
+        return self.compute_loss(batch)
+
+    def compute_loss(
+        self,
+        batch: Mapping[str, torch.Tensor],
+        teacher: MinervaPolicy | None = None,
+        distill_weight: float = 1.0,
+    ) -> dict[str, Any]:
+        """Training loss for one batch (see the module docstring for its keys); the batch is not modified.
+
+        Returns ``{"loss": tensor, "action_loss": float, "distill_loss": float, "progress_loss": float}``.
+        With a ``teacher`` (frozen; call ``teacher.eval()`` once and keep it out of the optimiser):
+        a flow student regresses the teacher's velocity at the same ``(a_tau, tau)`` and observation
+        (``distill_weight * ||v_s - v_t||^2``); an L1 student gets the teacher's predicted chunk as a
+        second L1 target. Per-sample losses are averaged over non-padded steps, multiplied by
+        ``loss_weight`` and averaged over the batch.
+        """
+        cfg = self.config
+        for key in (OBS_IMAGES, OBS_STATE, ACTION, "task_index"):
+            if key not in batch:
+                raise MinervaError(f"batch has no {key!r} (keys: {sorted(batch)}; see MinervaPolicy docs)")
+        images = self._check_images(batch[OBS_IMAGES])
+        state = batch[OBS_STATE].to(self.device, torch.float32)
+        actions = batch[ACTION].to(self.device, torch.float32)
+        b = images.shape[0]
+        if actions.shape != (b, cfg.chunk_size, cfg.action_dim):
+            raise MinervaError(
+                f"batch action has shape {tuple(actions.shape)}, expected ({b}, {cfg.chunk_size}, "
+                f"{cfg.action_dim}) (chunk_size x action_dim of the config)"
+            )
+        if state.shape != (b, cfg.n_obs_steps, cfg.state_dim):
+            raise MinervaError(
+                f"batch observation.state has shape {tuple(state.shape)}, expected ({b}, "
+                f"{cfg.n_obs_steps}, {cfg.state_dim})"
+            )
+        task = self._task_tensor(batch["task_index"], b)
+        valid = torch.ones(b, cfg.chunk_size, device=self.device)
+        if batch.get("action_is_pad") is not None:
+            valid = (~batch["action_is_pad"].to(self.device, torch.bool)).float()
+        weight = torch.ones(b, device=self.device)
+        if batch.get("loss_weight") is not None:
+            weight = batch["loss_weight"].to(self.device, torch.float32).reshape(b)
+
+        crops = preprocess_images(images, cfg.image_size, cfg.crop_size, self.training, None)
+        features = self._encode_crops(crops, task)
+        cond = self.conditioning(features, state, task)
+        target_actions = self.normalize_action(actions)
+        terms = self.head.loss_terms(cond, target_actions)
+        pred = terms["pred"].float()
+        if cfg.head == "flow":
+            err = (pred - terms["target"].float()).pow(2)
+        else:
+            err = (pred - terms["target"].float()).abs()
+        action_loss = _masked_mean(err, valid, weight)
+        loss = action_loss
+
+        distill_loss = torch.zeros((), device=self.device)
+        if teacher is not None:
+            distill_loss = self._distill(teacher, images, crops, state, task, terms, pred, valid, weight)
+            loss = loss + float(distill_weight) * distill_loss
+
+        progress_loss = torch.zeros((), device=self.device)
+        if self.progress is not None and batch.get("progress") is not None:
+            progress = batch["progress"].to(self.device, torch.float32).reshape(b)
+            p = torch.sigmoid(self.progress(cond).float()).squeeze(-1)
+            progress_loss = F.mse_loss(p, progress)
+            loss = loss + cfg.progress_weight * progress_loss
+
+        return {
+            "loss": loss,
+            "action_loss": float(action_loss.detach()),
+            "distill_loss": float(distill_loss.detach()),
+            "progress_loss": float(progress_loss.detach()),
+        }
+
+    def _distill(
+        self,
+        teacher: MinervaPolicy,
+        images: torch.Tensor,
+        crops: torch.Tensor,
+        state: torch.Tensor,
+        task: torch.Tensor,
+        terms: dict[str, torch.Tensor],
+        pred: torch.Tensor,
+        valid: torch.Tensor,
+        weight: torch.Tensor,
+    ) -> torch.Tensor:
+        cfg, tcfg = self.config, teacher.config
+        for name in ("views", "n_obs_steps", "chunk_size", "state_dim", "action_dim"):
+            if getattr(cfg, name) != getattr(tcfg, name):
+                raise MinervaError(
+                    f"teacher {name}={getattr(tcfg, name)!r} differs from the student's "
+                    f"{getattr(cfg, name)!r} (distil from a teacher trained on the same data layout)"
+                )
+        with torch.no_grad():
+            if (tcfg.image_size, tcfg.crop_size) == (cfg.image_size, cfg.crop_size):
+                t_crops = crops  # the same view of the observation the student saw
+            else:
+                t_crops = preprocess_images(images, tcfg.image_size, tcfg.crop_size, False, None)
+            t_cond = teacher.conditioning(teacher._encode_crops(t_crops, task), state, task)
+            if cfg.head == "flow":
+                if not isinstance(teacher.head, FlowHead):
+                    raise MinervaError(
+                        "velocity distillation needs a flow teacher, got head='l1' (use a flow teacher, or "
+                        "an l1 student)"
+                    )
+                if not (
+                    torch.equal(teacher.action_min, self.action_min)
+                    and torch.equal(teacher.action_max, self.action_max)
+                ):
+                    raise MinervaError(
+                        "teacher and student action normalisation differ (velocity distillation compares "
+                        "normalised velocities; set the student's stats from the same dataset)"
+                    )
+                t_target = teacher.head.velocity(terms["x_tau"], terms["tau"], t_cond).float()
+            else:
+                t_chunk = teacher.unnormalize_action(teacher.head.sample(t_cond))
+                t_target = self.normalize_action(t_chunk).float()
+        if cfg.head == "flow":
+            err = (pred - t_target).pow(2)
+        else:
+            err = (pred - t_target).abs()
+        return _masked_mean(err, valid, weight)
+
+    def _encode_crops(self, crops: torch.Tensor, task: torch.Tensor) -> torch.Tensor:
+        """(B, T, V, 3, S, S) float crops -> (B, T, V, F)."""
+        b, t = crops.shape[:2]
+        task_e = self.task_embed(task)  # (B, E)
+        task_e = task_e[:, None, :].expand(b, t, -1).reshape(b * t, -1)
+        feats = self.encoder(crops.reshape(b * t, *crops.shape[2:]), task_e)  # (B*T, V, F)
+        return feats.reshape(b, t, *feats.shape[1:])
+
+    def _check_images(self, images: torch.Tensor) -> torch.Tensor:
+        images = torch.as_tensor(images)
+        if images.ndim != 6 or images.shape[2] != self.config.n_views or images.shape[3] != 3:
+            raise MinervaError(
+                f"images have shape {tuple(images.shape)}, expected (B, T, {self.config.n_views}, 3, H, W) "
+                f"uint8 with views in the order {list(self.config.views)}"
+            )
+        return images.to(self.device)
+
+    def _task_tensor(self, task_index: Any, b: int) -> torch.Tensor:
+        task = torch.as_tensor(task_index, dtype=torch.long)
+        if task.ndim == 0:
+            task = task.expand(b)
+        if (
+            task.device.type == "cpu"
+            and task.numel()
+            and (task.min() < 0 or task.max() >= self.config.n_tasks)
+        ):
+            raise MinervaError(
+                f"task index {task.tolist()} outside 0..{self.config.n_tasks - 1} (config.n_tasks="
+                f"{self.config.n_tasks}; rebuild with n_tasks covering every task id)"
+            )
+        return task.to(self.device)
+
+
+def _masked_mean(err: torch.Tensor, valid: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+    """err (B, H, A), valid (B, H), weight (B,) -> weighted mean over samples of the masked mean."""
+    per_step = err.mean(-1)  # (B, H)
+    per_sample = (per_step * valid).sum(1) / valid.sum(1).clamp_min(1.0)
+    return (weight * per_sample).mean()
+
+
+def _stat_vector(stats: Mapping[str, Any], key: str, dim: int, what: str) -> torch.Tensor:
+    if key not in stats:
+        raise MinervaError(f"{what} stats have no {key!r} (pass {what}: {{'{key}': [...] }})")
+    value = torch.as_tensor(np.asarray(stats[key], dtype=np.float32)).reshape(-1)
+    if value.numel() != dim:
+        raise MinervaError(f"{what} {key} has {value.numel()} values, expected {dim} (one per dimension)")
+    if not bool(torch.isfinite(value).all()):
+        raise MinervaError(
+            f"{what} {key} has non-finite values {value.tolist()} (recompute the dataset stats)"
+        )
+    return value
+
+
+def count_parameters(policy_or_config: MinervaPolicy | MinervaConfig) -> dict[str, int]:
+    """Parameter counts: ``total`` (inference parameters), ``vision``, ``head``, ``conditioning``, and
+    ``progress`` (training-only, not in ``total``). See the module docstring for the convention."""
+    if isinstance(policy_or_config, MinervaConfig):
+        with torch.device("meta"):
+            policy = MinervaPolicy(policy_or_config)
+    elif isinstance(policy_or_config, MinervaPolicy):
+        policy = policy_or_config
+    else:
+        raise MinervaError(
+            f"count_parameters takes a MinervaPolicy or MinervaConfig, got {type(policy_or_config).__name__}"
+        )
+
+    def n(module: nn.Module | None) -> int:
+        return 0 if module is None else sum(p.numel() for p in module.parameters())
+
+    counts = {
+        "vision": n(policy.encoder),
+        "head": n(policy.head),
+        "conditioning": n(policy.state_mlp) + n(policy.task_embed),
+        "progress": n(policy.progress),
+    }
+    counts["total"] = counts["vision"] + counts["head"] + counts["conditioning"]
+    return {"total": counts["total"], **{k: v for k, v in counts.items() if k != "total"}}
