@@ -98,3 +98,34 @@ def demos(
         f"wrote {summary.episodes} episodes ({summary.frames} frames, {summary.attempts} attempts) "
         f"to {summary.root} in {summary.seconds:.0f} s"
     )
+
+
+@app.command("tasks")
+def tasks_command(
+    names: list[str] = typer.Argument(None, help="Task sets to show with their tasks (default: all)."),
+):
+    """List the task sets, their tasks, and whether their simulator and data are available."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from capfloor.tasksets import taskset_names
+    from capfloor.tasksets.catalog import catalog
+
+    known = taskset_names()
+    for name in names or []:
+        if name not in known and ":" not in name:
+            raise CapfloorError(f"unknown task set {name!r} (valid: {', '.join(known)}, or module:factory)")
+    infos = catalog(names or None)
+    console = Console()
+    summary = Table("task set", "tasks", "simulator", "data", title="task sets")
+    for info in infos:
+        sim = "[red]error[/]" if info.error else ("[green]yes[/]" if info.simulator else "[yellow]no[/]")
+        data = "-" if info.data is None else f"{info.data} ({'present' if info.data_present else 'absent'})"
+        note = info.error or info.simulator_note
+        summary.add_row(info.name, str(len(info.tasks)) if info.tasks else "?", f"{sim} {note}", data)
+    console.print(summary)
+    for info in infos if names else []:
+        table = Table("id", "suite", "name", "max steps", "instruction", title=info.name)
+        for task in info.tasks:
+            table.add_row(str(task.task_id), task.suite, task.name, str(task.max_steps), task.instruction)
+        console.print(table)

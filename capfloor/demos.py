@@ -84,6 +84,12 @@ class LeRobotWriter:
     ):
         from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+        small = [k for k, f in features.items() if f["dtype"] == "video" and min(f["shape"][:2]) < 32]
+        if small and vcodec == "libsvtav1":
+            # SVT-AV1 aborts the whole process (SIGFPE) on 16 px frames; 32 px and up encode fine.
+            raise CapfloorError(
+                f"{small[0]} frames must be at least 32 px for libsvtav1 (raise the resolution)"
+            )
         root = Path(root)
         if root.exists() and any(root.iterdir()):
             if not overwrite:

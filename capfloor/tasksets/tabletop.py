@@ -313,7 +313,7 @@ class TabletopEnv:
             centred = np.linalg.norm(obj[:2] - p.pad_pos(goal.onto)[:2]) < radius - 0.01
             centred = centred and np.linalg.norm(obj[:2] - target) < radius
             resting = obj[2] < 0.03
-        released = bool(np.all(p.fingers() > 0.015))
+        released = bool(np.all(p.fingers() > 0.03))  # holding a cube leaves each finger at ~0.018
         return bool(centred and resting and released and p.object_speed(goal.obj) < 0.05)
 
     def success(self) -> bool:
@@ -383,7 +383,7 @@ class TabletopTaskSet:
             backend = select_gl_backend()
         except CapfloorError as exc:
             return False, str(exc)
-        return True, f"embedded MuJoCo scenes, MUJOCO_GL={backend}, demos via `capfloor demos tabletop`"
+        return True, f"embedded MuJoCo (MUJOCO_GL={backend}); record demos with `capfloor demos`"
 
 
 def make_tabletop(suites=None, tasks=None, seed: int = DEFAULT_SEED) -> TabletopTaskSet:

@@ -12,9 +12,11 @@ Coordinates: the table top is ``z = 0``; ``+x`` points away from the robot (the 
 
 from __future__ import annotations
 
+import atexit
 import ctypes.util
 import os
 import sys
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -80,6 +82,20 @@ class SceneSpec:
     pads: tuple[PadSpec, ...]
 
 
+_AGENT_CAM_POS = np.array([-0.36, 0.0, 0.52])
+_AGENT_CAM_TARGET = np.array([0.02, 0.0, 0.0])  # centre of the object region
+
+
+def _look_at_xyaxes() -> str:
+    """MuJoCo ``xyaxes`` of a camera at ``_AGENT_CAM_POS`` looking at ``_AGENT_CAM_TARGET``, level."""
+    forward = _AGENT_CAM_TARGET - _AGENT_CAM_POS
+    forward /= np.linalg.norm(forward)
+    right = np.cross(forward, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)
+    return " ".join(f"{v:.4f}" for v in (*right, *up))
+
+
 def _scene_xml(spec: SceneSpec, resolution: int) -> str:
     objects = []
     for obj in spec.objects:
@@ -109,14 +125,13 @@ def _scene_xml(spec: SceneSpec, resolution: int) -> str:
   <visual>
     <global offwidth="{2 * resolution}" offheight="{resolution}" fovy="45"/>
     <quality shadowsize="0" offsamples="0"/>
-    <headlight ambient="0.45 0.45 0.45" diffuse="0.5 0.5 0.5" specular="0 0 0"/>
+    <headlight ambient="0.4 0.4 0.4" diffuse="0.7 0.7 0.7" specular="0 0 0"/>
     <map znear="0.01" zfar="3"/>
   </visual>
   <default><geom solref="0.004 1" solimp="0.95 0.99 0.001"/></default>
   <worldbody>
-    <light pos="0 0 1.5" dir="0 0 -1" diffuse="0.5 0.5 0.5" castshadow="false" directional="true"/>
-    <geom name="table" type="plane" size="0.4 0.4 0.01" rgba="0.62 0.55 0.47 1"/>
-    <camera name="image" pos="-0.45 0 0.55" xyaxes="0 -1 0 0.82 0 0.57" fovy="50"/>
+    <geom name="table" type="box" pos="0 0 -0.01" size="0.4 0.4 0.01" rgba="0.62 0.55 0.47 1"/>
+    <camera name="image" pos="{" ".join(map(str, _AGENT_CAM_POS))}" xyaxes="{_look_at_xyaxes()}" fovy="48"/>
     {"".join(pads)}
     {"".join(objects)}
     <body name="hand_target" mocap="true" pos="{HOME[0]} {HOME[1]} {HOME[2]}"/>
@@ -149,6 +164,53 @@ def _scene_xml(spec: SceneSpec, resolution: int) -> str:
       ctrlrange="0 {FINGER_OPEN}"/>
   </actuator>
 </mujoco>"""
+
+
+_SHARED_GL: dict[int, object] = {}
+
+
+def _shared_gl_context():
+    """One OpenGL context per thread, shared by all envs in it.
+
+    Several live contexts in one thread corrupt each other's renders under Mesa's EGL, and a
+    context per env costs a driver setup each; each env instead keeps its own ``MjrContext``.
+    """
+    import mujoco
+
+    key = threading.get_ident()
+    ctx = _SHARED_GL.get(key)
+    if ctx is None:
+        backend = select_gl_backend()
+        try:
+            # By backend, not mujoco.GLContext: that one is fixed when mujoco is first imported,
+            # which may have happened before MUJOCO_GL was chosen.
+            if backend == "egl":
+                from mujoco.egl import GLContext
+            elif backend == "osmesa":
+                from mujoco.osmesa import GLContext
+            else:
+                GLContext = mujoco.GLContext
+            ctx = GLContext(512, 512)
+            ctx.make_current()
+        except Exception as exc:  # noqa: BLE001 - GL failures come as many types; one line for the user
+            raise CapfloorError(
+                f"cannot create a MUJOCO_GL={backend} rendering context: {exc} "
+                "(install libegl1 + libgl1-mesa-dri for egl, or libosmesa6 and set MUJOCO_GL=osmesa)"
+            ) from exc
+        _SHARED_GL[key] = ctx
+        if len(_SHARED_GL) == 1:
+            # Runs before mujoco's own atexit eglTerminate (LIFO), so teardown prints nothing.
+            atexit.register(_free_shared_gl)
+    return ctx
+
+
+def _free_shared_gl() -> None:
+    for ctx in _SHARED_GL.values():
+        try:
+            ctx.free()
+        except Exception:  # noqa: BLE001 - best effort at interpreter exit
+            pass
+    _SHARED_GL.clear()
 
 
 def _yaw_quat(yaw: float) -> np.ndarray:
@@ -204,20 +266,11 @@ class TabletopPhysics:
 
     def _init_renderer(self) -> None:
         mujoco = self._mj
-        try:
-            self._ctx = mujoco.GLContext(2 * self.resolution, self.resolution)
-            self._ctx.make_current()
-        except Exception as exc:  # noqa: BLE001 - GL failures come as many types; one line for the user
-            backend = os.environ.get("MUJOCO_GL")
-            raise CapfloorError(
-                f"cannot create a MUJOCO_GL={backend} rendering context: {exc} "
-                "(install libegl1 + libgl1-mesa-dri for egl, or libosmesa6 and set MUJOCO_GL=osmesa)"
-            ) from exc
+        self._ctx = _shared_gl_context()
         self._scene = mujoco.MjvScene(self.model, maxgeom=200)
         self._opt = mujoco.MjvOption()
         self._pert = mujoco.MjvPerturb()
         self._con = mujoco.MjrContext(self.model, mujoco.mjtFontScale.mjFONTSCALE_50)
-        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._con)
         self._cam = mujoco.MjvCamera()
         self._cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
         r = self.resolution
@@ -227,8 +280,9 @@ class TabletopPhysics:
 
     def close(self) -> None:
         if self._ctx is not None:
-            self._con.free()
-            self._ctx.free()
+            if _SHARED_GL.get(threading.get_ident()) is self._ctx:
+                self._ctx.make_current()
+                self._con.free()
             self._ctx = None
 
     def __del__(self):
@@ -315,6 +369,8 @@ class TabletopPhysics:
         if self._ctx is None:
             raise CapfloorError("this physics was built with render=False (build it with render=True)")
         self._ctx.make_current()
+        # Each env owns an offscreen framebuffer inside the shared context; bind ours.
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._con)
         for cam_id, viewport in zip(self._cams, self._viewports, strict=True):
             self._cam.fixedcamid = cam_id
             mujoco.mjv_updateScene(

@@ -1,0 +1,116 @@
+"""capfloor.demos: scripted-expert demos written with lerobot's LeRobotDataset and read back through it."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from capfloor.demos import LeRobotWriter, demo_features, record_demos
+from capfloor.errors import CapfloorError
+from capfloor.tasksets import ACTION, OBS_STATE, image_key
+from capfloor.tasksets.tabletop import TabletopTaskSet
+
+TASKS = ["red_to_blue", "red_on_green"]
+FPS = 20
+
+
+@pytest.fixture(scope="module")
+def written(tmp_path_factory):
+    taskset = TabletopTaskSet(suites=["tabletop_goal"], tasks=TASKS)
+    root = tmp_path_factory.mktemp("demos") / "tabletop"
+    summary = record_demos(taskset, root, episodes_per_task=2, progress=False)
+    return taskset, root, summary
+
+
+def _load(root, **kwargs):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    return LeRobotDataset("capfloor/test", root=root, video_backend="pyav", **kwargs)
+
+
+def test_dataset_loads_back_with_obs_history_and_action_chunk(written):
+    taskset, root, summary = written
+    obs_steps = [-1 / FPS, 0.0]
+    delta = {
+        image_key("image"): obs_steps,
+        image_key("wrist_image"): obs_steps,
+        OBS_STATE: obs_steps,
+        ACTION: [i / FPS for i in range(16)],
+    }
+    ds = _load(root, delta_timestamps=delta)
+    assert ds.num_episodes == 4 == summary.episodes and len(ds) == summary.frames
+    assert ds.fps == FPS
+    assert set(ds.meta.tasks.index) == {t.instruction for t in taskset.tasks}
+    item = ds[0]  # first frame: the history step before it is padding
+    assert item[image_key("image")].shape == (2, 3, 64, 64)
+    assert item[image_key("wrist_image")].shape == (2, 3, 64, 64)
+    assert item[OBS_STATE].shape == (2, 8) and item[ACTION].shape == (16, 7)
+    assert item["observation.state_is_pad"].tolist() == [True, False]
+    assert item["task"] == taskset.tasks[0].instruction
+    last = ds[int(ds.meta.episodes["dataset_to_index"][0]) - 1]  # last frame of episode 0
+    assert last["action_is_pad"][1:].all() and not last["action_is_pad"][0]
+    assert float(item[ACTION].abs().max()) <= 1.0
+
+
+def test_frames_match_the_env_they_came_from(written):
+    """Frame 0 of episode 0 is demo init state 0 of the first task: same state, same picture."""
+    taskset, root, _ = written
+    env = taskset.make_env(taskset.tasks[0])
+    obs = env.reset_demo(0)
+    env.close()
+    frame = _load(root)[0]
+    np.testing.assert_allclose(frame[OBS_STATE].numpy(), obs[OBS_STATE], atol=1e-6)
+    decoded = (frame[image_key("image")].permute(1, 2, 0).numpy() * 255).astype(np.float32)
+    assert np.abs(decoded - obs[image_key("image")]).mean() < 12  # AV1 at crf 30 is lossy, not wrong
+    other = taskset.make_env(taskset.tasks[0])
+    moved = other.reset_demo(1)[image_key("image")]
+    other.close()
+    assert np.abs(decoded - obs[image_key("image")]).mean() < np.abs(decoded - moved).mean()
+
+
+def test_summary_is_saved_and_counts_only_successes(written):
+    _, root, summary = written
+    saved = json.loads((root / "meta" / "capfloor_demos.json").read_text())
+    assert saved["per_task"] == {name: 2 for name in TASKS}
+    assert saved["attempts"] >= saved["episodes"] == 4
+
+
+class _IdleExpert:
+    """Never moves: every episode fails, so nothing may be written."""
+
+    label = np.array([0, 0, 0, 0, 0, 0, -1], dtype=np.float32)
+
+    def reset(self):
+        pass
+
+    def act(self, obs):
+        return self.label
+
+
+def test_failed_episodes_are_not_kept(tmp_path):
+    taskset = TabletopTaskSet(suites=["tabletop_goal"], tasks=["red_to_blue"])
+    taskset.make_expert = lambda env, noise=0.0, seed=0: _IdleExpert()
+    with pytest.raises(CapfloorError, match="succeeded on only 0 of 2"):
+        record_demos(taskset, tmp_path / "d", episodes_per_task=1, max_attempts_per_episode=2, progress=False)
+
+
+def test_writer_refuses_to_overwrite_unless_asked(tmp_path):
+    root = tmp_path / "ds"
+    root.mkdir()
+    (root / "keep.txt").write_text("x")
+    features = demo_features(("image",), 32, 8, 7)
+    with pytest.raises(CapfloorError, match="already exists"):
+        LeRobotWriter(root, 10, features)
+    writer = LeRobotWriter(root, 10, features, overwrite=True)
+    frame = {image_key("image"): np.zeros((32, 32, 3), np.uint8), OBS_STATE: np.zeros(8, np.float32)}
+    writer.add_episode([{**frame, ACTION: np.zeros(7, np.float32)}] * 3, "hold still")
+    writer.finalize()
+    assert not (root / "keep.txt").exists()
+    assert _load(root).num_episodes == 1
+
+
+def test_writer_rejects_frames_too_small_for_the_av1_encoder(tmp_path):
+    with pytest.raises(CapfloorError, match="at least 32 px"):
+        LeRobotWriter(tmp_path / "small", 10, demo_features(("image",), 16, 8, 7))
