@@ -210,7 +210,9 @@ def _suite_tasks(benchmark_name: str) -> tuple[LiberoTask, ...]:
             f"LIBERO suite {benchmark_name!r} has {suite.n_tasks} tasks, its base {base_name!r} "
             f"{base.n_tasks} (reinstall the extra: {INSTALL_HINT})"
         )
-    perturbed = benchmark_name != base_name
+    # Only the _lan and _task suites change the instruction; lerobot (and LIBERO-PRO's own scripts)
+    # give the policy task.language elsewhere.
+    reworded = benchmark_name in (f"{base_name}_lan", f"{base_name}_task")
     _, _, get_problem_info = _libero()
     tasks = []
     for i in range(suite.n_tasks):
@@ -219,10 +221,10 @@ def _suite_tasks(benchmark_name: str) -> tuple[LiberoTask, ...]:
             raise CapfloorError(
                 f"LIBERO suite {benchmark_name!r} task {i} is {task.name!r}, not its base {base_task.name!r}"
             )
-        # The dataset's strings are LIBERO's filename-derived task.language; a perturbed suite's
+        # The dataset's strings are LIBERO's filename-derived task.language; a reworded suite's
         # instruction lives only in its bddl file, which is what the env reads.
         prompt = (
-            get_problem_info(suite.get_task_bddl_file_path(i))["language_instruction"] if perturbed else ""
+            get_problem_info(suite.get_task_bddl_file_path(i))["language_instruction"] if reworded else ""
         )
         tasks.append(
             LiberoTask(
@@ -324,6 +326,9 @@ class LiberoEnv:
         self._init_states = np.asarray(init_states)
         self._env = None
         self._steps = 0
+        # The flattened sim state right after the init state was set (before the settle steps), and
+        # the robosuite observation behind the last returned one; for tests and inspection.
+        self.reset_state: np.ndarray | None = None
         self.last_raw_obs: dict[str, np.ndarray] | None = None
 
     @property
@@ -355,6 +360,7 @@ class LiberoEnv:
         with _quiet():
             env.reset()
             raw = env.set_init_state(self._init_states[init_index])
+            self.reset_state = env.get_sim_state()
             for _ in range(NUM_WAIT_STEPS):
                 raw, _, _, _ = env.step(np.asarray(NOOP_ACTION))
         for robot in env.robots:
@@ -425,6 +431,7 @@ class LiberoTaskSet:
     @property
     def tasks(self) -> list[LiberoTask]:
         """The tasks, read from the installed package on first access (needs the extra)."""
+        _require()
         if self._tasks is None:
             chosen = [task for suite in self.suites for task in _suite_tasks(suite)]
             if self._task_filter:

@@ -1,0 +1,225 @@
+"""LIBERO task sets against the real simulator (marker ``libero``: needs ``pip install -e '.[libero]'``).
+
+The tests without the marker (install hint, axis-angle, missing dataset) run everywhere. Envs render at
+64 px unless a test is about the resolution: the protocol does not depend on it and it keeps the
+module's run time near two minutes on two shared cores.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.util
+
+import numpy as np
+import pytest
+
+from capfloor.errors import CapfloorError
+from capfloor.tasksets import OBS_STATE, get_taskset, image_key, taskset_names
+from capfloor.tasksets import libero as lib
+
+libero = pytest.mark.libero
+IMAGE, WRIST = image_key("image"), image_key("wrist_image")
+
+
+def _fresh_availability(monkeypatch, missing: str | None):
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == missing else real(name, *a)
+    )
+    lib._availability.cache_clear()
+
+
+def test_every_libero_taskset_is_registered():
+    names = taskset_names()
+    expected = ["libero", *lib.STANDARD_SUITES, "libero_90"] + [
+        f"{s}_{p}" for s in lib.STANDARD_SUITES for p in ("lan", "object", "swap", "task")
+    ]
+    assert [n for n in names if n.startswith("libero")] == expected
+    with pytest.raises(CapfloorError, match="unknown LIBERO task set"):
+        lib.make_libero("libero_spatial_env")  # LIBERO-PRO ships no scenes for the _env suites
+
+
+def test_without_the_extra_tasksets_are_listed_and_fail_with_the_install_hint(monkeypatch):
+    _fresh_availability(monkeypatch, missing="robosuite")
+    try:
+        ts = get_taskset("libero_object")  # still constructible, so `capfloor tasks` can list it
+        assert ts.available() == (False, "pip install 'capfloor[libero]'")
+        for use in (lambda: ts.tasks, lambda: ts.make_env(None), lib._libero.__wrapped__):
+            with pytest.raises(CapfloorError, match=r"pip install 'capfloor\[libero\]'") as err:
+                use()
+            assert "\n" not in str(err.value)
+    finally:
+        monkeypatch.undo()
+        lib._availability.cache_clear()
+
+
+def test_quat_to_axis_angle_matches_scipy_rotvec():
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(0)
+    quats = rng.normal(size=(64, 4))
+    quats /= np.linalg.norm(quats, axis=1, keepdims=True)
+    quats[quats[:, 3] < 0] *= -1  # scipy canonicalises to w >= 0; LIBERO's map does not
+    for q in quats:
+        np.testing.assert_allclose(lib.quat_to_axis_angle(q), Rotation.from_quat(q).as_rotvec(), atol=1e-9)
+    assert np.array_equal(lib.quat_to_axis_angle(np.array([0.0, 0.0, 0.0, 1.0])), np.zeros(3))
+    # w < 0 is not folded back: the angle exceeds pi, as in the dataset's states
+    assert np.linalg.norm(lib.quat_to_axis_angle(np.array([0.0, 0.0, np.sin(0.1), -np.cos(0.1)]))) > np.pi
+
+
+def test_missing_dataset_names_the_download_command_and_flag(tmp_path, monkeypatch):
+    monkeypatch.setenv("HF_HOME", str(tmp_path / "hf"))
+    monkeypatch.delenv("HF_LEROBOT_HOME", raising=False)
+    monkeypatch.delenv("HF_HUB_CACHE", raising=False)
+    for path in (None, tmp_path / "nowhere"):
+        with pytest.raises(CapfloorError) as err:
+            lib.find_libero_dataset(path)
+        msg = str(err.value)
+        assert "huggingface-cli download lerobot/libero --repo-type dataset --local-dir DIR" in msg
+        assert "--dataset DIR" in msg and "\n" not in msg
+
+
+@libero
+def test_task_lists_ids_and_instructions():
+    pooled = get_taskset("libero")
+    assert len(pooled.tasks) == 40 and [t.task_id for t in pooled.tasks] == list(range(40))
+    assert [t.suite for t in pooled.tasks[::10]] == list(lib.STANDARD_SUITES)
+    obj = get_taskset("libero_object")
+    assert [t.instruction for t in obj.tasks] == [t.instruction for t in pooled.tasks[10:20]]
+    assert obj.tasks[0].instruction == "pick up the alphabet soup and place it in the basket"
+    assert {t.max_steps for t in get_taskset("libero_10").tasks} == {520}
+
+    l90 = get_taskset("libero_90")
+    assert len(l90.tasks) == 90 and l90.n_task_ids == 74 and l90.dataset is None
+    by_id: dict[int, set[str]] = {}
+    for t in l90.tasks:
+        by_id.setdefault(t.task_id, set()).add(t.instruction)
+    assert sorted(by_id) == list(range(74)) and all(len(v) == 1 for v in by_id.values())
+    assert {t.max_steps for t in l90.tasks} == {400}
+
+    lan = get_taskset("libero_object_lan")
+    assert [t.task_id for t in lan.tasks] == list(range(10))
+    assert [t.instruction for t in lan.tasks] == [t.instruction for t in obj.tasks]
+    assert all(t.prompt != t.instruction for t in lan.tasks)
+    assert lan.task_id_for_instruction("  GRAB alphabet soup and put it into basket ") == 0
+    assert lan.task_id_for_instruction(obj.tasks[3].instruction.upper()) == 3
+    swapped = get_taskset("libero_goal_swap")
+    assert [t.prompt for t in swapped.tasks] == [t.instruction for t in swapped.tasks]
+
+
+@pytest.fixture(scope="module")
+def object_env():
+    ts = get_taskset("libero_object")
+    env = ts.make_env(ts.tasks[0], resolution=64)
+    yield env
+    env.close()
+
+
+@libero
+@pytest.mark.parametrize("suite", ["libero_spatial", "libero_goal", "libero_10"])
+def test_env_resets_to_init_state_and_steps(suite):
+    ts = get_taskset(suite)
+    env = ts.make_env(ts.tasks[1], resolution=64)
+    try:
+        _check_reset_and_step(env)
+    finally:
+        env.close()
+
+
+@libero
+def test_object_env_resets_to_init_state_and_steps(object_env):
+    _check_reset_and_step(object_env)
+    object_env.reset(3)
+    np.testing.assert_array_equal(object_env.reset_state, object_env._init_states[3])
+
+
+def _check_reset_and_step(env):
+    obs = env.reset(0)
+    np.testing.assert_array_equal(env.reset_state, env._init_states[0])
+    assert len(env._init_states) == 50
+    # the ten settle steps leave the arm where the init state put it
+    sim = env.raw_env.sim
+    nq = sim.model.nq
+    np.testing.assert_allclose(sim.data.qpos[:7], env.reset_state[1 : 1 + 7], atol=0.1)
+    assert not np.allclose(sim.data.qpos[:nq], env._init_states[1][1 : 1 + nq])
+    assert obs[IMAGE].shape == obs[WRIST].shape == (64, 64, 3) and obs[IMAGE].dtype == np.uint8
+    assert obs[OBS_STATE].shape == (8,) and obs[OBS_STATE].dtype == np.float32
+    before = obs[OBS_STATE].copy()
+    for _ in range(3):
+        obs, success, done = env.step(np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0, -1.0]))
+        assert not success and not done
+    assert obs[OBS_STATE][2] > before[2] + 0.005  # +z delta action lifted the end effector
+
+
+@libero
+def test_images_are_the_raw_cameras_rotated_180_degrees(object_env):
+    obs = object_env.reset(0)
+    raw = object_env.last_raw_obs
+    for key, camera in ((IMAGE, "agentview_image"), (WRIST, "robot0_eye_in_hand_image")):
+        np.testing.assert_array_equal(obs[key], raw[camera][::-1, ::-1])
+        assert not np.array_equal(obs[key], raw[camera])
+        assert obs[key].flags["C_CONTIGUOUS"]
+
+
+@libero
+def test_state_is_eef_pos_axis_angle_and_finger_positions(object_env):
+    from scipy.spatial.transform import Rotation
+
+    obs = object_env.reset(0)
+    env = object_env.raw_env
+    sim = env.sim
+    robot = env.robots[0]
+    site = sim.model.site_name2id(robot.gripper.important_sites["grip_site"])
+    state = obs[OBS_STATE]
+    # (observables are sampled inside the last substep, so allow a little sim drift)
+    np.testing.assert_allclose(state[:3], sim.data.site_xpos[site], atol=1e-3)
+    # robosuite's eef quaternion is the orientation of the arm's hand body
+    hand = sim.data.body_xmat[sim.model.body_name2id(robot.robot_model.eef_name)].reshape(3, 3)
+    np.testing.assert_allclose(Rotation.from_rotvec(state[3:6]).as_matrix(), hand, atol=1e-3)
+    fingers = [sim.model.get_joint_qpos_addr(j) for j in robot.gripper.joints]
+    np.testing.assert_allclose(state[6:], sim.data.qpos[fingers], atol=1e-4)
+    assert state[6] > 0 > state[7]  # two fingers, opposite signs
+
+
+@libero
+def test_object_placed_in_the_basket_succeeds_and_noop_episode_fails(object_env):
+    # "pick up the alphabet soup and place it in the basket": (In alphabet_soup_1 basket_1_contain_region)
+    object_env.reset(0)
+    scene = object_env.raw_env.env  # the LIBERO problem class inside the OffScreenRenderEnv wrapper
+    sim = scene.sim
+    soup = scene.objects_dict["alphabet_soup_1"]
+    basket = sim.data.body_xpos[sim.model.body_name2id(scene.objects_dict["basket_1"].root_body)].copy()
+    start, _ = sim.model.get_joint_qpos_addr(soup.joints[-1])
+    sim.data.qpos[start : start + 3] = basket + np.array([0.0, 0.0, 0.06])
+    sim.data.qvel[:] = 0.0
+    sim.forward()
+    success = done = False
+    for _ in range(20):
+        _, success, done = object_env.step(np.array(lib.NOOP_ACTION))
+        if done:
+            break
+    assert success and done
+
+    # An untouched scene never succeeds; the episode ends at max_steps (shortened here to save time).
+    object_env.reset(0)
+    full = object_env.task
+    object_env.task = dataclasses.replace(full, max_steps=25)
+    try:
+        for step in range(1, 26):
+            _, success, done = object_env.step(np.array(lib.NOOP_ACTION))
+            assert not success
+            assert done == (step == 25)
+    finally:
+        object_env.task = full
+    assert full.max_steps == 280
+
+
+@libero
+def test_pro_language_suite_states_the_perturbed_instruction():
+    ts = get_taskset("libero_object_lan")
+    env = ts.make_env(ts.tasks[0], resolution=64)
+    try:
+        assert env.language_instruction == ts.tasks[0].prompt == "grab alphabet soup and put it into basket"
+        assert ts.task_id_for_instruction(env.language_instruction) == 0
+    finally:
+        env.close()
