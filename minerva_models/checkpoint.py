@@ -102,7 +102,10 @@ def load_checkpoint(
         raise MinervaError(
             f"checkpoint {str(path)!r} model.safetensors is unreadable: {exc} (re-save it)"
         ) from None
-    missing, unexpected = policy.load_state_dict(state, strict=False)
+    try:
+        missing, unexpected = policy.load_state_dict(state, strict=False)
+    except RuntimeError:  # shape mismatches
+        missing, unexpected = ["(tensor shapes differ)"], []
     if missing or unexpected:
         raise MinervaError(
             f"checkpoint {str(path)!r} weights do not match its config (missing {sorted(missing)[:3]}, "

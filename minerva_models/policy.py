@@ -316,8 +316,13 @@ class MinervaPolicy(nn.Module):
                     )
                 t_target = teacher.head.velocity(terms["x_tau"], terms["tau"], t_cond).float()
             else:
-                t_chunk = teacher.unnormalize_action(teacher.head.sample(t_cond))
-                t_target = self.normalize_action(t_chunk).float()
+                t_chunk = teacher.head.sample(t_cond)
+                if not (
+                    torch.equal(teacher.action_min, self.action_min)
+                    and torch.equal(teacher.action_max, self.action_max)
+                ):  # re-express the teacher's chunk in the student's normalised units
+                    t_chunk = self.normalize_action(teacher.unnormalize_action(t_chunk))
+                t_target = t_chunk.float()
         if cfg.head == "flow":
             err = (pred - t_target).pow(2)
         else:
