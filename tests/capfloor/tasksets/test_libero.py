@@ -223,3 +223,68 @@ def test_pro_language_suite_states_the_perturbed_instruction():
         assert ts.task_id_for_instruction(env.language_instruction) == 0
     finally:
         env.close()
+
+
+def _write_libero_schema_dataset(root, episodes, wrist_key="wrist_image", resolution=32):
+    """A few episodes in the schema of ``lerobot/libero`` (frames stored as images in the parquet files,
+    8-D state named as there, 7-D action, fps 10), with that dataset's task strings."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    image = {"dtype": "image", "shape": (resolution, resolution, 3), "names": ["height", "width", "channel"]}
+    features = {
+        "observation.images.image": image,
+        f"observation.images.{wrist_key}": image,
+        "observation.state": {
+            "dtype": "float32",
+            "shape": (8,),
+            "names": {"motors": ["x", "y", "z", "rx", "ry", "rz", "rw", "gripper"]},
+        },
+        "action": {
+            "dtype": "float32",
+            "shape": (7,),
+            "names": {"motors": ["x", "y", "z", "roll", "pitch", "yaw", "gripper"]},
+        },
+    }
+    ds = LeRobotDataset.create("lerobot/libero", fps=10, features=features, root=root, use_videos=False)
+    for e, (task, length) in enumerate(episodes):
+        for f in range(length):
+            level = 10 * e + f
+            ds.add_frame(
+                {
+                    "observation.images.image": np.full((resolution, resolution, 3), level, np.uint8),
+                    f"observation.images.{wrist_key}": np.full(
+                        (resolution, resolution, 3), 255 - level, np.uint8
+                    ),
+                    "observation.state": np.full(8, e, np.float32),
+                    "action": np.full(7, f / 10, np.float32),
+                    "task": task,
+                }
+            )
+        ds.save_episode()
+    ds.finalize()
+    return root
+
+
+@libero
+@pytest.mark.parametrize("wrist_key", ["wrist_image", "image2"])
+def test_lerobot_libero_schema_loads_with_task_ids_resolved(tmp_path, monkeypatch, wrist_key):
+    from capfloor.data import load_demos
+
+    monkeypatch.setenv("CAPFLOOR_CACHE", str(tmp_path / "cache"))
+    ts = get_taskset("libero")
+    soup, bowl, stove = ts.tasks[10], ts.tasks[0], ts.tasks[38]  # object, spatial and libero_10 tasks
+    root = _write_libero_schema_dataset(
+        tmp_path / "libero",
+        [(soup.instruction, 4), (bowl.instruction.upper() + " ", 3), (stove.instruction, 5)],
+        wrist_key=wrist_key,
+    )
+    assert lib.find_libero_dataset(root) == root
+    data = load_demos(root, ts, image_size=16, progress=False)
+    assert data.view_keys == {
+        "image": "observation.images.image",
+        "wrist_image": f"observation.images.{wrist_key}",
+    }
+    assert data.task_id.tolist() == [10] * 4 + [0] * 3 + [38] * 5
+    assert data.tasks_present == [0, 10, 38]
+    assert data.frames.shape == (12, 2, 3, 16, 16)
+    assert data.frames[5, 0, 0, 0, 0] == 11 and data.frames[5, 1, 0, 0, 0] == 255 - 11  # episode 1, frame 1
