@@ -473,9 +473,22 @@ class LiberoTaskSet:
     def available(self) -> tuple[bool, str]:
         return _availability()
 
+    def find_dataset(self, path: str | os.PathLike | None = None) -> Path:
+        """The demos root: ``path`` (``--dataset``) or :attr:`dataset` in the HF cache.
 
-def find_libero_dataset(path: str | os.PathLike | None = None) -> Path:
-    """The ``lerobot/libero`` demos: ``path`` (``--dataset``) or the Hugging Face / lerobot cache.
+        A missing one raises a one-line error with the ``huggingface-cli download`` command to run.
+        """
+        if path is None and self.dataset is None:
+            raise CapfloorError(
+                f"task set {self.name!r} has no default dataset (pass --dataset with a LeRobot v3 conversion "
+                "of its demos)"
+            )
+        return find_libero_dataset(path, repo_id=self.dataset or DATASET_REPO)
+
+
+def find_libero_dataset(path: str | os.PathLike | None = None, repo_id: str = DATASET_REPO) -> Path:
+    """The ``lerobot/libero`` demos: ``path`` (``--dataset``) or ``repo_id`` in the Hugging Face / lerobot
+    cache (``$HF_LEROBOT_HOME/<repo_id>`` or the hub's snapshot directory).
 
     Raises:
         CapfloorError: naming the download command and the flag to pass when neither has it.
@@ -483,13 +496,13 @@ def find_libero_dataset(path: str | os.PathLike | None = None) -> Path:
     from capfloor.data import resolve_dataset_root
 
     try:
-        return resolve_dataset_root(path if path is not None else DATASET_REPO)
+        return resolve_dataset_root(path if path is not None else repo_id)
     except CapfloorError:
         where = (
             f"{str(path)!r} is not a LeRobot dataset" if path is not None else "not in the Hugging Face cache"
         )
         raise CapfloorError(
-            f"LIBERO demos {where} (run `huggingface-cli download {DATASET_REPO} --repo-type dataset "
+            f"LIBERO demos {where} (run `huggingface-cli download {repo_id} --repo-type dataset "
             f"--local-dir DIR` and pass --dataset DIR)"
         ) from None
 
