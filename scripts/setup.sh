@@ -9,7 +9,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 mode=${1:-run}
 
-apt_packages=(libegl1 libgl1 libosmesa6 libglfw3)
+apt_packages=(libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libosmesa6)
 [ "$mode" = test ] && apt_packages+=(postgresql)
 
 missing=()
