@@ -45,7 +45,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from capfloor.errors import CapfloorError
-from capfloor.study import DecisionConfig, StudyConfig, study_from_dict
+from capfloor.study import StudyConfig, study_from_dict
 
 __all__ = [
     "Counts",
@@ -265,11 +265,12 @@ class OracleBackend:
     def train(self, candidate: Candidate, seed: int, trial_dir: Path) -> dict[str, Any]:
         trial_dir.mkdir(parents=True, exist_ok=True)
         state_path = trial_dir / "oracle_train.json"
-        done = json.loads(state_path.read_text())["seconds"] if state_path.exists() else 0
-        while done < self.train_seconds:
-            time.sleep(min(1.0, self.train_seconds - done))
-            done += 1
-            state_path.write_text(json.dumps({"seconds": done}))
+        state = json.loads(state_path.read_text()) if state_path.exists() else {"seconds": 0, "starts": []}
+        state["starts"].append(state["seconds"])  # > 0: this run resumed a checkpoint
+        while state["seconds"] < self.train_seconds:
+            time.sleep(min(1.0, self.train_seconds - state["seconds"]))
+            state["seconds"] += 1
+            state_path.write_text(json.dumps(state))
         rng = np.random.default_rng(_stable_seed(self.oracle_seed, round(candidate.knobs["width"], 9), seed))
         success = self.true_success(candidate.params) + rng.normal(0.0, self.seed_sd)
         return {"success": float(np.clip(success, 0.0, 1.0)), "key": (candidate.knobs["width"], seed)}
@@ -285,7 +286,12 @@ class OracleBackend:
 
 
 class TrainEvalBackend:
-    """The real pipeline: ``capfloor.train.train`` then ``capfloor.evaluate.Evaluator`` rollouts."""
+    """The real pipeline: ``capfloor.train.train`` then ``capfloor.evaluate.Evaluator`` rollouts.
+
+    Knobs map onto ``minerva_models.scale_config``: ``width`` scales the CNN, keypoints and head;
+    ``head_width`` multiplies the head's scale on top (the vision/head split); ``keypoints``
+    multiplies the keypoint count.
+    """
 
     def __init__(self, cfg: StudyConfig):
         from capfloor.tasksets import get_taskset
@@ -295,71 +301,51 @@ class TrainEvalBackend:
         self.n_init_states = min(cfg.eval.max_inits, self.taskset.n_init_states)
 
     def _model_config(self, knobs: dict[str, float]) -> Any:
-        from minerva_models import get_preset, scale_config
+        from capfloor.train import build_model_config
+        from minerva_models import scale_config
 
         space = self.cfg.space
-        overrides = {"n_tasks": len(self.taskset.tasks), **space.overrides}
-        cfg = scale_config(get_preset(space.base, **overrides), width=float(knobs["width"]))
-        changes: dict[str, Any] = {}
+        overrides = dict(space.overrides)
+        base = build_model_config(space.base, self.taskset, head=overrides.pop("head", None))
+        if overrides:
+            base = base.replace(**overrides)
+        width = float(knobs["width"])
+        cfg = scale_config(base, width=width, head=width * float(knobs.get("head_width", 1.0)))
         if "keypoints" in knobs:
-            changes["n_keypoints"] = max(2, int(round(cfg.n_keypoints * knobs["keypoints"])))
-        if "head_width" in knobs:
-            width = max(8, int(round(cfg.head_width * knobs["head_width"] / 8)) * 8)
-            changes["head_width"] = width
-        return dataclasses.replace(cfg, **changes) if changes else cfg
+            cfg = cfg.replace(n_keypoints=max(4, int(round(cfg.n_keypoints * knobs["keypoints"]))))
+        return cfg
 
     def describe(self, knobs: dict[str, float]) -> Candidate:
         from minerva_models import count_parameters
 
         mcfg = self._model_config(knobs)
         counted = count_parameters(mcfg)
-        vision = head = None
-        if isinstance(counted, dict):
-            total = int(counted.get("total", sum(v for k, v in counted.items() if k != "total")))
-            vision = counted.get("vision", counted.get("encoder"))
-            head = counted.get("head")
-        else:
-            total = int(counted)
-        return Candidate(dict(knobs), total, vision, head, mcfg.to_dict())
+        return Candidate(
+            dict(knobs), int(counted["total"]), counted.get("vision"), counted.get("head"), mcfg.to_dict()
+        )
 
     def train(self, candidate: Candidate, seed: int, trial_dir: Path) -> Path:
         from capfloor.train import TrainConfig, train
 
-        fields = {f.name for f in dataclasses.fields(TrainConfig)}
-        kwargs = dict(self.cfg.train)
-        model = self._model_config(candidate.knobs)
-        extra = {"model": model, "tasks": self.cfg.tasks, "seed": seed, "teacher": self.cfg.teacher}
-        for name, value in extra.items():
-            if name in fields and value is not None:
-                kwargs.setdefault(name, value)
+        kwargs = {"tasks": self.cfg.tasks, "dataset": None, **self.cfg.train}
+        kwargs.update(model=self._model_config(candidate.knobs), seed=seed)
+        if self.cfg.teacher is not None:
+            kwargs["teacher"] = self.cfg.teacher
         try:
             tcfg = TrainConfig(**kwargs)
-        except (TypeError, ValueError) as exc:
-            raise CapfloorError(
-                f"study train section: {exc} (fix the train fields of the study file)"
-            ) from exc
+        except TypeError as exc:
+            raise CapfloorError(f"study train section: {exc} (use TrainConfig fields)") from exc
         return Path(train(tcfg, trial_dir / "train", progress=False))
 
     @contextlib.contextmanager
     def evaluator(self, model: Path) -> Iterator[Callable[[range], Counts]]:
         from capfloor.evaluate import Evaluator
 
-        suites: dict[str, int] = {}
-        for task in self.taskset.tasks:
-            suites[task.suite] = suites.get(task.suite, 0) + 1
-        with Evaluator(model, self.taskset, workers=self.cfg.eval.workers) as ev:
+        with Evaluator(model, self.cfg.tasks, workers=self.cfg.eval.workers, progress=False) as ev:
 
             def run(inits: range) -> Counts:
-                res = ev.run(init_indices=inits)
-                rates = res.per_suite()
-                out = {}
-                for suite, rate in rates.items():
-                    n = suites.get(suite, 0) * len(inits)
-                    if isinstance(rate, (list, tuple)):
-                        out[suite] = [int(rate[0]), int(rate[1])]
-                    else:
-                        out[suite] = [int(round(float(rate) * n)), n]
-                return Counts(out)
+                res = ev.run(init_indices=list(inits))
+                return Counts({s: [int(v["successes"]), int(v["n"])] for s, v in res.per_suite().items()})
 
             yield run
 
@@ -610,12 +596,13 @@ def plan(
     return ("wait" if active else "done"), None, state
 
 
-def open_storage(spec: str | None, run_dir: Path, heartbeat_s: int = 10) -> Any:
+def open_storage(spec: str | None, run_dir: Path, heartbeat_s: int | None = None) -> Any:
     """An Optuna storage: ``None`` -> a journal in ``run_dir``; an RDB URL; ``:memory:``; a .journal path."""
     import optuna
     from optuna.storages import JournalStorage, RDBStorage, RetryHeartbeatStaleTrialCallback
     from optuna.storages.journal import JournalFileBackend
 
+    _quiet_optuna()
     if spec == ":memory:":
         return optuna.storages.InMemoryStorage()
     if spec is None or spec.endswith(".journal") or spec.startswith("journal:"):
@@ -623,12 +610,14 @@ def open_storage(spec: str | None, run_dir: Path, heartbeat_s: int = 10) -> Any:
         path.parent.mkdir(parents=True, exist_ok=True)
         return JournalStorage(JournalFileBackend(str(path)))
     if "://" in spec:
+        # A worker that stops beating for 3 intervals is dead; its trial is retried (Optuna's callback).
+        heartbeat_s = heartbeat_s or int(os.environ.get("CAPFLOOR_HEARTBEAT_S", "10"))
         try:
             return RDBStorage(
                 spec,
                 heartbeat_interval=heartbeat_s,
                 grace_period=3 * heartbeat_s,
-                failed_trial_callback=RetryHeartbeatStaleTrialCallback(max_retry=_MAX_RETRY),
+                heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(max_retry=_MAX_RETRY),
             )
         except ModuleNotFoundError as exc:
             raise CapfloorError(
@@ -729,6 +718,7 @@ class Search:
     ):
         import optuna
 
+        _quiet_optuna()
         self.cfg = cfg
         self.backend = backend
         self.run_dir = Path(run_dir)
@@ -764,11 +754,18 @@ class Search:
     def recover(self) -> int:
         """Fail trials whose worker died and re-queue every failed trial not yet retried; returns how many."""
         import optuna
+        from optuna.storages._heartbeat import is_heartbeat_enabled
         from optuna.trial import TrialState
 
         optuna.storages.fail_stale_trials(self.study)
         host = socket.gethostname()
-        for t in self.study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+        # Without a heartbeat (journal file), a RUNNING trial of a dead local process is failed here.
+        running = (
+            []
+            if is_heartbeat_enabled(self.study._storage)
+            else self.study.get_trials(deepcopy=False, states=(TrialState.RUNNING,))
+        )
+        for t in running:
             worker = t.user_attrs.get("worker", "")
             w_host, _, w_pid = worker.rpartition(":")
             if (
@@ -841,7 +838,11 @@ class Search:
         return self.state()
 
     def state(self) -> FloorState:
-        return decide_floor(self.records(), self.cfg, self.params_of)
+        records = self.records()
+        state = decide_floor(records, self.cfg, self.params_of)
+        if not state.done and _trainings_used(records) >= self.cfg.decision.max_trainings:
+            state.reason = "trial budget spent"
+        return state
 
     def _objective(self, trial: Any) -> float:
         self._lock.release()
@@ -952,6 +953,20 @@ def make_backend(cfg: StudyConfig, spec: dict[str, Any]) -> Backend:
     raise CapfloorError(f"unknown backend {kind!r} (use train_eval or oracle)")
 
 
+def ensure_demos(cfg: StudyConfig) -> None:
+    """Record the study's demos (``cfg.demos``) when its ``train.dataset`` path does not exist yet."""
+    dataset = cfg.train.get("dataset")
+    if cfg.demos is None or dataset is None or Path(dataset).exists():
+        return
+    from capfloor.demos import record_demos
+    from capfloor.tasksets import get_taskset
+
+    try:
+        record_demos(get_taskset(cfg.tasks), dataset, **cfg.demos)
+    except TypeError as exc:
+        raise CapfloorError(f"study demos section: {exc} (use record_demos arguments)") from exc
+
+
 def _worker_entry(storage_spec: str | None, study_name: str, run_dir: str) -> None:
     run_worker(storage_spec, study_name, Path(run_dir), progress=False)
 
@@ -962,6 +977,7 @@ def run_worker(
     """Join an existing study (``capfloor worker``): its config and backend come from the storage."""
     import optuna
 
+    _quiet_optuna()
     run_dir = Path(run_dir) if run_dir is not None else Path("runs") / study_name
     storage = open_storage(storage_spec, run_dir)
     try:
@@ -990,6 +1006,7 @@ def run_search(
     progress: bool = True,
 ) -> FloorState:
     """``capfloor search``: create or resume the study, run ``workers`` local workers, return the floor."""
+    _quiet_optuna()
     run_dir = Path(run_dir) if run_dir is not None else Path("runs") / cfg.name
     run_dir.mkdir(parents=True, exist_ok=True)
     backend_spec = backend_spec or {"kind": "train_eval"}
@@ -998,6 +1015,8 @@ def run_search(
             "--workers > 1 needs a shared storage (leave --storage out for the run-dir journal)"
         )
     store = open_storage(storage, run_dir)
+    if backend_spec.get("kind") == "train_eval":
+        ensure_demos(cfg)
     backend = make_backend(cfg, backend_spec)
     (run_dir / "study.json").write_text(json.dumps(cfg.to_dict(), indent=1))
     with _progress(cfg, progress) as bar:
@@ -1089,5 +1108,12 @@ def _progress(cfg: StudyConfig, enabled: bool) -> Iterator[_Bar]:
         yield _Bar(cfg, progress)
 
 
-def _decision_fields() -> list[str]:
-    return [f.name for f in dataclasses.fields(DecisionConfig)]
+def _quiet_optuna() -> None:
+    """Optuna logs every trial and warns that fail_stale_trials is experimental; our bar says it all."""
+    import warnings
+
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
+    warnings.filterwarnings("ignore", message=".*heartbeat_interval.*")

@@ -34,6 +34,8 @@ __all__ = [
     "StudyConfig",
     "load_study",
     "study_from_dict",
+    "resolve_study",
+    "check_target",
     "STUDIES_DIR",
 ]
 
@@ -186,6 +188,9 @@ class StudyConfig:
         eval: evaluation budget of one trial.
         decision: decision and stop rule.
         teacher: optional checkpoint dir every candidate is distilled from.
+        demos: when ``train.dataset`` is a missing local path, record the task set's scripted-expert
+            demos there first with these ``capfloor.demos.record_demos`` arguments
+            (``episodes_per_task``, ``noise``); None means the dataset must exist.
         seed: base seed (GP sampler, training seeds are ``seed + i``).
     """
 
@@ -197,6 +202,7 @@ class StudyConfig:
     eval: EvalBudget = field(default_factory=EvalBudget)
     decision: DecisionConfig = field(default_factory=DecisionConfig)
     teacher: str | None = None
+    demos: dict[str, Any] | None = None
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -208,6 +214,8 @@ class StudyConfig:
         self.target = float(self.target)
         if not isinstance(self.train, dict):
             raise ValueError(f"train={self.train!r} (give a mapping of TrainConfig fields)")
+        if self.demos is not None and not isinstance(self.demos, dict):
+            raise ValueError(f"demos={self.demos!r} (give a mapping, e.g. {{episodes_per_task: 20}})")
         if not isinstance(self.seed, int):
             raise ValueError(f"seed={self.seed!r} (must be an integer)")
 
@@ -290,3 +298,20 @@ def load_study(name_or_path: str | Path) -> StudyConfig:
         where = f" at line {line + 1}" if line is not None else ""
         raise CapfloorError(f"{path.name}: not valid YAML{where} (fix the syntax)") from exc
     return study_from_dict(data, source=path.name)
+
+
+def resolve_study(study: str | None, tasks: str | None) -> StudyConfig:
+    """The study ``capfloor search`` runs: ``--study``, else ``studies/<tasks>.yaml``, else a template.
+
+    A task set without its own file borrows the protocol of its family (``libero_*`` -> libero.yaml,
+    anything else -> tabletop.yaml) under its own name.
+    """
+    if study is not None:
+        cfg = load_study(study)
+        return cfg if tasks is None else cfg.with_overrides(tasks=tasks)
+    tasks = tasks or "tabletop"
+    safe = tasks.replace(":", "_").replace("/", "_").replace(".", "_")
+    if (STUDIES_DIR / f"{tasks}.yaml").is_file():
+        return load_study(tasks)
+    template = "libero" if tasks.startswith("libero") else "tabletop"
+    return load_study(template).with_overrides(tasks=tasks, name=safe)

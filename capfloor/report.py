@@ -1,0 +1,339 @@
+"""The floor report of a search: a table of every candidate, the floor and its bracket, a fitted curve.
+
+``capfloor report RUN_DIR`` (also printed at the end of ``capfloor search``) reads the study from the
+run directory's storage and writes ``report/floor.md``, ``report/floor.json`` and
+``report/scaling.png`` (success vs log-params like the paper's scaling figure: overall and per-suite
+lines, the target, the floor marker and interval bars).
+
+The curve is a three-parameter logistic in ``x = log10(params)``,
+``success(x) = top * sigmoid(slope * (x - mid))``, fitted by binomial maximum likelihood over all
+finished trials' rollouts; its target crossing ``x*`` solves ``success(x*) = target``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from capfloor.errors import CapfloorError
+from capfloor.search import FloorState, Group, TrialRecord, decide_floor, records_from_study, wilson_interval
+from capfloor.study import StudyConfig, study_from_dict
+
+__all__ = ["CurveFit", "FloorReport", "fit_curve", "build_report", "write_report", "print_report"]
+
+
+@dataclass
+class CurveFit:
+    """``success(x) = top * sigmoid(slope * (x - mid))`` with ``x = log10(params)``."""
+
+    top: float
+    slope: float
+    mid: float
+    crossing_params: float | None
+
+    def __call__(self, params: np.ndarray | float) -> np.ndarray:
+        x = np.log10(params)
+        return self.top / (1 + np.exp(-self.slope * (x - self.mid)))
+
+
+def fit_curve(points: list[tuple[float, int, int]], target: float) -> CurveFit | None:
+    """Fit the logistic to ``(params, successes, rollouts)``; None with fewer than 2 sizes."""
+    pts = [(p, k, n) for p, k, n in points if n > 0]
+    if len({p for p, _, _ in pts}) < 2:
+        return None
+    from scipy.optimize import minimize
+
+    x = np.log10([p for p, _, _ in pts])
+    k = np.array([k for _, k, _ in pts], dtype=float)
+    n = np.array([n for _, _, n in pts], dtype=float)
+
+    def unpack(theta: np.ndarray) -> tuple[float, float, float]:
+        top = 1 / (1 + math.exp(-theta[0]))
+        return top, math.exp(theta[1]), theta[2]
+
+    def nll(theta: np.ndarray) -> float:
+        top, slope, mid = unpack(theta)
+        p = np.clip(top / (1 + np.exp(-slope * (x - mid))), 1e-9, 1 - 1e-9)
+        return float(-(k * np.log(p) + (n - k) * np.log(1 - p)).sum())
+
+    best = None
+    for mid0 in np.linspace(x.min() - 0.5, x.max(), 6):
+        res = minimize(
+            nll, np.array([3.0, math.log(4.0), mid0]), method="Nelder-Mead", options={"maxiter": 4000}
+        )
+        if best is None or res.fun < best.fun:
+            best = res
+    top, slope, mid = unpack(best.x)
+    crossing = None
+    if top > target:
+        crossing = float(10 ** (mid + math.log(target / (top - target)) / slope))
+    return CurveFit(top, slope, mid, crossing)
+
+
+@dataclass
+class FloorReport:
+    """Everything ``floor.json`` holds."""
+
+    study: str
+    tasks: str
+    target: float
+    status: str
+    floor: dict[str, Any] | None
+    bracket: dict[str, Any] | None
+    fit: dict[str, Any] | None
+    candidates: list[dict[str, Any]] = field(default_factory=list)
+    trainings: int = 0
+    rollouts: int = 0
+
+
+def _group_row(g: Group, state: FloorState) -> dict[str, Any]:
+    k = sum(r.successes for r in g.records)
+    n = sum(r.rollouts for r in g.records)
+    low, high = wilson_interval(k, n)
+    suites: dict[str, list[int]] = {}
+    for r in g.records:
+        for s, (sk, sn) in r.per_suite.items():
+            acc = suites.setdefault(s, [0, 0])
+            acc[0] += sk
+            acc[1] += sn
+    role = g.status
+    if state.floor is g:
+        role = "FLOOR" if state.done else "best so far"
+    elif state.lo is g:
+        role = "largest fail below"
+    elif g.status == "pass" and state.lo is not None and g.params < state.lo.params:
+        role = "pass (below a fail: ignored)"
+    return {
+        "knobs": g.knobs,
+        "params": g.params,
+        "vision_params": g.records[0].vision_params,
+        "head_params": g.records[0].head_params,
+        "success": k / n if n else None,
+        "success_low": low,
+        "success_high": high,
+        "seed_success": [r.success for r in g.records],
+        "per_suite": {s: sk / sn for s, (sk, sn) in suites.items() if sn},
+        "rollouts": n,
+        "seeds": len(g.records),
+        "confirmed": g.confirmed,
+        "status": role,
+        "trials": [r.number for r in g.records],
+        "stopped_by": sorted({r.rule for r in g.records if r.rule}),
+    }
+
+
+def build_report(cfg: StudyConfig, records: list[TrialRecord], params_of: Any = None) -> FloorReport:
+    """Assemble the report from a study's trial records."""
+    state = decide_floor(records, cfg, params_of or (lambda w: 0))
+    rows = [_group_row(g, state) for g in state.groups]
+    finished = [r for r in records if r.state == "complete" and r.rollouts]
+    fit = fit_curve([(r.params, r.successes, r.rollouts) for r in finished], cfg.target)
+    floor = state.floor
+    floor_row = next((row for row, g in zip(rows, state.groups, strict=True) if g is floor), None)
+    bracket = None
+    if floor is not None and state.lo is not None:
+        bracket = {
+            "fail_params": state.lo.params,
+            "floor_params": floor.params,
+            "ratio": floor.params / state.lo.params,
+        }
+    if state.done:
+        status = state.reason
+    else:
+        status = f"unfinished ({state.reason})" if floor is not None else "no floor yet"
+    return FloorReport(
+        study=cfg.name,
+        tasks=cfg.tasks,
+        target=cfg.target,
+        status=status,
+        floor=floor_row,
+        bracket=bracket,
+        fit=asdict(fit) if fit is not None else None,
+        candidates=rows,
+        trainings=len(finished),
+        rollouts=sum(r.rollouts for r in finished),
+    )
+
+
+def _m(params: float | None) -> str:
+    return "-" if params is None else f"{params / 1e6:.3g}M"
+
+
+def _pct(x: float | None) -> str:
+    return "-" if x is None else f"{100 * x:.1f}"
+
+
+def _floor_line(rep: FloorReport) -> str:
+    if rep.floor is None:
+        return f"no candidate meets the target {rep.target:.0%} ({rep.status})"
+    f = rep.floor
+    line = (
+        f"floor {_m(f['params'])} params: success {_pct(f['success'])}% "
+        f"[{_pct(f['success_low'])}, {_pct(f['success_high'])}] "
+        f"over {f['rollouts']} rollouts, {f['seeds']} seed(s)"
+    )
+    if rep.bracket is not None:
+        line += (
+            f"; largest failing below: {_m(rep.bracket['fail_params'])} (ratio {rep.bracket['ratio']:.2f})"
+        )
+    if rep.fit is not None and rep.fit.get("crossing_params"):
+        line += f"; fitted curve crosses {rep.target:.0%} at {_m(rep.fit['crossing_params'])}"
+    return line
+
+
+def to_markdown(rep: FloorReport) -> str:
+    suites = sorted({s for c in rep.candidates for s in c["per_suite"]})
+    lines = [
+        f"# Capacity floor: {rep.study} ({rep.tasks}, target {rep.target:.0%})",
+        "",
+        f"**{_floor_line(rep)}**",
+        "",
+        f"Status: {rep.status}. {rep.trainings} trainings, {rep.rollouts} rollouts.",
+        "",
+        "| params | vision / head | success % [95% CI] | "
+        + " | ".join(suites)
+        + " | rollouts | seeds | status |",
+        "|---" * (6 + len(suites)) + "|",
+    ]
+    for c in rep.candidates:
+        split = f"{_m(c['vision_params'])} / {_m(c['head_params'])}"
+        ci = f"{_pct(c['success'])} [{_pct(c['success_low'])}, {_pct(c['success_high'])}]"
+        per = " | ".join(_pct(c["per_suite"].get(s)) for s in suites)
+        lines.append(
+            f"| {_m(c['params'])} | {split} | {ci} | {per} | {c['rollouts']} | {c['seeds']} | {c['status']} |"
+        )
+    lines += ["", "![scaling](scaling.png)", ""]
+    return "\n".join(lines)
+
+
+def print_report(rep: FloorReport, console: Any = None) -> None:
+    """The candidate table and the floor line, on the terminal."""
+    from rich.console import Console
+    from rich.table import Table
+
+    console = console or Console()
+    suites = sorted({s for c in rep.candidates for s in c["per_suite"]})
+    table = Table(title=f"{rep.study}: target {rep.target:.0%} on {rep.tasks}")
+    for col in ["params", "vision/head", "success % [CI]", *suites, "rollouts", "seeds", "status"]:
+        table.add_column(col, justify="right" if col not in ("status",) else "left")
+    for c in rep.candidates:
+        style = (
+            "bold green"
+            if c["status"] in ("FLOOR", "best so far")
+            else ("red" if "fail" in c["status"] else None)
+        )
+        table.add_row(
+            _m(c["params"]),
+            f"{_m(c['vision_params'])}/{_m(c['head_params'])}",
+            f"{_pct(c['success'])} [{_pct(c['success_low'])}, {_pct(c['success_high'])}]",
+            *[_pct(c["per_suite"].get(s)) for s in suites],
+            str(c["rollouts"]),
+            str(c["seeds"]),
+            c["status"],
+            style=style,
+        )
+    console.print(table)
+    console.print(_floor_line(rep))
+
+
+def plot_scaling(rep: FloorReport, path: Path) -> None:
+    """Success vs params (log x): overall and per-suite lines, target, floor marker, interval bars, fit."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cands = [c for c in rep.candidates if c["success"] is not None]
+    fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=150)
+    if cands:
+        p = np.array([c["params"] for c in cands], dtype=float)
+        s = np.array([c["success"] for c in cands]) * 100
+        lo = np.array([c["success_low"] for c in cands]) * 100
+        hi = np.array([c["success_high"] for c in cands]) * 100
+        suites = sorted({su for c in cands for su in c["per_suite"]})
+        if len(suites) > 1:
+            for i, su in enumerate(suites):
+                pts = [(c["params"], 100 * c["per_suite"][su]) for c in cands if su in c["per_suite"]]
+                ax.plot(*zip(*pts, strict=True), marker=".", lw=1, alpha=0.75, color=f"C{i + 1}", label=su)
+        ax.errorbar(p, s, yerr=[s - lo, hi - s], color="k", marker="o", lw=1.8, capsize=3, label="overall")
+        if rep.fit is not None:
+            fit = CurveFit(**rep.fit)
+            xs = np.logspace(math.log10(p.min()) - 0.1, math.log10(p.max()) + 0.1, 200)
+            ax.plot(xs, 100 * fit(xs), ls="--", color="0.4", lw=1, label="logistic fit")
+        if rep.floor is not None:
+            f = rep.floor
+            ax.plot(
+                [f["params"]],
+                [100 * f["success"]],
+                marker="*",
+                ms=16,
+                color="gold",
+                mec="k",
+                zorder=5,
+                label=f"floor {_m(f['params'])}",
+            )
+        if rep.bracket is not None:
+            ax.axvspan(
+                rep.bracket["fail_params"],
+                rep.bracket["floor_params"],
+                color="C3",
+                alpha=0.08,
+                label="bracket",
+            )
+    ax.axhline(100 * rep.target, color="C3", ls=":", lw=1.2, label=f"target {100 * rep.target:.0f}%")
+    ax.set_xscale("log")
+    ax.set_xlabel("total parameters")
+    ax.set_ylabel("success rate (%)")
+    ax.set_title(f"{rep.study}: success vs parameters ({rep.tasks})")
+    ax.grid(True, which="both", alpha=0.25)
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def write_report(rep: FloorReport, run_dir: Path) -> Path:
+    """Write ``report/floor.md``, ``floor.json`` and ``scaling.png``; returns the report dir."""
+    out = Path(run_dir) / "report"
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "floor.json").write_text(json.dumps(asdict(rep), indent=1))
+    (out / "floor.md").write_text(to_markdown(rep))
+    plot_scaling(rep, out / "scaling.png")
+    return out
+
+
+def load_run(run_dir: Path, storage: str | None = None) -> tuple[StudyConfig, list[TrialRecord]]:
+    """The study config and trial records of a run directory (or of ``storage`` for a remote study)."""
+    import optuna
+
+    from capfloor.search import open_storage
+
+    run_dir = Path(run_dir)
+    cfg_path = run_dir / "study.json"
+    if not cfg_path.is_file():
+        raise CapfloorError(
+            f"{run_dir} is not a search run directory (no study.json; run capfloor search first)"
+        )
+    cfg = study_from_dict(json.loads(cfg_path.read_text()), source=str(cfg_path))
+    if storage is None and not (run_dir / "study.journal").exists():
+        raise CapfloorError(
+            f"{run_dir} has no study.journal (pass --storage URL for a database-backed study)"
+        )
+    study = optuna.load_study(study_name=cfg.name, storage=open_storage(storage, run_dir))
+    return cfg, records_from_study(study)
+
+
+def report_run(run_dir: Path, storage: str | None = None, console: Any = None) -> FloorReport:
+    """``capfloor report RUN_DIR``: print the table and write the report files."""
+    cfg, records = load_run(run_dir, storage)
+    rep = build_report(cfg, records)
+    out = write_report(rep, run_dir)
+    print_report(rep, console)
+    if console is not None:
+        console.print(f"report written to {out}")
+    return rep

@@ -1,0 +1,25 @@
+# The paper's protocol on the four standard LIBERO suites (40 tasks pooled), target 95%.
+# Each trial trains 100k steps at batch 128 (AdamW 1e-4, cosine; the paper: 90-120k) and is evaluated
+# on all 40 tasks in batches of 5 init states (200 rollouts) up to the full 50 per task (2,000 rollouts).
+name: libero
+tasks: libero
+target: 0.95
+space:
+  base: minerva-0.5m        # width 1.0 = MINERVA-0.5M (0.54M); 0.23 ~ 0.09M, 1.35 ~ 1M
+  width: [0.2, 2.0]
+  overrides: {head: l1}     # the configuration the paper ships (flow matching shows no advantage)
+train:
+  steps: 100000
+  batch_size: 128
+  lr: 1.0e-4
+  checkpoint_every: 5000
+eval:
+  batch_inits: 5
+  max_inits: 50
+  workers: 8
+decision:
+  indifference: 0.01
+  seeds: 3
+  resolution: 1.25
+  max_trainings: 12
+seed: 1000

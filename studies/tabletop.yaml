@@ -1,0 +1,28 @@
+# The embedded quick study: `capfloor search` with no arguments. Sized to finish in about 30 minutes
+# on a 2-core CPU: small trainings, small evaluation batches, a coarse bracket, one extra seed.
+name: tabletop
+tasks: tabletop
+target: 0.8
+space:
+  base: minerva-0.5m
+  width: [0.1, 1.0]         # ~0.02M .. 0.54M parameters
+  anchors: [0.1, 1.0]       # both ends first: the transition must lie between them
+  overrides: {head: l1}
+train:
+  dataset: data/tabletop    # recorded by the scripted expert on first use (see demos)
+  steps: 1500
+  batch_size: 32
+  lr: 1.0e-3
+  checkpoint_every: 500
+demos:
+  episodes_per_task: 10
+eval:
+  batch_inits: 1            # 20 rollouts (one per task) per batch
+  max_inits: 5
+  workers: 2
+decision:
+  indifference: 0.05
+  seeds: 2
+  resolution: 2.0
+  max_trainings: 8
+seed: 0

@@ -1,0 +1,166 @@
+"""The floor decision on fast synthetic objectives, and resume after an interrupted search."""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from pathlib import Path
+
+import pytest
+
+from capfloor.search import (
+    PAPER_CURVE,
+    Counts,
+    OracleBackend,
+    Search,
+    SequentialTest,
+    open_storage,
+    run_search,
+)
+from capfloor.study import DecisionConfig, EvalBudget, SpaceConfig, StudyConfig
+
+
+def _paper_study(name: str, seed: int = 0, **decision) -> StudyConfig:
+    base = OracleBackend().base_params
+    width = (math.sqrt(PAPER_CURVE[0][0] / base), math.sqrt(PAPER_CURVE[-1][0] / base))
+    return StudyConfig(
+        name=name,
+        tasks="oracle",
+        target=0.95,
+        space=SpaceConfig(base="oracle", width=width),
+        eval=EvalBudget(batch_inits=5, max_inits=50),
+        decision=DecisionConfig(**decision),
+        seed=seed,
+    )
+
+
+class CountingOracle(OracleBackend):
+    """Counts train calls per trial dir; optionally raises Ctrl-C in the n-th training."""
+
+    def __init__(self, interrupt_at: int | None = None, **kw):
+        super().__init__(**kw)
+        self.calls: Counter = Counter()
+        self.interrupt_at = interrupt_at
+
+    def train(self, candidate, seed, trial_dir: Path):
+        self.calls[trial_dir.name] += 1
+        if self.interrupt_at is not None and sum(self.calls.values()) == self.interrupt_at:
+            (trial_dir / "partial.ckpt").write_text("half-trained")
+            raise KeyboardInterrupt
+        return super().train(candidate, seed, trial_dir)
+
+
+def test_sequential_test_stops_early_on_clear_cases():
+    t = SequentialTest(target=0.9, indifference=0.05)
+    assert t.check(30, 30) == ("pass", "sprt")
+    assert t.check(5, 20) == ("fail", "ucb")  # Wilson upper bound far below the zone
+    assert t.check(17, 20) is None  # inside the zone: keep sampling
+    assert t.final(185, 200)[0] == "pass" and t.final(170, 200)[0] == "fail"
+    # target 1.0: any failure fails
+    assert SequentialTest(target=1.0).check(99, 100) == ("fail", "sprt")
+
+
+def test_counts_overall_is_the_mean_of_suite_means():
+    c = Counts({"a": [9, 10]}).merge(Counts({"a": [1, 10], "b": [5, 5]}))
+    assert c.per_suite == {"a": [10, 20], "b": [5, 5]}
+    assert c.overall == pytest.approx(0.75) and c.rollouts == 25
+
+
+def test_floor_on_a_step_objective_is_bracketed_within_resolution(tmp_path):
+    # Success jumps from 30% to 100% between 1.00e5 and 1.01e5 parameters; no seed noise.
+    curve = ((1e4, 0.3), (1.0e5, 0.3), (1.01e5, 1.0), (1e7, 1.0))
+    backend = OracleBackend(curve=curve, base_params=1e5, seed_sd=0.0)
+    cfg = StudyConfig(
+        name="step",
+        tasks="oracle",
+        target=0.9,
+        space=SpaceConfig(base="oracle", width=(math.sqrt(0.1), math.sqrt(100))),
+        eval=EvalBudget(batch_inits=1, max_inits=20),
+        decision=DecisionConfig(indifference=0.05, seeds=2, resolution=1.25),
+    )
+    search = Search(cfg, backend, tmp_path, open_storage(":memory:", tmp_path))
+    state = search.work()
+    assert state.done and state.reason == "floor"
+    assert 1.01e5 <= state.floor.params <= 1.25 * 1.01e5
+    assert state.lo.params <= 1.0e5 and state.ratio() <= 1.25
+    assert state.floor.confirmed and state.floor.seeds == [0, 1]
+    records = [r for r in search.records() if r.state == "complete"]
+    # clear failures (30%) stop after one batch of 10 rollouts (UCB), clear passes after a few
+    assert all(r.rollouts <= 40 for r in records if r.role != "confirm")
+    assert len(records) <= cfg.decision.max_trainings
+    # constraints and the dashboard attrs are on every finished trial
+    for t in search.study.get_trials():
+        assert {"success", "success_low", "success_high", "rollouts"} <= set(t.user_attrs)
+        assert t.system_attrs  # set_constraint stores the constraint there
+
+
+def test_floor_on_the_papers_curve_meets_the_target(tmp_path):
+    backend = OracleBackend(oracle_seed=1)
+    state = Search(
+        _paper_study("paper", seed=1), backend, tmp_path, open_storage(":memory:", tmp_path)
+    ).work()
+    crossing = backend.crossing(0.95)
+    assert state.done
+    assert crossing / 1.25 <= state.floor.params <= crossing * 1.25
+    assert backend.true_success(state.floor.params) >= 0.94
+    assert len(state.floor.records) == 3
+
+
+def test_trial_budget_stops_the_search_with_a_best_candidate(tmp_path):
+    state = Search(
+        _paper_study("budget", max_trainings=3), OracleBackend(), tmp_path, open_storage(":memory:", tmp_path)
+    ).work()
+    assert not state.done and state.reason == "trial budget spent"
+    assert state.floor is not None
+
+
+def test_no_candidate_meets_an_unreachable_target(tmp_path):
+    cfg = _paper_study("unreachable").with_overrides(target=0.999)
+    state = Search(cfg, OracleBackend(seed_sd=0.0), tmp_path, open_storage(":memory:", tmp_path)).work()
+    assert state.done and state.floor is None and "no candidate" in state.reason
+
+
+def test_resume_after_ctrl_c_redoes_no_finished_trial(tmp_path):
+    cfg = _paper_study("resume", seed=2)
+    storage = str(tmp_path / "study.journal")
+    first = CountingOracle(interrupt_at=4)
+    with pytest.raises(KeyboardInterrupt):
+        Search(cfg, first, tmp_path, open_storage(storage, tmp_path)).work()
+    interrupted = [k for k, n in first.calls.items() if (tmp_path / "trials" / k / "partial.ckpt").exists()]
+    assert len(interrupted) == 1 and sum(first.calls.values()) == 4
+
+    second = CountingOracle()
+    search = Search(cfg, second, tmp_path, open_storage(storage, tmp_path))
+    state = search.work()
+    assert state.done
+    finished_before = set(first.calls) - set(interrupted)
+    assert not finished_before & set(second.calls), "a finished trial was trained again"
+    assert second.calls[interrupted[0]] == 1, "the interrupted trial resumes in its own trial dir"
+    keys = [r.key for r in search.records() if r.state == "complete"]
+    assert len(keys) == len(set(keys))
+    # the whole search equals an uninterrupted one with the same seeds
+    fresh = Search(
+        cfg.with_overrides(name="fresh"), OracleBackend(), tmp_path / "f", open_storage(":memory:", tmp_path)
+    ).work()
+    assert fresh.floor.params == state.floor.params
+
+
+def test_run_search_writes_a_resumable_run_dir(tmp_path):
+    cfg = _paper_study("cli", seed=3)
+    state = run_search(
+        cfg, run_dir=tmp_path, backend_spec={"kind": "oracle", "oracle_seed": 3}, progress=False
+    )
+    assert (tmp_path / "study.journal").exists() and (tmp_path / "study.json").exists()
+    again = run_search(
+        cfg, run_dir=tmp_path, backend_spec={"kind": "oracle", "oracle_seed": 3}, progress=False
+    )
+    assert again.floor.params == state.floor.params
+    eval_logs = sorted((tmp_path / "trials").glob("*/eval.jsonl"))
+    assert len(eval_logs) == sum(len(g.records) for g in again.groups)
+
+
+def test_killed_worker_trial_is_retried_on_the_journal_storage(tmp_path):
+    # The journal has no heartbeat: the survivor sees the victim's pid is gone, fails and re-queues its trial.
+    from _kill import kill_scenario
+
+    kill_scenario(str(tmp_path / "run" / "study.journal"), tmp_path / "run", "journal-kill")

@@ -1,0 +1,92 @@
+"""Study files load into typed dataclasses; bad fields and targets give one-line errors."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from capfloor.errors import CapfloorError
+from capfloor.study import STUDIES_DIR, load_study, resolve_study, study_from_dict
+
+
+def _one_line_error(tmp_path, text: str) -> str:
+    path = tmp_path / "bad.yaml"
+    path.write_text(text)
+    with pytest.raises(CapfloorError) as err:
+        load_study(path)
+    message = str(err.value)
+    assert "\n" not in message
+    assert message.startswith("bad.yaml: ")
+    return message
+
+
+@pytest.mark.parametrize("name", sorted(p.stem for p in STUDIES_DIR.glob("*.yaml")))
+def test_shipped_studies_load(name):
+    cfg = load_study(name)
+    assert cfg.name == name
+    assert 0 < cfg.target <= 1
+    low, high = cfg.space.width
+    assert all(low <= a <= high for a in cfg.space.first_anchors())
+
+
+def test_libero_study_is_the_papers_protocol():
+    cfg = load_study("libero")
+    assert cfg.target == 0.95 and cfg.eval.max_inits == 50 and cfg.train["batch_size"] == 128
+    assert 90_000 <= cfg.train["steps"] <= 120_000
+    assert cfg.decision.seeds == 3 and cfg.decision.resolution == 1.25
+
+
+@pytest.mark.parametrize(
+    "text, expected",
+    [
+        ("name: x\ntasks: tabletop\ntarget: 0\n", "target=0 "),
+        ("name: x\ntasks: tabletop\ntarget: 1.5\n", "target=1.5 "),
+        ("name: x\ntasks: tabletop\ntarget: -0.2\n", "target=-0.2 "),
+        ("name: x\ntasks: tabletop\ntarget: high\n", "target='high' "),
+        ("name: x\ntasks: tabletop\ntarget: 0.9\ncolour: red\n", "unknown field 'colour'"),
+        ("name: x\ntasks: tabletop\ntarget: 0.9\nspace: {widht: [0.1, 1]}\n", "unknown field space.widht"),
+        ("name: x\ntasks: tabletop\ntarget: 0.9\nspace: {width: [1.0, 0.1]}\n", "space.width=[1.0, 0.1]"),
+        ("name: x\ntasks: tabletop\ntarget: 0.9\nspace: {width: [0.1, 1], anchors: [2]}\n", "space.anchors"),
+        ("name: x\ntasks: tabletop\ntarget: 0.9\ndecision: {resolution: 1.0}\n", "decision.resolution=1.0"),
+        ("name: x\ntasks: tabletop\ntarget: 0.9\ndecision: {seeds: 0}\n", "decision.seeds=0"),
+        (
+            "name: x\ntasks: tabletop\ntarget: 0.9\neval: {batch_inits: 9, max_inits: 3}\n",
+            "eval.batch_inits=9",
+        ),
+        ("name: x\ntasks: tabletop\n", "missing field 'target'"),
+        ("name: x\ntasks: [tabletop\n", "not valid YAML at line"),
+        ("- just a list\n", "must hold a mapping"),
+    ],
+)
+def test_bad_study_files_give_one_line_errors(tmp_path, text, expected):
+    assert expected in _one_line_error(tmp_path, text)
+
+
+def test_target_one_is_allowed():
+    assert study_from_dict({"name": "x", "tasks": "tabletop", "target": 1}).target == 1.0
+
+
+def test_unknown_study_names_the_shipped_ones():
+    with pytest.raises(CapfloorError, match="use one of: .*tabletop"):
+        load_study("no-such-study")
+
+
+def test_task_sets_without_a_file_borrow_their_family_protocol():
+    cfg = resolve_study(None, "libero_spatial")
+    assert cfg.name == "libero_spatial" and cfg.tasks == "libero_spatial" and cfg.eval.max_inits == 50
+    assert resolve_study(None, None).name == "tabletop"
+
+
+def test_cli_rejects_targets_outside_0_1():
+    target = "1.01"
+    proc = subprocess.run(
+        [sys.executable, "-c", "from capfloor.cli import main; main()", "search", "--target", target],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: target=") and "(0, 1]" in lines[0]
