@@ -129,3 +129,77 @@ def tasks_command(
         for task in info.tasks:
             table.add_row(str(task.task_id), task.suite, task.name, str(task.max_steps), task.instruction)
         console.print(table)
+
+
+# --- search / worker / report (search owner) ---
+
+
+@app.command("search")
+def search_command(
+    tasks: str = typer.Option(None, "--tasks", help="Task set; uses studies/<tasks>.yaml (tabletop)."),
+    study: str = typer.Option(None, "--study", help="Study name in studies/ or a YAML file path."),
+    target: float = typer.Option(None, "--target", help="Success rate the floor must reach, in (0, 1]."),
+    seeds: int = typer.Option(None, "--seeds", help="Training seeds that confirm the finalist (default 3)."),
+    resolution: float = typer.Option(None, "--resolution", help="Stop at floor/largest fail <= this (1.25)."),
+    trials: int = typer.Option(None, "--trials", help="Training budget, confirmation seeds included."),
+    workers: int = typer.Option(1, "--workers", help="Local worker processes (one per GPU if any)."),
+    storage: str = typer.Option(None, "--storage", help="postgresql+psycopg2://... (default: journal)."),
+    name: str = typer.Option(None, "--name", help="Study name (default: the study file's)."),
+    teacher: str = typer.Option(None, "--teacher", help="Checkpoint every candidate is distilled from."),
+    run_dir: str = typer.Option(None, "--run-dir", help="Run directory (default runs/<name>)."),
+    backend: str = typer.Option("train_eval", "--backend", hidden=True, help="train_eval or oracle."),
+):
+    """Find the smallest MINERVA policy meeting --target; rerun the same command to resume."""
+    from pathlib import Path
+
+    from rich.console import Console
+
+    from capfloor.report import report_run
+    from capfloor.search import run_search
+    from capfloor.study import check_target, resolve_study
+
+    cfg = resolve_study(study, tasks)
+    if target is not None:
+        try:
+            check_target(target)
+        except ValueError as exc:
+            raise CapfloorError(str(exc)) from exc
+        if name is None and target != cfg.target:
+            name = f"{cfg.name}-t{target:g}"
+    cfg = cfg.with_overrides(
+        name=name, target=target, teacher=teacher, seeds=seeds, resolution=resolution, max_trainings=trials
+    )
+    out = Path(run_dir) if run_dir else Path("runs") / cfg.name
+    run_search(cfg, run_dir=out, storage=storage, workers=workers, backend_spec={"kind": backend})
+    report_run(out, storage=storage, console=Console())
+
+
+@app.command("worker")
+def worker_command(
+    storage: str = typer.Option(..., "--storage", help="The study's storage URL (postgresql+...)."),
+    study: str = typer.Option(..., "--study", help="Study name (as created by capfloor search)."),
+    run_dir: str = typer.Option(None, "--run-dir", help="Trial checkpoints dir (default runs/<study>)."),
+):
+    """Join a running search from another machine (needs the same storage and data)."""
+    from pathlib import Path
+
+    from capfloor.search import run_worker
+
+    state = run_worker(storage, study, Path(run_dir) if run_dir else None)
+    floor = state.floor
+    typer.echo(f"worker done: {state.reason}" + (f", floor {floor.params / 1e6:.3g}M" if floor else ""))
+
+
+@app.command("report")
+def report_command(
+    run_dir: str = typer.Argument(..., help="Run directory of a search (runs/<study>)."),
+    storage: str = typer.Option(None, "--storage", help="Storage URL when the study is not in the run dir."),
+):
+    """Print the floor table and write report/floor.md, floor.json and scaling.png."""
+    from pathlib import Path
+
+    from rich.console import Console
+
+    from capfloor.report import report_run
+
+    report_run(Path(run_dir), storage=storage, console=Console())
