@@ -40,6 +40,13 @@ __all__ = [
 SUITES = ("tabletop_spatial", "tabletop_object", "tabletop_goal", "tabletop_long")
 EVAL_STREAM, DEMO_STREAM = 0, 1
 DEFAULT_SEED = 0
+OBJECT_LOW, OBJECT_HIGH = (-0.14, -0.19), (0.16, 0.19)  # object centres (x, y), metres
+PAD_LOW, PAD_HIGH = (-0.06, -0.17), (0.16, 0.17)
+# The open fingers reach 5.9 cm either side of the grasped object's centre along y: objects closer
+# than this would be struck while grasping a neighbour.
+OBJECT_GAP = 0.09
+PAD_OBJECT_GAP = 0.085  # objects start off the pads
+PAD_GAP = 0.14
 MAX_STEPS = {"tabletop_spatial": 80, "tabletop_object": 80, "tabletop_goal": 80, "tabletop_long": 150}
 
 RED = (0.9, 0.12, 0.1, 1.0)
@@ -236,14 +243,16 @@ def sample_init(task: TabletopTask, rng: np.random.Generator) -> TabletopInit:
         plate = np.array([rng.uniform(0.12, 0.17), rng.uniform(-0.12, 0.12)])
         return TabletopInit(objects=objects, pads={"plate": plate}, hand=hand)
     spec = _SCENES[task.scene]
-    pad_xy = _sample_free(rng, len(spec.pads), [-0.06, -0.17], [0.16, 0.17], [], 0.14)
-    obj_xy = _sample_free(rng, len(spec.objects), [-0.14, -0.19], [0.16, 0.19], [], 0.075)
-    # Objects must not start on a pad: resample those that do, away from pads and other objects.
-    placed: list[np.ndarray] = []
-    for i, p in enumerate(obj_xy):
-        if not _far_enough(p, pad_xy, 0.085) or not _far_enough(p, placed, 0.075):
-            obj_xy[i] = _sample_free(rng, 1, [-0.14, -0.19], [0.16, 0.19], placed + pad_xy, 0.085)[0]
-        placed.append(obj_xy[i])
+    pad_xy = _sample_free(rng, len(spec.pads), PAD_LOW, PAD_HIGH, [], PAD_GAP)
+    obj_xy: list[np.ndarray] = []
+    for _ in spec.objects:
+        for _attempt in range(1000):
+            p = rng.uniform(OBJECT_LOW, OBJECT_HIGH)
+            if _far_enough(p, obj_xy, OBJECT_GAP) and _far_enough(p, pad_xy, PAD_OBJECT_GAP):
+                break
+        else:  # pragma: no cover - the regions are sized so that this cannot happen
+            raise RuntimeError("init-state sampler found no free spot")
+        obj_xy.append(p)
     return TabletopInit(
         objects={o.name: xy for o, xy in zip(spec.objects, obj_xy, strict=True)},
         pads={p.name: xy for p, xy in zip(spec.pads, pad_xy, strict=True)},

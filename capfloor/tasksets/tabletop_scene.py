@@ -130,7 +130,9 @@ def _scene_xml(spec: SceneSpec, resolution: int) -> str:
   </visual>
   <default><geom solref="0.004 1" solimp="0.95 0.99 0.001"/></default>
   <worldbody>
-    <geom name="table" type="box" pos="0 0 -0.01" size="0.4 0.4 0.01" rgba="0.62 0.55 0.47 1"/>
+    <!-- Collide with a plane (cheaper contacts), draw a box (a plane renders as many quads). -->
+    <geom name="table" type="plane" size="0.4 0.4 0.01" group="3"/>
+    <geom type="box" pos="0 0 -0.01" size="0.4 0.4 0.01" rgba="0.62 0.55 0.47 1" contype="0" conaffinity="0"/>
     <camera name="image" pos="{" ".join(map(str, _AGENT_CAM_POS))}" xyaxes="{_look_at_xyaxes()}" fovy="48"/>
     {"".join(pads)}
     {"".join(objects)}
@@ -269,6 +271,7 @@ class TabletopPhysics:
         self._ctx = _shared_gl_context()
         self._scene = mujoco.MjvScene(self.model, maxgeom=200)
         self._opt = mujoco.MjvOption()
+        self._opt.geomgroup[3] = 0  # the collision plane
         self._pert = mujoco.MjvPerturb()
         self._con = mujoco.MjrContext(self.model, mujoco.mjtFontScale.mjFONTSCALE_50)
         self._cam = mujoco.MjvCamera()
