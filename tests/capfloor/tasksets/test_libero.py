@@ -292,3 +292,36 @@ def test_lerobot_libero_schema_loads_with_task_ids_resolved(tmp_path, monkeypatc
     assert data.tasks_present == [0, 10, 38]
     assert data.frames.shape == (12, 2, 3, 16, 16)
     assert data.frames[5, 0, 0, 0, 0] == 11 and data.frames[5, 1, 0, 0, 0] == 255 - 11  # episode 1, frame 1
+
+
+@libero
+def test_checkpoint_round_trips_through_capfloor_eval(tmp_path, monkeypatch):
+    import json
+    import sys
+
+    from capfloor import cli
+    from minerva_models import MinervaPolicy, get_preset, save_checkpoint
+
+    one_task = "_libero_one_task:libero_object_first"
+    ts = get_taskset(one_task)
+    assert [t.name for t in ts.tasks] == ["pick_up_the_alphabet_soup_and_place_it_in_the_basket"]
+    policy = MinervaPolicy(get_preset("minerva-0.09m", head="l1", n_tasks=1, image_size=72, crop_size=64))
+    policy.set_normalization(
+        {
+            OBS_STATE: {"mean": [0.0] * 8, "std": [1.0] * 8},
+            "action": {"min": [-0.2] * 6 + [-1.0], "max": [0.2] * 6 + [1.0]},
+        }
+    )
+    checkpoint = save_checkpoint(
+        tmp_path / "checkpoint", policy, task_map={0: ts.tasks[0].instruction}, extra={"data_resolution": 64}
+    )
+    out = tmp_path / "eval.json"
+    argv = ["capfloor", "eval", str(checkpoint), "--tasks", one_task, "--episodes", "1", "--out", str(out)]
+    monkeypatch.setattr(sys, "argv", [*argv, "--quiet"])
+    cli.main()
+    result = json.loads(out.read_text())
+    assert result["n_rollouts"] == 1 and result["successes"] == 0
+    assert result["checkpoint"] == str(checkpoint) and result["per_suite"]["libero_object"]["n"] == 1
+    (episode,) = result["episodes"]
+    assert episode["suite"] == "libero_object" and episode["init_index"] == 0
+    assert episode["success"] is False and episode["length"] == 280  # an untrained policy runs out of time
