@@ -59,6 +59,40 @@ def preprocess_images(
     return crop.float() * (1.0 / 255.0)
 
 
+class _FoldedBN:
+    """Eval-mode fusion of ``conv -> BatchNorm`` into one conv's weight and bias, cached until the
+    parameters or running statistics change (tracked by tensor identity and version counter)."""
+
+    def __init__(self) -> None:
+        self._key: tuple | None = None
+        self._value: tuple[torch.Tensor, torch.Tensor] | None = None
+
+    def __call__(self, conv: nn.Conv2d, bn: nn.BatchNorm2d) -> tuple[torch.Tensor, torch.Tensor]:
+        tensors = [
+            t
+            for t in (conv.weight, conv.bias, bn.weight, bn.bias, bn.running_mean, bn.running_var)
+            if t is not None
+        ]
+        key = tuple((t.data_ptr(), t._version, t.dtype) for t in tensors)
+        if key != self._key:
+            with torch.no_grad():
+                scale = torch.rsqrt(bn.running_var + bn.eps)
+                if bn.weight is not None:
+                    scale = scale * bn.weight
+                bias = -bn.running_mean * scale
+                if bn.bias is not None:
+                    bias = bias + bn.bias
+                if conv.bias is not None:
+                    bias = bias + conv.bias * scale
+                weight = conv.weight * scale.view(-1, 1, 1, 1)
+            self._key, self._value = key, (weight, bias)
+        return self._value
+
+
+def _conv(conv: nn.Conv2d, x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None) -> torch.Tensor:
+    return F.conv2d(x, weight, bias, conv.stride, conv.padding, conv.dilation, conv.groups)
+
+
 class _FiLMResBlock(nn.Module):
     """x + pw(SiLU(FiLM(BN(dw(x))))): one depthwise-separable residual block."""
 
@@ -70,24 +104,40 @@ class _FiLMResBlock(nn.Module):
         self.pw = nn.Conv2d(channels, channels, 1)
         nn.init.zeros_(self.film.weight)
         nn.init.zeros_(self.film.bias)
+        self._folded = _FoldedBN()
 
     def forward(self, x: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
-        gamma, beta = self.film(cond).chunk(2, dim=-1)  # (N, C) each
-        h = self.norm(self.dw(x))
-        h = h * (1.0 + gamma[:, :, None, None]) + beta[:, :, None, None]
+        gamma, beta = self.film(cond).unsqueeze(-1).unsqueeze(-1).chunk(2, dim=1)  # (N, C, 1, 1) each
+        if self.training:
+            h = self.norm(self.dw(x))
+        else:  # BatchNorm folded into the depthwise conv: one pass over the feature map less
+            h = _conv(self.dw, x, *self._folded(self.dw, self.norm))
+        h = torch.addcmul(beta, h, 1.0 + gamma)
         return x + self.pw(F.silu(h))
 
 
-class _Downsample(nn.Sequential):
-    """Stride-2 depthwise-separable conv: (N, C_in, H, W) -> (N, C_out, H/2, W/2)."""
+class _ConvBNAct(nn.Sequential):
+    """``convs..., BatchNorm, SiLU``; in eval mode the BatchNorm is folded into the last conv."""
 
-    def __init__(self, c_in: int, c_out: int):
-        super().__init__(
-            nn.Conv2d(c_in, c_in, 3, stride=2, padding=1, groups=c_in, bias=False),
-            nn.Conv2d(c_in, c_out, 1, bias=False),
-            nn.BatchNorm2d(c_out),
-            nn.SiLU(),
-        )
+    def __init__(self, *convs: nn.Conv2d):
+        super().__init__(*convs, nn.BatchNorm2d(convs[-1].out_channels), nn.SiLU())
+        self._folded = _FoldedBN()
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.training:
+            return super().forward(x)
+        *convs, bn, act = list(self)
+        for conv in convs[:-1]:
+            x = conv(x)
+        return act(_conv(convs[-1], x, *self._folded(convs[-1], bn)))
+
+
+def _downsample(c_in: int, c_out: int) -> _ConvBNAct:
+    """Stride-2 depthwise-separable conv: (N, C_in, H, W) -> (N, C_out, H/2, W/2)."""
+    return _ConvBNAct(
+        nn.Conv2d(c_in, c_in, 3, stride=2, padding=1, groups=c_in, bias=False),
+        nn.Conv2d(c_in, c_out, 1, bias=False),
+    )
 
 
 class _SpatialSoftmax(nn.Module):
@@ -121,14 +171,12 @@ class VisionEncoder(nn.Module):
         w0 = cfg.cnn_widths[0]
         film_dim = cfg.task_embed_dim
         self.view_embed = nn.Parameter(torch.randn(cfg.n_views, film_dim) * 0.02)
-        self.stem = nn.Sequential(
-            nn.Conv2d(3, w0, 3, stride=2, padding=1, bias=False), nn.BatchNorm2d(w0), nn.SiLU()
-        )
+        self.stem = _ConvBNAct(nn.Conv2d(3, w0, 3, stride=2, padding=1, bias=False))
         self.downs = nn.ModuleList()
         self.stages = nn.ModuleList()
         c_prev = w0
         for i, (width, n_blocks) in enumerate(zip(cfg.cnn_widths, cfg.cnn_blocks, strict=True)):
-            self.downs.append(nn.Identity() if i == 0 else _Downsample(c_prev, width))
+            self.downs.append(nn.Identity() if i == 0 else _downsample(c_prev, width))
             self.stages.append(nn.ModuleList(_FiLMResBlock(width, film_dim) for _ in range(n_blocks)))
             c_prev = width
         self.keypoints = _SpatialSoftmax(c_prev, cfg.n_keypoints)
@@ -138,7 +186,11 @@ class VisionEncoder(nn.Module):
         """images (M, V, 3, S, S) float in [0, 1]; task_embed (M, E) -> (M, V, F)."""
         m, v = images.shape[:2]
         cond = (task_embed[:, None, :] + self.view_embed[None]).reshape(m * v, -1)  # (M*V, E)
-        x = self.stem(images.reshape(m * v, *images.shape[2:]) * 2.0 - 1.0)
+        # channels-last: oneDNN's depthwise kernels are ~20x faster on NHWC than NCHW on CPU
+        x = (images.reshape(m * v, *images.shape[2:]) * 2.0 - 1.0).contiguous(
+            memory_format=torch.channels_last
+        )
+        x = self.stem(x)
         for down, blocks in zip(self.downs, self.stages, strict=True):
             x = down(x)
             for block in blocks:

@@ -48,8 +48,13 @@ class _TokenMLP(nn.Module):
         self.fc2 = nn.Linear(hidden, n_tokens)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        h = self.fc2(F.gelu(self.fc1(x.transpose(1, 2))))  # (B, W, H)
-        return h.transpose(1, 2)
+        # weights multiply from the left, (H', H) @ (B, H, W): no transposes of the activations
+        b, _, w = x.shape
+        w1, w2 = self.fc1.weight, self.fc2.weight
+        h = torch.baddbmm(
+            self.fc1.bias[None, :, None].expand(b, -1, w), w1.expand(b, -1, -1), x
+        )  # (B, H', W)
+        return torch.baddbmm(self.fc2.bias[None, :, None].expand(b, -1, w), w2.expand(b, -1, -1), F.silu(h))
 
 
 class _SelfAttention(nn.Module):
@@ -82,22 +87,21 @@ class _Block(nn.Module):
         else:
             self.mixer = _SelfAttention(w, cfg.n_heads)
         hidden = max(1, round(w * cfg.head_mlp_ratio))
-        self.mlp = nn.Sequential(nn.Linear(w, hidden), nn.GELU(approximate="tanh"), nn.Linear(hidden, w))
+        self.mlp = nn.Sequential(nn.Linear(w, hidden), nn.SiLU(), nn.Linear(hidden, w))
 
-    def forward(self, x: torch.Tensor, mod: torch.Tensor | None) -> torch.Tensor:
-        """x (B, H, W); mod (B, 6W) for AdaLN-Zero, (B, 4W) for FiLM, None for concat."""
+    def forward(self, x: torch.Tensor, mod: tuple[torch.Tensor, ...] | None) -> torch.Tensor:
+        """x (B, H, W); mod: (shift1, 1+scale1, gate1, shift2, 1+scale2, gate2), each (B, 1, W), from
+        :meth:`_DiT.context` (gates are None for FiLM conditioning); None for concat conditioning."""
         if mod is None:
             x = x + self.mixer(self.norm1(x))
             return x + self.mlp(self.norm2(x))
-        if mod.shape[-1] == 6 * x.shape[-1]:
-            shift1, scale1, gate1, shift2, scale2, gate2 = mod[:, None, :].chunk(6, dim=-1)
-        else:
-            shift1, scale1, shift2, scale2 = mod[:, None, :].chunk(4, dim=-1)
-            gate1 = gate2 = None
-        h = self.mixer(self.norm1(x) * (1.0 + scale1) + shift1)
-        x = x + (h if gate1 is None else gate1 * h)
-        h = self.mlp(self.norm2(x) * (1.0 + scale2) + shift2)
-        return x + (h if gate2 is None else gate2 * h)
+        shift1, scale1, gate1, shift2, scale2, gate2 = mod
+        h = self.mixer(torch.addcmul(shift1, F.layer_norm(x, x.shape[-1:]), scale1))
+        x = x + h if gate1 is None else torch.addcmul(x, gate1, h)
+        fc1, _, fc2 = self.mlp
+        h = torch.addcmul(shift2, F.layer_norm(x, x.shape[-1:]), scale2)
+        h = F.linear(F.silu(F.linear(h, fc1.weight, fc1.bias)), fc2.weight, fc2.bias)
+        return x + h if gate2 is None else torch.addcmul(x, gate2, h)
 
 
 class _DiT(nn.Module):
@@ -134,23 +138,46 @@ class _DiT(nn.Module):
         nn.init.zeros_(self.out.weight)
         nn.init.zeros_(self.out.bias)
 
-    def forward(self, tokens: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
-        x = tokens + self.pos  # (B, H, W)
-        c = F.silu(cond)
+    def context(self, cond: torch.Tensor) -> dict[str, object]:
+        """Everything that depends only on the conditioning (B, C), computed once per chunk: the
+        per-block modulations (AdaLN-Zero / FiLM) or the conditioning's share of the concat projection.
+        A flow sampler reuses it across all its Euler steps."""
         if self.conditioning == "concat":
-            x = self.concat_in(torch.cat([x, cond[:, None, :].expand(-1, x.shape[1], -1)], dim=-1))
+            w = self.concat_in.weight.shape[0]
+            return {"concat": F.linear(cond, self.concat_in.weight[:, w:], self.concat_in.bias)[:, None, :]}
+        c = F.silu(cond)
+        if self.shared_mod is not None:
+            shared = self.shared_mod(c)  # (B, n_mod * W), computed once for all blocks
+            raw = [shared + offset for offset in self.block_offsets]
+        else:
+            raw = [mod(c) for mod in self.block_mods]
+        blocks = []
+        for r in raw:
+            parts = list(r[:, None, :].chunk(6 if self.conditioning == "adaln" else 4, dim=-1))
+            if self.conditioning == "adaln":
+                shift1, scale1, gate1, shift2, scale2, gate2 = parts
+            else:
+                (shift1, scale1, shift2, scale2), gate1, gate2 = parts, None, None
+            blocks.append((shift1, 1.0 + scale1, gate1, shift2, 1.0 + scale2, gate2))
+        shift, scale = self.final_mod(c)[:, None, :].chunk(2, dim=-1)
+        return {"blocks": blocks, "final": (shift, 1.0 + scale)}
+
+    def run(self, tokens: torch.Tensor, ctx: dict[str, object]) -> torch.Tensor:
+        """tokens (B, H, W) + :meth:`context` -> (B, H, action_dim)."""
+        x = tokens + self.pos  # (B, H, W)
+        if self.conditioning == "concat":
+            w = self.concat_in.weight.shape[0]
+            x = F.linear(x, self.concat_in.weight[:, :w]) + ctx["concat"]  # = Linear(cat[x, cond])
             for block in self.blocks:
                 x = block(x, None)
             return self.out(self.final_norm(x))
-        if self.shared_mod is not None:
-            shared = self.shared_mod(c)  # (B, n_mod * W), computed once for all blocks
-            for i, block in enumerate(self.blocks):
-                x = block(x, shared + self.block_offsets[i])
-        else:
-            for block, mod in zip(self.blocks, self.block_mods, strict=True):
-                x = block(x, mod(c))
-        shift, scale = self.final_mod(c)[:, None, :].chunk(2, dim=-1)
-        return self.out(self.final_norm(x) * (1.0 + scale) + shift)
+        for block, mod in zip(self.blocks, ctx["blocks"], strict=True):
+            x = block(x, mod)
+        shift, scale = ctx["final"]
+        return self.out(torch.addcmul(shift, self.final_norm(x), scale))
+
+    def forward(self, tokens: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+        return self.run(tokens, self.context(cond))
 
 
 class FlowHead(nn.Module):
@@ -173,8 +200,13 @@ class FlowHead(nn.Module):
 
     def velocity(self, x: torch.Tensor, tau: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
         """x (B, H, A) at noise level tau (B,) given cond (B, C) -> velocity (B, H, A)."""
-        t = self.time_mlp(_timestep_embedding(tau, self.cfg.time_embed_dim).to(cond.dtype))  # (B, W)
-        return self.net(self.action_in(x) + t[:, None, :], cond)
+        return self._velocity(x, self._time(tau, cond.dtype), self.net.context(cond))
+
+    def _time(self, tau: torch.Tensor, dtype: torch.dtype) -> torch.Tensor:
+        return self.time_mlp(_timestep_embedding(tau, self.cfg.time_embed_dim).to(dtype))  # (B, W)
+
+    def _velocity(self, x: torch.Tensor, t: torch.Tensor, ctx: dict[str, object]) -> torch.Tensor:
+        return self.net.run(self.action_in(x) + t[:, None, :], ctx)
 
     def sample_tau(self, n: int, device: torch.device) -> torch.Tensor:
         """(n,) noise levels from Beta(alpha, beta), kept below 1 so a_tau always carries some noise."""
@@ -209,10 +241,12 @@ class FlowHead(nn.Module):
         noise_device = generator.device if generator is not None else cond.device
         x = torch.randn(shape, generator=generator, device=noise_device).to(cond.device, cond.dtype) * temp
         dt = 1.0 / cfg.flow_steps
+        ctx = self.net.context(cond)  # the conditioning is the same at every step
+        taus = torch.arange(cfg.flow_steps, device=cond.device, dtype=torch.float32) * dt
+        t_all = self._time(taus, cond.dtype)  # (steps, W): the time grid is fixed
         for i in range(cfg.flow_steps):
             tau_f = i * dt
-            tau = torch.full((b,), tau_f, device=cond.device, dtype=cond.dtype)
-            v = self.velocity(x, tau, cond)
+            v = self._velocity(x, t_all[i : i + 1].expand(b, -1), ctx)
             if inpaint is not None:
                 x1_hat = inpaint(x + (1.0 - tau_f) * v, tau_f)
                 v = (x1_hat - x) / (1.0 - tau_f)
