@@ -247,6 +247,7 @@ def plot_scaling(rep: FloorReport, path: Path) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     cands = [c for c in rep.candidates if c["success"] is not None]
     fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=150)
@@ -287,6 +288,8 @@ def plot_scaling(rep: FloorReport, path: Path) -> None:
             )
     ax.axhline(100 * rep.target, color="C3", ls=":", lw=1.2, label=f"target {100 * rep.target:.0f}%")
     ax.set_xscale("log")
+    ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f"{v / 1e6:g}M"))
+    ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
     ax.set_xlabel("total parameters")
     ax.set_ylabel("success rate (%)")
     ax.set_title(f"{rep.study}: success vs parameters ({rep.tasks})")

@@ -335,7 +335,17 @@ class TrainEvalBackend:
             tcfg = TrainConfig(**kwargs)
         except TypeError as exc:
             raise CapfloorError(f"study train section: {exc} (use TrainConfig fields)") from exc
-        return Path(train(tcfg, trial_dir / "train", progress=False))
+        import torch
+
+        # On a shared CPU, one intra-op thread trains a small model ~10x faster than two that fight
+        # the rollout workers and other processes (measured here: 166 ms vs 3.2 s per step under load).
+        threads = torch.get_num_threads()
+        if not torch.cuda.is_available():
+            torch.set_num_threads(int(os.environ.get("CAPFLOOR_TORCH_THREADS", "1")))
+        try:
+            return Path(train(tcfg, trial_dir / "train", progress=False))
+        finally:
+            torch.set_num_threads(threads)
 
     @contextlib.contextmanager
     def evaluator(self, model: Path) -> Iterator[Callable[[range], Counts]]:
