@@ -131,6 +131,161 @@ def tasks_command(
         console.print(table)
 
 
+# --- train / eval / distill (train/eval owner) ---
+
+
+def _parse_view_map(text: str | None) -> dict[str, str] | None:
+    if not text:
+        return None
+    pairs = [p.split("=", 1) for p in text.split(",") if p.strip()]
+    if any(len(p) != 2 for p in pairs):
+        raise CapfloorError(
+            f"--view-map {text!r} must read 'dataset_view=our_view,...' (e.g. 'image2=wrist_image')"
+        )
+    return {k.strip(): v.strip() for k, v in pairs}
+
+
+def _run_training(cfg, out: str, quiet: bool) -> None:
+    from pathlib import Path
+
+    from capfloor.train import train
+
+    checkpoint = train(cfg, Path(out), progress=not quiet)
+    typer.echo(f"checkpoint: {checkpoint}")
+
+
+@app.command("train")
+def train_command(
+    tasks: str = typer.Option("tabletop", "--tasks", help="Task set name (or module:factory)."),
+    model: str = typer.Option("minerva-0.5m", "--model", help="Preset name or a YAML MinervaConfig file."),
+    head: str = typer.Option(None, "--head", help="l1 or flow (default: the preset's)."),
+    steps: int = typer.Option(2000, "--steps", help="Optimiser steps."),
+    batch_size: int = typer.Option(128, "--batch-size", help="Windows per step."),
+    lr: float = typer.Option(1e-4, "--lr", help="Peak AdamW learning rate."),
+    teacher: str = typer.Option(None, "--teacher", help="Checkpoint to distil from (frozen)."),
+    distill_weight: float = typer.Option(1.0, "--distill-weight", help="Weight of the distillation term."),
+    seed: int = typer.Option(0, "--seed", help="Seed of initialisation, sampling and noise."),
+    dataset: str = typer.Option(None, "--dataset", help="LeRobot v3 dataset root or cached repo id."),
+    view_map: str = typer.Option(None, "--view-map", help="Dataset views to ours: 'image2=wrist_image,...'."),
+    device: str = typer.Option("auto", "--device", help="auto, cpu, cuda or cuda:N."),
+    checkpoint_every: int = typer.Option(1000, "--checkpoint-every", help="Steps between checkpoints."),
+    out: str = typer.Option(..., "--out", help="Run directory (rerun the same command to resume)."),
+    quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
+):
+    """Train a MINERVA policy on a task set's demos; resumes if --out holds an unfinished run."""
+    from capfloor.tasksets import get_taskset
+    from capfloor.train import TrainConfig, build_model_config
+
+    ts = get_taskset(tasks)
+    cfg = TrainConfig(
+        tasks=tasks,
+        dataset=dataset,
+        model=build_model_config(model, ts, head=head),
+        steps=steps,
+        batch_size=batch_size,
+        lr=lr,
+        seed=seed,
+        teacher=teacher,
+        distill_weight=distill_weight,
+        checkpoint_every=checkpoint_every,
+        device=device,
+        view_map=_parse_view_map(view_map),
+    )
+    _run_training(cfg, out, quiet)
+
+
+@app.command("distill")
+def distill_command(
+    teacher: str = typer.Argument(..., help="Teacher checkpoint dir."),
+    student: str = typer.Argument(
+        ..., help="Preset name, YAML MinervaConfig, or a width scale of the teacher."
+    ),
+    tasks: str = typer.Option("tabletop", "--tasks", help="Task set name (or module:factory)."),
+    head: str = typer.Option(
+        None, "--head", help="Student head: l1 or flow (default: the preset's/teacher's)."
+    ),
+    steps: int = typer.Option(2000, "--steps", help="Optimiser steps."),
+    batch_size: int = typer.Option(128, "--batch-size", help="Windows per step."),
+    lr: float = typer.Option(1e-4, "--lr", help="Peak AdamW learning rate."),
+    distill_weight: float = typer.Option(1.0, "--distill-weight", help="Weight of the distillation term."),
+    seed: int = typer.Option(0, "--seed", help="Seed of initialisation, sampling and noise."),
+    dataset: str = typer.Option(None, "--dataset", help="LeRobot v3 dataset root or cached repo id."),
+    view_map: str = typer.Option(None, "--view-map", help="Dataset views to ours: 'image2=wrist_image,...'."),
+    device: str = typer.Option("auto", "--device", help="auto, cpu, cuda or cuda:N."),
+    out: str = typer.Option(..., "--out", help="Run directory (rerun the same command to resume)."),
+    quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
+):
+    """Train a smaller student from a frozen teacher (flow: velocity distillation; l1: teacher chunks)."""
+    from pathlib import Path
+
+    from capfloor.tasksets import get_taskset
+    from capfloor.train import TrainConfig, build_model_config
+    from minerva_models import load_checkpoint
+
+    if not (Path(teacher) / "config.json").is_file():
+        raise CapfloorError(
+            f"teacher checkpoint {teacher!r} not found (pass a checkpoint dir from `capfloor train`)"
+        )
+    ts = get_taskset(tasks)
+    teacher_policy, _ = load_checkpoint(teacher)
+    model = build_model_config(student, ts, head=head, base=teacher_policy.config)
+    cfg = TrainConfig(
+        tasks=tasks,
+        dataset=dataset,
+        model=model,
+        steps=steps,
+        batch_size=batch_size,
+        lr=lr,
+        seed=seed,
+        teacher=teacher,
+        distill_weight=distill_weight,
+        device=device,
+        view_map=_parse_view_map(view_map),
+    )
+    _run_training(cfg, out, quiet)
+
+
+@app.command("eval")
+def eval_command(
+    checkpoint: str = typer.Argument(
+        ..., help="Checkpoint dir, or 'expert' for the task set's scripted expert."
+    ),
+    tasks: str = typer.Option("tabletop", "--tasks", help="Task set name (or module:factory)."),
+    episodes: int = typer.Option(50, "--episodes", help="Rollouts per task (init states 0..N-1)."),
+    workers: int = typer.Option(1, "--workers", help="Parallel simulator processes."),
+    strategy: str = typer.Option("temporal_ensembling", "--strategy", help="Execution strategy."),
+    video: str = typer.Option(None, "--video", help="Write an mp4 of every rollout into this directory."),
+    out: str = typer.Option(None, "--out", help="JSON result path (default: beside the checkpoint)."),
+    quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
+):
+    """Closed-loop success per task and suite, with Wilson 95% intervals."""
+    from pathlib import Path
+
+    from rich.console import Console
+    from rich.table import Table
+
+    from capfloor.evaluate import EXPERT, evaluate
+
+    result = evaluate(checkpoint, tasks, episodes, workers, strategy, video_dir=video, progress=not quiet)
+    name = f"eval_{tasks.replace(':', '_')}.json"
+    default = Path(f"expert_{name}") if checkpoint == EXPERT else Path(checkpoint).parent / name
+    path = result.save(Path(out) if out else default)
+    table = Table(title=f"{checkpoint} on {tasks} ({result.n_rollouts} rollouts, {result.wall_s:.0f} s)")
+    for col in ("suite", "success", "95% CI", "rollouts", "mean length"):
+        table.add_column(col)
+    for suite, s in result.per_suite().items():
+        lo, hi = s["ci95"]
+        table.add_row(
+            suite, f"{s['success']:.1%}", f"{lo:.1%}-{hi:.1%}", str(s["n"]), f"{s['mean_length']:.0f}"
+        )
+    lo, hi = result.interval
+    table.add_row(
+        "overall (suite mean)", f"{result.overall:.1%}", f"{lo:.1%}-{hi:.1%}", str(result.n_rollouts), ""
+    )
+    Console().print(table)
+    typer.echo(f"wrote {path}")
+
+
 # --- search / worker / report (search owner) ---
 
 
@@ -203,3 +358,28 @@ def report_command(
     from capfloor.report import report_run
 
     report_run(Path(run_dir), storage=storage, console=Console())
+
+
+@app.command("bench")
+def bench_command(
+    policy: str = typer.Argument(..., help="A preset name (minerva-0.5m, ...) or a checkpoint directory."),
+    head: str = typer.Option(None, "--head", help="l1 or flow (presets only; default: the preset's)."),
+    threads: int = typer.Option(2, "--threads", help="torch CPU threads."),
+    device: str = typer.Option("cpu", "--device", help="cpu or cuda."),
+    steps: int = typer.Option(100, "--steps", help="Timed steps per measurement."),
+    image_size: int = typer.Option(None, "--image-size", help="Preset image size (default: LIBERO's 144)."),
+    crop_size: int = typer.Option(None, "--crop-size", help="Preset crop size (default: LIBERO's 128)."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+    tune: bool = typer.Option(True, "--tune/--no-tune", help="Passive OpenMP waits + malloc thresholds."),
+):
+    """Parameter counts, latency per control step and per chunk, and memory of one policy."""
+    import json
+
+    from capfloor.bench import bench, format_result
+
+    if head is not None and head not in ("l1", "flow"):
+        raise CapfloorError(f"--head must be l1 or flow, got {head!r}")
+    result = bench(
+        policy, head, threads, device, steps, image_size=image_size, crop_size=crop_size, tune=tune
+    )
+    typer.echo(json.dumps(result) if as_json else format_result(result))

@@ -1,0 +1,288 @@
+"""``capfloor bench``: what one MINERVA policy costs to deploy.
+
+Reports the parameter counts (total = inference parameters, vision, head), the latency of one control
+step when replanning every step with temporal ensembling (with incremental encoding, and re-encoding
+every frame), the latency of one chunk from raw frames, and memory::
+
+    result = bench("minerva-0.5m", head="l1", threads=2)   # dict, the JSON `capfloor bench --json` prints
+
+Timing: frames are random uint8 images already at the policy's ``image_size`` (the centre crop is
+part of the step); each phase runs ``warmup`` untimed steps, then ``steps`` timed ones, and reports
+the median (``*_p10``/``*_p90`` beside it). On a shared CPU the wall clock includes time the OS gave to
+other processes, so the load average before and after is recorded, and ``cpu_ms_*`` gives the
+median CPU time of the calling thread (on one thread: the latency an idle machine would show).
+
+Two process-level settings matter a lot on a loaded CPU and are applied here (``tune=True``):
+OpenMP threads that sleep instead of spinning while they wait (``OMP_WAIT_POLICY=PASSIVE``, set only
+if the caller has not set it and torch is not yet imported), and glibc malloc thresholds that keep
+freed feature maps in the heap instead of returning them to the OS (otherwise every ~1 MB activation
+is a fresh ``mmap`` and page faults dominate the early CNN stages).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import resource
+import statistics
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from capfloor.errors import CapfloorError
+
+__all__ = ["bench", "bench_policy", "resolve_policy", "tune_process", "format_result"]
+
+_M_TRIM_THRESHOLD = -1
+_M_MMAP_THRESHOLD = -3
+
+
+def tune_process() -> dict[str, bool]:
+    """Apply the two CPU settings described in the module docstring; returns what took effect."""
+    omp = False
+    if "OMP_WAIT_POLICY" not in os.environ and "torch" not in sys.modules:
+        os.environ["OMP_WAIT_POLICY"] = "PASSIVE"
+        omp = True
+    malloc = False
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        malloc = bool(libc.mallopt(_M_MMAP_THRESHOLD, 256 << 20)) and bool(
+            libc.mallopt(_M_TRIM_THRESHOLD, 1 << 30)
+        )
+    except (OSError, AttributeError):  # not glibc
+        malloc = False
+    return {
+        "omp_passive": omp or os.environ.get("OMP_WAIT_POLICY", "").upper() == "PASSIVE",
+        "malloc_tuned": malloc,
+    }
+
+
+def resolve_policy(
+    spec: str, head: str | None = None, image_size: int | None = None, crop_size: int | None = None
+):
+    """A preset name (built with random weights) or a checkpoint directory -> (policy, description)."""
+    from minerva_models import PRESETS, MinervaPolicy, get_preset, load_checkpoint
+
+    path = Path(spec)
+    if path.is_dir():
+        policy, _ = load_checkpoint(path)
+        if head is not None and head != policy.config.head:
+            raise CapfloorError(
+                f"checkpoint {spec!r} has head={policy.config.head!r}, not {head!r} "
+                "(drop --head for a checkpoint)"
+            )
+        if image_size is not None or crop_size is not None:
+            raise CapfloorError("--image-size/--crop-size apply to presets only (a checkpoint fixes its own)")
+        return policy, f"checkpoint {spec}"
+    if spec not in PRESETS:
+        raise CapfloorError(
+            f"{spec!r} is neither a preset nor a checkpoint directory (presets: {', '.join(PRESETS)})"
+        )
+    overrides: dict[str, Any] = {}
+    if head is not None:
+        overrides["head"] = head
+    if image_size is not None:
+        overrides["image_size"] = image_size
+    if crop_size is not None:
+        overrides["crop_size"] = crop_size
+    return MinervaPolicy(get_preset(spec, **overrides), seed=0), f"preset {spec}"
+
+
+def _rss_mb() -> float:
+    try:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+    except OSError:
+        return 0.0
+
+
+def _peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux reports KiB
+
+
+def _timed(fn, steps: int, warmup: int, sync) -> dict[str, float]:
+    for _ in range(warmup):
+        fn()
+    sync()
+    wall, cpu = [], []
+    for _ in range(steps):
+        t0, c0 = time.perf_counter(), time.thread_time()
+        fn()
+        sync()
+        cpu.append(time.thread_time() - c0)
+        wall.append(time.perf_counter() - t0)
+    wall.sort()
+    return {
+        "median": statistics.median(wall) * 1e3,
+        "p10": wall[int(0.1 * (len(wall) - 1))] * 1e3,
+        "p90": wall[int(0.9 * (len(wall) - 1))] * 1e3,
+        "cpu": statistics.median(cpu) * 1e3,
+    }
+
+
+def bench_policy(
+    policy,
+    threads: int = 2,
+    device: str = "cpu",
+    steps: int = 100,
+    warmup: int = 10,
+    seed: int = 0,
+    rss_before_mb: float | None = None,
+) -> dict[str, Any]:
+    """Measure ``policy`` (see the module docstring); returns the result dict."""
+    import numpy as np
+    import torch
+
+    from minerva_models import count_parameters, make_executor
+
+    if steps < 1 or warmup < 0:
+        raise CapfloorError(f"--steps must be >= 1 and warmup >= 0, got {steps}/{warmup}")
+    if threads < 1:
+        raise CapfloorError(f"--threads must be >= 1, got {threads}")
+    if device == "cuda" and not torch.cuda.is_available():
+        raise CapfloorError("CUDA is not available on this machine (use --device cpu)")
+    if device not in ("cpu", "cuda"):
+        raise CapfloorError(f"--device must be cpu or cuda, got {device!r}")
+    torch.set_num_threads(threads)
+    rss0 = _rss_mb() if rss_before_mb is None else rss_before_mb
+    cfg = policy.config
+    policy = policy.to(device).eval()
+    counts = count_parameters(policy)
+    if device == "cuda":
+        torch.cuda.reset_peak_memory_stats()
+
+        def sync():
+            torch.cuda.synchronize()
+    else:
+
+        def sync():
+            return None
+
+    rng = np.random.default_rng(seed)
+    s = cfg.image_size
+    frames = [
+        {f"observation.images.{v}": rng.integers(0, 256, (s, s, 3), dtype=np.uint8) for v in cfg.views}
+        for _ in range(8)
+    ]
+    for i, f in enumerate(frames):
+        f["observation.state"] = rng.normal(size=cfg.state_dim).astype(np.float32) + 0.01 * i
+
+    def step_fn(executor):
+        counter = {"t": 0}
+
+        def fn():
+            executor.act(frames[counter["t"] % len(frames)])
+            counter["t"] += 1
+
+        return fn
+
+    results: dict[str, dict[str, float]] = {}
+    with torch.inference_mode():
+        for name, incremental in (("step", True), ("step_full", False)):
+            ex = make_executor("temporal_ensembling", policy, incremental=incremental, seed=seed)
+            ex.reset(0)
+            results[name] = _timed(step_fn(ex), steps, warmup, sync)
+        imgs = torch.from_numpy(
+            np.stack(
+                [[frames[t][f"observation.images.{v}"] for v in cfg.views] for t in range(cfg.n_obs_steps)]
+            )
+        ).permute(0, 1, 4, 2, 3)[None]  # (1, T, V, 3, S, S)
+        imgs = imgs.to(device)
+        state = torch.zeros(1, cfg.n_obs_steps, cfg.state_dim, device=device)
+        task = torch.zeros(1, dtype=torch.long, device=device)
+        results["chunk"] = _timed(lambda: policy.predict_chunk(imgs, state, task), steps, warmup, sync)
+        newest = imgs[:, -1:]
+        results["encode"] = _timed(lambda: policy.encode_frames(newest, task), steps, warmup, sync)
+        feats = policy.encode_frames(imgs, task)
+        results["head"] = _timed(
+            lambda: policy.predict_chunk_from_features(feats, state, task), steps, warmup, sync
+        )
+    if device == "cuda":
+        peak = torch.cuda.max_memory_allocated() / 2**20
+    else:
+        peak = max(0.0, _peak_rss_mb() - rss0)
+    weights_mb = sum(p.numel() * p.element_size() for p in policy.parameters()) / 2**20
+    out: dict[str, Any] = {
+        "params_total": counts["total"],
+        "params_vision": counts["vision"],
+        "params_head": counts["head"],
+        "params_conditioning": counts["conditioning"],
+        "params_progress_training_only": counts["progress"],
+        "ms_per_control_step": round(results["step"]["median"], 3),
+        "ms_per_control_step_full": round(results["step_full"]["median"], 3),
+        "ms_per_chunk": round(results["chunk"]["median"], 3),
+        "ms_encode_newest_frame": round(results["encode"]["median"], 3),
+        "ms_head": round(results["head"]["median"], 3),
+        "incremental_speedup": round(results["step_full"]["median"] / results["step"]["median"], 3),
+        "peak_mem_mb": round(peak, 2),
+        "weights_mb": round(weights_mb, 3),
+    }
+    for key, name in (("step", "control_step"), ("step_full", "control_step_full"), ("chunk", "chunk")):
+        out[f"ms_per_{name}_p10"] = round(results[key]["p10"], 3)
+        out[f"ms_per_{name}_p90"] = round(results[key]["p90"], 3)
+        out[f"cpu_ms_per_{name}"] = round(results[key]["cpu"], 3)
+    out["cpu_ms_encode_newest_frame"] = round(results["encode"]["cpu"], 3)
+    out["cpu_ms_head"] = round(results["head"]["cpu"], 3)
+    out.update(
+        {
+            "head": cfg.head,
+            "flow_steps": cfg.flow_steps if cfg.head == "flow" else 0,
+            "image_size": cfg.image_size,
+            "crop_size": cfg.crop_size,
+            "views": len(cfg.views),
+            "n_obs_steps": cfg.n_obs_steps,
+            "chunk_size": cfg.chunk_size,
+            "threads": threads,
+            "device": device,
+            "steps": steps,
+            "torch": torch.__version__,
+            "peak_mem_kind": "cuda max_memory_allocated" if device == "cuda" else "process peak RSS increase",
+        }
+    )
+    return out
+
+
+def bench(
+    spec: str,
+    head: str | None = None,
+    threads: int = 2,
+    device: str = "cpu",
+    steps: int = 100,
+    warmup: int = 10,
+    image_size: int | None = None,
+    crop_size: int | None = None,
+    tune: bool = True,
+) -> dict[str, Any]:
+    """Build or load ``spec`` (preset name or checkpoint dir) and measure it."""
+    tuned = tune_process() if tune else {"omp_passive": False, "malloc_tuned": False}
+    load_before = os.getloadavg()[0]
+    import minerva_models  # noqa: F401  (torch's own footprint is not the policy's)
+
+    rss0 = _rss_mb()
+    policy, source = resolve_policy(spec, head, image_size, crop_size)
+    out = {"policy": source}
+    out.update(bench_policy(policy, threads, device, steps, warmup, rss_before_mb=rss0))
+    out.update({"load_avg_before": round(load_before, 2), "load_avg_after": round(os.getloadavg()[0], 2)})
+    out.update(tuned)
+    return out
+
+
+def format_result(result: dict[str, Any]) -> str:
+    """A short human-readable summary (the CLI prints it without --json)."""
+    r = result
+    lines = [
+        f"{r['policy']} ({r['head']} head, {r['views']} views, {r['crop_size']} px crops, "
+        f"{r['threads']} threads, {r['device']})",
+        f"  params  total {r['params_total']:,}  vision {r['params_vision']:,}  head {r['params_head']:,}"
+        f"  (progress head {r['params_progress_training_only']:,}, training only)",
+        f"  control step (temporal ensembling, replan every step): {r['ms_per_control_step']:.2f} ms"
+        f"  [p10 {r['ms_per_control_step_p10']:.2f}, p90 {r['ms_per_control_step_p90']:.2f}]",
+        f"  control step re-encoding every frame: {r['ms_per_control_step_full']:.2f} ms"
+        f"  (incremental encoding: {r['incremental_speedup']:.2f}x faster)",
+        f"  chunk from raw frames: {r['ms_per_chunk']:.2f} ms  (encode newest frame "
+        f"{r['ms_encode_newest_frame']:.2f} ms, head {r['ms_head']:.2f} ms)",
+        f"  memory: {r['peak_mem_mb']:.1f} MB peak ({r['peak_mem_kind']}), weights {r['weights_mb']:.2f} MB",
+        f"  load average {r['load_avg_before']} -> {r['load_avg_after']} on {os.cpu_count()} CPUs",
+    ]
+    return "\n".join(lines)
