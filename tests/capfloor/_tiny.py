@@ -51,7 +51,9 @@ def write_tiny_dataset(
     resolution: int = 32,
     state_dim: int = 8,
 ) -> Path:
-    """Episodes of flat grey frames (view 0: :func:`frame_value`, view 1: its inverse), state[0] = row."""
+    """Episodes of flat grey frames (view 0: :func:`frame_value`, view 1: its inverse), state[0] = row.
+
+    Episode ``e`` has task ``e % 2``."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     features = {
@@ -79,7 +81,9 @@ def write_tiny_dataset(
                 )
             state = np.zeros(state_dim, np.float32)
             state[0] = row
-            action = np.full(7, (f + 1) / 100, np.float32)
+            # dims 1..6 follow the task (learnable from the task id), dim 0 is the row (for window tests)
+            action = np.full(7, 0.5 if e % 2 == 0 else -0.5, np.float32)
+            action[1] += f / 100
             action[0] = row
             frame["observation.state"] = state
             frame["action"] = action

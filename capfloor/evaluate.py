@@ -1,0 +1,490 @@
+"""Closed-loop evaluation: roll a checkpoint out on a task set's simulator, in parallel workers.
+
+Episode ``i`` of every task starts from the task's init state ``i`` (the paper: 50 per task). Each
+step the execution strategy (temporal ensembling by default, replanning every step) turns the
+policy's chunks into one action; the episode ends on success or at the task's ``max_steps``.
+
+Workers are ``spawn``-ed processes, each with one torch thread, its own copy of the policy and one
+simulator per task it has seen; an :class:`Evaluator` keeps them alive across :meth:`Evaluator.run`
+calls, so a sequential test can ask for batch after batch of rollouts without restarting anything.
+
+Example::
+
+    with Evaluator("runs/t0/checkpoint", "tabletop", workers=2) as ev:
+        first = ev.run(range(0, 10))
+        more = ev.run(range(10, 20))
+    result = first.merge(more)
+    print(result.overall, result.per_suite())
+
+``checkpoint="expert"`` rolls out the task set's scripted expert (``make_expert``) instead, which
+measures the simulator and the demos' ceiling.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from capfloor.errors import CapfloorError
+
+__all__ = ["Episode", "EvalResult", "Evaluator", "evaluate", "wilson_interval", "EXPERT", "DEFAULT_EPISODES"]
+
+EXPERT = "expert"
+DEFAULT_EPISODES = 50  # the paper: 50 episodes per task
+
+
+def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """Wilson score interval for ``k`` successes in ``n`` trials (95% for ``z=1.96``).
+
+    Unlike the normal approximation it stays inside [0, 1] and is sensible at ``k = 0`` or ``k = n``.
+    ``n = 0`` gives the uninformative ``(0, 1)``.
+    """
+    if n <= 0:
+        return 0.0, 1.0
+    if not 0 <= k <= n:
+        raise ValueError(f"wilson_interval needs 0 <= k <= n, got k={k}, n={n}")
+    p = k / n
+    denom = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One rollout: which task and init state, whether it succeeded, and how many steps it ran."""
+
+    task_id: int
+    suite: str
+    init_index: int
+    success: bool
+    length: int
+
+
+def _summary(k: int, n: int, lengths: list[int]) -> dict[str, Any]:
+    lo, hi = wilson_interval(k, n)
+    return {
+        "successes": k,
+        "n": n,
+        "success": k / n if n else 0.0,
+        "ci95": [lo, hi],
+        "mean_length": sum(lengths) / len(lengths) if lengths else 0.0,
+    }
+
+
+@dataclass
+class EvalResult:
+    """Rollout outcomes and their summaries.
+
+    Attributes:
+        taskset: task set name.
+        checkpoint: the evaluated checkpoint (or ``"expert"``).
+        strategy: execution strategy.
+        episodes: every rollout, sorted by (task_id, init_index).
+        task_names: ``{task_id: name}`` of the evaluated tasks.
+        wall_s: wall-clock seconds the rollouts took (summed over merged results).
+    """
+
+    taskset: str
+    checkpoint: str
+    strategy: str
+    episodes: list[Episode] = field(default_factory=list)
+    task_names: dict[int, str] = field(default_factory=dict)
+    wall_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        self.episodes = sorted(self.episodes, key=lambda e: (e.task_id, e.init_index))
+
+    @property
+    def n_rollouts(self) -> int:
+        return len(self.episodes)
+
+    @property
+    def successes(self) -> int:
+        return sum(e.success for e in self.episodes)
+
+    def per_task(self) -> dict[int, dict[str, Any]]:
+        """``{task_id: {suite, name, successes, n, success, ci95, mean_length}}``."""
+        out: dict[int, dict[str, Any]] = {}
+        for task_id in sorted({e.task_id for e in self.episodes}):
+            eps = [e for e in self.episodes if e.task_id == task_id]
+            out[task_id] = {
+                "suite": eps[0].suite,
+                "name": self.task_names.get(task_id, str(task_id)),
+                **_summary(sum(e.success for e in eps), len(eps), [e.length for e in eps]),
+            }
+        return out
+
+    def per_suite(self) -> dict[str, dict[str, Any]]:
+        """``{suite: {successes, n, success, ci95, mean_length, tasks}}`` (suites in task-id order)."""
+        out: dict[str, dict[str, Any]] = {}
+        for suite in dict.fromkeys(e.suite for e in self.episodes):
+            eps = [e for e in self.episodes if e.suite == suite]
+            out[suite] = {
+                **_summary(sum(e.success for e in eps), len(eps), [e.length for e in eps]),
+                "tasks": len({e.task_id for e in eps}),
+            }
+        return out
+
+    @property
+    def overall(self) -> float:
+        """Mean of the suites' success rates (the paper's headline number)."""
+        suites = self.per_suite()
+        return sum(s["success"] for s in suites.values()) / len(suites) if suites else 0.0
+
+    @property
+    def interval(self) -> tuple[float, float]:
+        """Wilson 95% interval of the pooled success rate (equals :attr:`overall` for equal suite sizes)."""
+        return wilson_interval(self.successes, self.n_rollouts)
+
+    def merge(self, other: EvalResult) -> EvalResult:
+        """Both results' rollouts together; the same (task, init state) twice is an error."""
+        if (other.taskset, other.checkpoint, other.strategy) != (
+            self.taskset,
+            self.checkpoint,
+            self.strategy,
+        ):
+            raise CapfloorError(
+                "cannot merge evaluations of different checkpoints, task sets or strategies "
+                "(merge results of one Evaluator)"
+            )
+        seen = {(e.task_id, e.init_index) for e in self.episodes}
+        dup = [(e.task_id, e.init_index) for e in other.episodes if (e.task_id, e.init_index) in seen]
+        if dup:
+            raise CapfloorError(
+                f"both results contain rollout (task, init) {dup[0]} (evaluate disjoint init ranges)"
+            )
+        return EvalResult(
+            self.taskset,
+            self.checkpoint,
+            self.strategy,
+            self.episodes + other.episodes,
+            {**self.task_names, **other.task_names},
+            self.wall_s + other.wall_s,
+        )
+
+    def to_json(self) -> dict[str, Any]:
+        lo, hi = self.interval
+        return {
+            "taskset": self.taskset,
+            "checkpoint": self.checkpoint,
+            "strategy": self.strategy,
+            "overall": self.overall,
+            "ci95": [lo, hi],
+            "n_rollouts": self.n_rollouts,
+            "successes": self.successes,
+            "wall_s": self.wall_s,
+            "per_suite": self.per_suite(),
+            "per_task": {str(k): v for k, v in self.per_task().items()},
+            "task_names": {str(k): v for k, v in self.task_names.items()},
+            "episodes": [asdict(e) for e in self.episodes],
+        }
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any] | str | Path) -> EvalResult:
+        if isinstance(data, (str, Path)):
+            data = json.loads(Path(data).read_text())
+        return cls(
+            taskset=data["taskset"],
+            checkpoint=data["checkpoint"],
+            strategy=data["strategy"],
+            episodes=[Episode(**e) for e in data["episodes"]],
+            task_names={int(k): v for k, v in data.get("task_names", {}).items()},
+            wall_s=float(data.get("wall_s", 0.0)),
+        )
+
+    def save(self, path: str | Path) -> Path:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(self.to_json(), indent=1) + "\n")
+        return path
+
+
+# --- worker side ---------------------------------------------------------------------------------
+
+_WORKER: dict[str, Any] = {}
+
+
+def _worker_init(checkpoint: str, taskset_name: str, strategy: str, video_dir: str | None) -> None:
+    """Runs once in each spawned worker: one torch thread, load the policy and the task set."""
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    os.environ.setdefault("MKL_NUM_THREADS", "1")
+    import torch
+
+    torch.set_num_threads(1)
+    from capfloor.tasksets import get_taskset
+
+    _WORKER.clear()
+    _WORKER["taskset"] = get_taskset(taskset_name)
+    _WORKER["envs"] = {}
+    _WORKER["strategy"] = strategy
+    _WORKER["video_dir"] = Path(video_dir) if video_dir else None
+    if checkpoint == EXPERT:
+        _WORKER["policy"] = None
+        _WORKER["data_resolution"] = None
+    else:
+        from minerva_models import load_checkpoint
+
+        policy, info = load_checkpoint(checkpoint)
+        policy.eval()
+        _WORKER["policy"] = policy
+        _WORKER["data_resolution"] = (info.extra or {}).get("data_resolution")
+
+
+def _write_video(path: Path, frames: list, fps: int) -> None:
+    import av
+    import numpy as np
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    h, w = frames[0].shape[:2]
+    pad_h, pad_w = h % 2, w % 2  # yuv420p needs even sizes
+    with av.open(str(path), mode="w") as container:
+        stream = container.add_stream("libx264" if "libx264" in av.codecs_available else "mpeg4", rate=fps)
+        stream.width, stream.height, stream.pix_fmt = w + pad_w, h + pad_h, "yuv420p"
+        for frame in frames:
+            if pad_h or pad_w:
+                frame = np.pad(frame, ((0, pad_h), (0, pad_w), (0, 0)))
+            for packet in stream.encode(
+                av.VideoFrame.from_ndarray(np.ascontiguousarray(frame), format="rgb24")
+            ):
+                container.mux(packet)
+        for packet in stream.encode():
+            container.mux(packet)
+
+
+def _run_episode(job: tuple[int, int]) -> Episode:
+    """Roll out task ``job[0]`` from init state ``job[1]`` in this worker."""
+    import numpy as np
+    import torch
+
+    from capfloor.tasksets.base import image_key
+
+    task_id, init_index = job
+    w = _WORKER
+    taskset = w["taskset"]
+    task = taskset.tasks[task_id]
+    env = w["envs"].get(task_id)
+    if env is None:
+        resolution = w["data_resolution"] or taskset.resolution
+        env = (
+            taskset.make_env(task) if resolution == taskset.resolution else taskset.make_env(task, resolution)
+        )
+        w["envs"][task_id] = env
+    obs = env.reset(init_index)
+    if w["policy"] is None:
+        actor = taskset.make_expert(env)
+        actor.reset()
+    else:
+        from minerva_models import make_executor
+
+        # Seeding per episode makes a rollout independent of which worker runs it and of what ran before.
+        actor = make_executor(w["strategy"], w["policy"], seed=1_000_003 * task_id + init_index)
+        actor.reset(task_id)
+    if w["policy"] is not None and w["data_resolution"]:
+        h = obs[image_key(taskset.views[0])].shape[0]
+        if h != w["data_resolution"]:
+            raise CapfloorError(
+                f"checkpoint was trained on {w['data_resolution']} px images, task set {taskset.name!r} "
+                f"renders {h} px (evaluate on the task set it was trained for)"
+            )
+    frames = [] if w["video_dir"] is not None else None
+    success, length = False, 0
+    with torch.inference_mode():
+        for _ in range(task.max_steps):
+            if frames is not None:
+                frames.append(np.concatenate([obs[image_key(v)] for v in taskset.views], axis=1))
+            action = np.asarray(actor.act(obs), dtype=np.float32)
+            obs, success, done = env.step(action)
+            length += 1
+            if success or done:
+                break
+    if frames is not None:
+        frames.append(np.concatenate([obs[image_key(v)] for v in taskset.views], axis=1))
+        name = f"{task_id:03d}_{task.name}_init{init_index:03d}_{'success' if success else 'fail'}.mp4"
+        _write_video(w["video_dir"] / name, frames, taskset.fps)
+    return Episode(task_id, task.suite, init_index, bool(success), length)
+
+
+# --- main side -----------------------------------------------------------------------------------
+
+
+def _check_checkpoint(checkpoint: str, taskset) -> None:
+    """The checkpoint must exist and know the task set's tasks under the same ids."""
+    from capfloor.data import normalize_instruction
+
+    path = Path(checkpoint)
+    if not (path / "config.json").is_file():
+        raise CapfloorError(
+            f"checkpoint {checkpoint!r} not found (pass a checkpoint dir written by `capfloor train`)"
+        )
+    from minerva_models import load_checkpoint
+
+    policy, info = load_checkpoint(path)
+    cfg = policy.config
+    problems = []
+    if cfg.n_tasks != len(taskset.tasks):
+        problems.append(f"{cfg.n_tasks} task ids vs {len(taskset.tasks)} tasks")
+    if tuple(cfg.views) != tuple(taskset.views):
+        problems.append(f"views {list(cfg.views)} vs {list(taskset.views)}")
+    if (cfg.state_dim, cfg.action_dim) != (taskset.state_dim, taskset.action_dim):
+        problems.append(
+            f"state/action dims {cfg.state_dim}/{cfg.action_dim} vs {taskset.state_dim}/{taskset.action_dim}"
+        )
+    task_map = {int(k): v for k, v in (info.task_map or {}).items()}
+    wrong = [
+        t.task_id
+        for t in taskset.tasks
+        if t.task_id in task_map
+        and normalize_instruction(task_map[t.task_id]) != normalize_instruction(t.instruction)
+    ]
+    if wrong:
+        problems.append(f"task ids {wrong[:5]} mean different instructions")
+    if problems:
+        raise CapfloorError(
+            f"checkpoint {checkpoint} does not match task set {taskset.name!r}: {'; '.join(problems)} "
+            "(evaluate on the task set it was trained on)"
+        )
+
+
+class Evaluator:
+    """A pool of simulator workers for one checkpoint and task set; use as a context manager.
+
+    Args:
+        checkpoint: a minerva_models checkpoint dir, or ``"expert"`` for the task set's scripted expert.
+        taskset: task set name (or ``module:factory``); workers resolve it by name.
+        workers: simulator processes (each one torch thread).
+        strategy: execution strategy name (``minerva_models.EXECUTORS``).
+        video_dir: if set, every rollout is written there as an mp4 (views side by side).
+        progress: show a rich progress bar.
+    """
+
+    def __init__(
+        self,
+        checkpoint: str | Path,
+        taskset: str,
+        workers: int = 1,
+        strategy: str = "temporal_ensembling",
+        video_dir: str | Path | None = None,
+        progress: bool = True,
+    ):
+        from capfloor.tasksets import get_taskset
+
+        if not isinstance(workers, int) or workers < 1:
+            raise CapfloorError(f"workers={workers!r} must be an integer >= 1")
+        self.taskset_name = taskset
+        self.taskset = get_taskset(taskset)
+        self.checkpoint = str(checkpoint)
+        self.strategy = strategy if self.checkpoint != EXPERT else EXPERT
+        self.workers = workers
+        self.progress = progress
+        if self.checkpoint == EXPERT:
+            if not callable(getattr(self.taskset, "make_expert", None)):
+                raise CapfloorError(
+                    f"task set {self.taskset.name!r} has no scripted expert (evaluate a checkpoint)"
+                )
+        else:
+            _check_checkpoint(self.checkpoint, self.taskset)
+            from minerva_models import EXECUTORS
+
+            if strategy not in EXECUTORS:
+                raise CapfloorError(f"unknown strategy {strategy!r} (valid: {', '.join(EXECUTORS)})")
+        ok, why = self.taskset.available()
+        if not ok:
+            raise CapfloorError(f"task set {self.taskset.name!r} cannot run here: {why}")
+        import multiprocessing
+
+        self._pool = multiprocessing.get_context("spawn").Pool(
+            workers,
+            initializer=_worker_init,
+            initargs=(self.checkpoint, taskset, strategy, str(video_dir) if video_dir else None),
+        )
+
+    def run(self, init_indices: Sequence[int], tasks: Sequence[int] | None = None) -> EvalResult:
+        """Roll out every task in ``tasks`` (default: all) from each init state in ``init_indices``.
+
+        Rollouts are handed to workers one at a time as they free up, so long and short tasks balance.
+        """
+        if self._pool is None:
+            raise CapfloorError("this Evaluator is closed (create a new one)")
+        n_tasks = len(self.taskset.tasks)
+        task_ids = list(range(n_tasks)) if tasks is None else [int(t) for t in tasks]
+        bad = [t for t in task_ids if not 0 <= t < n_tasks]
+        if bad:
+            raise CapfloorError(
+                f"task ids {bad} out of range (task set {self.taskset.name!r} has {n_tasks} tasks)"
+            )
+        inits = [int(i) for i in init_indices]
+        limit = self.taskset.n_init_states
+        if any(not 0 <= i < limit for i in inits):
+            raise CapfloorError(
+                f"init states must lie in 0..{limit - 1} ({self.taskset.name!r} has {limit} per task)"
+            )
+        # Longest tasks first, so the pool does not end waiting on one long rollout.
+        jobs = sorted(
+            ((t, i) for i in inits for t in task_ids),
+            key=lambda j: (-self.taskset.tasks[j[0]].max_steps, j[1], j[0]),
+        )
+        start = time.perf_counter()
+        episodes: list[Episode] = []
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+        with Progress(
+            TextColumn("[bold]eval"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("success {task.fields[rate]}"),
+            TimeRemainingColumn(),
+            disable=not self.progress,
+        ) as bar:
+            job = bar.add_task("eval", total=len(jobs), rate="-")
+            for episode in self._pool.imap_unordered(_run_episode, jobs, chunksize=1):
+                episodes.append(episode)
+                rate = sum(e.success for e in episodes) / len(episodes)
+                bar.update(job, advance=1, rate=f"{rate:.1%}")
+        names = {t: self.taskset.tasks[t].name for t in task_ids}
+        return EvalResult(
+            self.taskset.name, self.checkpoint, self.strategy, episodes, names, time.perf_counter() - start
+        )
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.close()
+            self._pool.join()
+            self._pool = None
+
+    def __enter__(self) -> Evaluator:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if exc[0] is not None and self._pool is not None:
+            self._pool.terminate()
+            self._pool.join()
+            self._pool = None
+        self.close()
+
+    def __del__(self) -> None:
+        if getattr(self, "_pool", None) is not None:
+            self._pool.terminate()
+
+
+def evaluate(
+    checkpoint: str | Path,
+    taskset: str,
+    episodes: int = DEFAULT_EPISODES,
+    workers: int = 1,
+    strategy: str = "temporal_ensembling",
+    tasks: Sequence[int] | None = None,
+    video_dir: str | Path | None = None,
+    progress: bool = True,
+) -> EvalResult:
+    """``episodes`` rollouts per task (init states ``0..episodes-1``) with a fresh worker pool."""
+    if not isinstance(episodes, int) or episodes < 1:
+        raise CapfloorError(f"episodes={episodes!r} must be an integer >= 1")
+    with Evaluator(checkpoint, taskset, workers, strategy, video_dir, progress) as ev:
+        return ev.run(range(episodes), tasks)

@@ -1,0 +1,187 @@
+"""capfloor.train: a real MINERVA policy trained on a real (tiny) LeRobot dataset, on CPU."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+
+import pytest
+from _tiny import TinyTaskSet, write_tiny_dataset
+
+from capfloor.errors import CapfloorError
+from capfloor.train import TrainConfig, build_model_config, default_suite_weights, lr_at, train
+
+TASKS = "_tiny:TinyTaskSet"
+
+
+@pytest.fixture(scope="module")
+def tiny_root(tmp_path_factory):
+    return write_tiny_dataset(tmp_path_factory.mktemp("ds") / "tiny", lengths=(30, 24, 36))
+
+
+@pytest.fixture(autouse=True)
+def _cache(tmp_path_factory, monkeypatch):
+    monkeypatch.setenv("CAPFLOOR_CACHE", str(tmp_path_factory.getbasetemp() / "frame-cache"))
+
+
+def _config(root, head="l1", **overrides) -> TrainConfig:
+    model = build_model_config("minerva-0.09m", TinyTaskSet(), head=head).replace(image_size=36, crop_size=32)
+    base = dict(
+        tasks=TASKS,
+        dataset=str(root),
+        model=model,
+        steps=8,
+        batch_size=8,
+        lr=1e-3,
+        log_every=1,
+        checkpoint_every=4,
+    )
+    base.update(overrides)
+    return TrainConfig(**base)
+
+
+def _losses(out_dir) -> list[float]:
+    records = [json.loads(line) for line in (out_dir / "log.jsonl").read_text().splitlines()]
+    return [r["loss"] for r in records if "event" not in r]
+
+
+def test_short_training_lowers_the_loss(tiny_root, tmp_path):
+    import torch
+
+    from capfloor.data import WindowSampler, load_demos
+    from minerva_models import MinervaPolicy, load_checkpoint
+
+    cfg = _config(tiny_root, steps=30, batch_size=16, lr=3e-3, log_every=10, checkpoint_every=30)
+    checkpoint = train(cfg, tmp_path / "run", progress=False)
+    assert len(_losses(tmp_path / "run")) == 3
+
+    trained, info = load_checkpoint(checkpoint)
+    torch.manual_seed(cfg.seed)  # train() initialises the same way
+    initial = MinervaPolicy(cfg.model.replace(progress_weight=cfg.progress_weight)).eval()
+    initial.set_normalization(trained.get_normalization())
+    demos = load_demos(tiny_root, TinyTaskSet(), image_size=36, progress=False)
+    held_out = WindowSampler(demos, 2, cfg.model.chunk_size, 64, seed=99).batch(0)
+    batch = {k: torch.from_numpy(v) for k, v in held_out.items()}
+    with torch.no_grad():
+        before = float(initial.compute_loss(batch)["action_loss"])
+        after = float(trained.compute_loss(batch)["action_loss"])
+    assert after < 0.8 * before
+
+    assert info.task_map == {0: "pick up the red block", 1: "open the drawer"}
+    assert info.extra["data_resolution"] == 32 and info.extra["step"] == 30
+    summary = json.loads((tmp_path / "run" / "done.json").read_text())
+    assert summary["samples_per_s"] > 0 and 0 <= summary["data_wait_share"] < 1
+    assert train(cfg, tmp_path / "run", progress=False) == checkpoint  # a finished run returns at once
+
+
+def test_resume_after_a_failure_continues_bit_identically(tiny_root, tmp_path, monkeypatch):
+    """An uninterrupted run and one stopped by a NaN at step 7 then resumed log the same losses."""
+    from minerva_models import MinervaPolicy
+
+    cfg = _config(tiny_root, head="flow")  # flow: the resume must restore the noise RNG too
+    train(cfg, tmp_path / "straight", progress=False)
+
+    real = MinervaPolicy.compute_loss
+    calls = {"n": 0}
+
+    def nan_at_step_7(self, batch, **kwargs):
+        out = real(self, batch, **kwargs)
+        calls["n"] += 1
+        if calls["n"] == 7:
+            out["loss"] = out["loss"] * math.nan
+        return out
+
+    monkeypatch.setattr(MinervaPolicy, "compute_loss", nan_at_step_7)
+    with pytest.raises(
+        CapfloorError, match=r"loss became nan at step 7 \(the last good checkpoint \(step 4\)"
+    ):
+        train(cfg, tmp_path / "resumed", progress=False)
+    assert json.loads((tmp_path / "resumed" / "state" / "state.json").read_text())["step"] == 4
+    monkeypatch.setattr(MinervaPolicy, "compute_loss", real)
+    train(cfg, tmp_path / "resumed", progress=False)
+    straight, resumed = _losses(tmp_path / "straight"), _losses(tmp_path / "resumed")
+    assert len(straight) == 8 and resumed == straight
+
+
+def test_distillation_adds_the_teacher_term(tiny_root, tmp_path):
+    teacher = train(_config(tiny_root, head="flow", steps=4), tmp_path / "teacher", progress=False)
+    student = build_model_config("0.5", TinyTaskSet(), base=_config(tiny_root, head="flow").model)
+    train(
+        _config(tiny_root, model=student, teacher=str(teacher), steps=4), tmp_path / "student", progress=False
+    )
+    records = [json.loads(x) for x in (tmp_path / "student" / "log.jsonl").read_text().splitlines()]
+    assert all(r["distill_loss"] > 0 for r in records if "event" not in r)
+    assert records[0]["params"] < json.loads((tmp_path / "teacher" / "done.json").read_text())["params"]
+
+
+def test_lr_schedule_warms_up_then_decays_to_zero():
+    assert lr_at(0, 1e-3, 100, 10) == pytest.approx(1e-4)
+    assert lr_at(9, 1e-3, 100, 10) == pytest.approx(1e-3)
+    assert lr_at(55, 1e-3, 100, 10) == pytest.approx(5e-4)
+    assert lr_at(100, 1e-3, 100, 10) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_long_horizon_suites_weigh_3x_below_1m_parameters():
+    suites = ["tabletop_spatial", "tabletop_long", "libero_10"]
+    assert default_suite_weights(suites, 540_000) == {"tabletop_long": 3.0, "libero_10": 3.0}
+    assert default_suite_weights(suites, 4_890_000) == {}
+
+
+@pytest.mark.parametrize(
+    ("overrides", "match"),
+    [
+        ({"steps": 0}, "steps=0"),
+        ({"lr": -1.0}, "lr=-1.0"),
+        ({"suite_weights": {"long": 0}}, "suite_weights"),
+        ({"device": "tpu"}, "device='tpu'"),
+        ({"teacher": "no/such/ckpt"}, "teacher checkpoint 'no/such/ckpt' not found"),
+    ],
+)
+def test_bad_config_values_are_one_line_errors(tiny_root, overrides, match):
+    with pytest.raises(CapfloorError, match=match) as err:
+        _config(tiny_root, **overrides)
+    assert "\n" not in str(err.value)
+
+
+def test_bad_inputs_are_one_line_errors(tiny_root, tmp_path):
+    with pytest.raises(CapfloorError, match="not found"):
+        train(_config(tmp_path / "missing"), tmp_path / "a", progress=False)
+    wrong = _config(tiny_root).model.replace(n_tasks=5)
+    with pytest.raises(CapfloorError, match="n_tasks=5 vs 2 tasks"):
+        train(_config(tiny_root, model=wrong), tmp_path / "b", progress=False)
+    train(_config(tiny_root, steps=2), tmp_path / "c", progress=False)
+    with pytest.raises(CapfloorError, match="different config"):
+        train(_config(tiny_root, steps=2, seed=1), tmp_path / "c", progress=False)
+
+
+def _cli(monkeypatch, capsys, *args) -> tuple[int, str]:
+    from capfloor import cli
+
+    monkeypatch.setattr(sys, "argv", ["capfloor", *args])
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main()
+    return exit_info.value.code, capsys.readouterr().err
+
+
+def test_cli_errors_are_one_line(tiny_root, tmp_path, monkeypatch, capsys):
+    code, err = _cli(
+        monkeypatch, capsys, "train", "--tasks", TASKS, "--model", "minerva-7b", "--out", str(tmp_path)
+    )
+    assert code == 2 and err.startswith("error: ") and err.count("\n") == 1 and "minerva-7b" in err
+    code, err = _cli(
+        monkeypatch,
+        capsys,
+        "train",
+        "--tasks",
+        TASKS,
+        "--dataset",
+        str(tmp_path / "nope"),
+        "--out",
+        str(tmp_path),
+    )
+    assert code == 2 and "not found" in err and err.count("\n") == 1
+    code, err = _cli(
+        monkeypatch, capsys, "distill", str(tmp_path / "nope"), "0.5", "--tasks", TASKS, "--out", "x"
+    )
+    assert code == 2 and "teacher checkpoint" in err and err.count("\n") == 1
