@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import ctypes
 import os
-import resource
 import statistics
 import sys
 import time
@@ -97,23 +96,23 @@ def _rss_mb() -> float:
         return 0.0
 
 
-def _peak_rss_mb() -> float:
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux reports KiB
-
-
 def _timed(fn, steps: int, warmup: int, sync) -> dict[str, float]:
     for _ in range(warmup):
         fn()
     sync()
     wall, cpu = [], []
-    for _ in range(steps):
+    rss = 0.0
+    for i in range(steps):
         t0, c0 = time.perf_counter(), time.thread_time()
         fn()
         sync()
         cpu.append(time.thread_time() - c0)
         wall.append(time.perf_counter() - t0)
+        if i < 3:  # resident memory after a step (outside the timed window)
+            rss = max(rss, _rss_mb())
     wall.sort()
     return {
+        "rss": rss,
         "median": statistics.median(wall) * 1e3,
         "p10": wall[int(0.1 * (len(wall) - 1))] * 1e3,
         "p90": wall[int(0.9 * (len(wall) - 1))] * 1e3,
@@ -200,8 +199,8 @@ def bench_policy(
         )
     if device == "cuda":
         peak = torch.cuda.max_memory_allocated() / 2**20
-    else:
-        peak = max(0.0, _peak_rss_mb() - rss0)
+    else:  # resident memory sampled after steps; freed activations stay resident, so this is the peak
+        peak = max(0.0, max(r["rss"] for r in results.values()) - rss0)
     weights_mb = sum(p.numel() * p.element_size() for p in policy.parameters()) / 2**20
     out: dict[str, Any] = {
         "params_total": counts["total"],
@@ -237,7 +236,7 @@ def bench_policy(
             "device": device,
             "steps": steps,
             "torch": torch.__version__,
-            "peak_mem_kind": "cuda max_memory_allocated" if device == "cuda" else "process peak RSS increase",
+            "peak_mem_kind": "cuda max_memory_allocated" if device == "cuda" else "process RSS increase",
         }
     )
     return out
