@@ -164,3 +164,17 @@ def test_killed_worker_trial_is_retried_on_the_journal_storage(tmp_path):
     from _kill import kill_scenario
 
     kill_scenario(str(tmp_path / "run" / "study.journal"), tmp_path / "run", "journal-kill")
+
+
+def test_two_local_workers_share_one_journal_study(tmp_path):
+    cfg = _paper_study("two-workers", seed=6)
+    spec = {"kind": "oracle", "oracle_seed": 6}
+    state = run_search(cfg, run_dir=tmp_path, workers=2, backend_spec=spec, progress=False)
+    assert state.done
+    import optuna
+
+    study = optuna.load_study(study_name="two-workers", storage=open_storage(None, tmp_path))
+    workers = {t.user_attrs["worker"] for t in study.get_trials()}
+    assert len(workers) == 2, "both processes ran trials"
+    keys = [(tuple(sorted(t.params.items())), t.user_attrs["seed"]) for t in study.get_trials()]
+    assert len(keys) == len(set(keys)), "no candidate/seed ran twice"
