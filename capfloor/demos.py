@@ -40,7 +40,7 @@ from capfloor.tasksets.base import ACTION, OBS_STATE, TaskSet, image_key
 
 __all__ = ["DemoSummary", "LeRobotWriter", "demo_features", "record_demos"]
 
-DEFAULT_EPISODES_PER_TASK = 40
+DEFAULT_EPISODES_PER_TASK = 30
 DEFAULT_NOISE = 0.1
 DEFAULT_VCODEC = "libsvtav1"
 

@@ -11,6 +11,10 @@ Every task runs the same interface as LIBERO: views ``("image", "wrist_image")``
 state (eef position, axis-angle, two finger positions), a 7-D action in [-1, 1] (delta position,
 delta rotation of which only yaw acts, gripper -1 open / +1 close), 20 Hz control, success from a goal
 predicate, 50 fixed evaluation init states per task and a separate stream of demo init states.
+A full action moves the gripper target 3 cm and turns it 0.15 rad per step; the hand follows the
+target through a soft weld, so the observed eef position lags it by up to about a centimetre.
+The scripted expert needs about 33 steps for one pick-and-place and about 70 for a long task; the
+step limits are 80 and 150.
 
 Init states are regenerated from ``(seed, task_id, stream, index)``, so they need no stored files and
 evaluation states never coincide with demo states (different streams of the same generator).
@@ -29,6 +33,10 @@ from capfloor.tasksets.tabletop_scene import CONTROL_HZ, HOME, ObjectSpec, PadSp
 
 __all__ = [
     "SUITES",
+    "EVAL_STREAM",
+    "DEMO_STREAM",
+    "init_state",
+    "sample_init",
     "Subgoal",
     "TabletopInit",
     "TabletopTask",

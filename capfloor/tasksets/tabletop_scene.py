@@ -13,6 +13,7 @@ Coordinates: the table top is ``z = 0``; ``+x`` points away from the robot (the 
 from __future__ import annotations
 
 import atexit
+import contextlib
 import ctypes.util
 import os
 import sys
@@ -168,7 +169,7 @@ def _scene_xml(spec: SceneSpec, resolution: int) -> str:
 </mujoco>"""
 
 
-_SHARED_GL: dict[int, object] = {}
+_SHARED_GL: dict[tuple[int, int], object] = {}
 
 
 def _shared_gl_context():
@@ -176,10 +177,13 @@ def _shared_gl_context():
 
     Several live contexts in one thread corrupt each other's renders under Mesa's EGL, and a
     context per env costs a driver setup each; each env instead keeps its own ``MjrContext``.
+    Mesa is not fork-safe once it has rendered (a forked child hangs creating its context): start
+    worker processes with ``spawn``, as :mod:`capfloor.evaluate` does.
     """
     import mujoco
 
-    key = threading.get_ident()
+    # Keyed by process too: a forked child must never draw through its parent's context.
+    key = (os.getpid(), threading.get_ident())
     ctx = _SHARED_GL.get(key)
     if ctx is None:
         backend = select_gl_backend()
@@ -200,14 +204,16 @@ def _shared_gl_context():
                 "(install libegl1 + libgl1-mesa-dri for egl, or libosmesa6 and set MUJOCO_GL=osmesa)"
             ) from exc
         _SHARED_GL[key] = ctx
-        if len(_SHARED_GL) == 1:
+        if sum(k[0] == key[0] for k in _SHARED_GL) == 1:
             # Runs before mujoco's own atexit eglTerminate (LIFO), so teardown prints nothing.
             atexit.register(_free_shared_gl)
     return ctx
 
 
 def _free_shared_gl() -> None:
-    for ctx in _SHARED_GL.values():
+    for key, ctx in list(_SHARED_GL.items()):
+        if key[0] != os.getpid():
+            continue  # inherited through fork: the parent frees it
         try:
             ctx.free()
         except Exception:  # noqa: BLE001 - best effort at interpreter exit
@@ -283,7 +289,7 @@ class TabletopPhysics:
 
     def close(self) -> None:
         if self._ctx is not None:
-            if _SHARED_GL.get(threading.get_ident()) is self._ctx:
+            if _SHARED_GL.get((os.getpid(), threading.get_ident())) is self._ctx:
                 self._ctx.make_current()
                 self._con.free()
             self._ctx = None
@@ -397,3 +403,8 @@ class TabletopPhysics:
 
 if sys.platform == "darwin":  # pragma: no cover - macOS renders through CGL, which needs no library check
     os.environ.setdefault("MUJOCO_GL", "cgl")
+elif "MUJOCO_GL" not in os.environ:
+    # Choose now, before anything imports mujoco (which fixes its GL backend at import); a missing
+    # library is reported when an env first renders, not on import.
+    with contextlib.suppress(CapfloorError):
+        select_gl_backend()
