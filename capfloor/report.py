@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -186,8 +187,16 @@ def _floor_line(rep: FloorReport) -> str:
     return line
 
 
-def to_markdown(rep: FloorReport) -> str:
+def _suites(rep: FloorReport) -> tuple[list[str], list[str]]:
+    """Suite names, and the short column headers (a prefix shared by all, like ``tabletop_``, dropped)."""
     suites = sorted({s for c in rep.candidates for s in c["per_suite"]})
+    prefix = os.path.commonprefix(suites) if len(suites) > 1 else ""
+    prefix = prefix[: prefix.rfind("_") + 1] if "_" in prefix else ""
+    return suites, [s[len(prefix) :] for s in suites]
+
+
+def to_markdown(rep: FloorReport) -> str:
+    suites, headers = _suites(rep)
     lines = [
         f"# Capacity floor: {rep.study} ({rep.tasks}, target {rep.target:.0%})",
         "",
@@ -196,7 +205,7 @@ def to_markdown(rep: FloorReport) -> str:
         f"Status: {rep.status}. {rep.trainings} trainings, {rep.rollouts} rollouts.",
         "",
         "| params | vision / head | success % [95% CI] | "
-        + " | ".join(suites)
+        + " | ".join(headers)
         + " | rollouts | seeds | status |",
         "|---" * (6 + len(suites)) + "|",
     ]
@@ -217,10 +226,12 @@ def print_report(rep: FloorReport, console: Any = None) -> None:
     from rich.table import Table
 
     console = console or Console()
-    suites = sorted({s for c in rep.candidates for s in c["per_suite"]})
-    table = Table(title=f"{rep.study}: target {rep.target:.0%} on {rep.tasks}")
-    for col in ["params", "vision/head", "success % [CI]", *suites, "rollouts", "seeds", "status"]:
-        table.add_column(col, justify="right" if col not in ("status",) else "left")
+    if not console.is_terminal:  # a log file or pipe: no reason to wrap at 80 columns
+        console.width = max(console.width, 160)
+    suites, headers = _suites(rep)
+    table = Table(title=f"{rep.study}: target {rep.target:.0%} on {rep.tasks} (success in %)")
+    for col in ["params", "vision/head", "success [95% CI]", *headers, "rollouts", "seeds", "status"]:
+        table.add_column(col, justify="left" if col == "status" else "right")
     for c in rep.candidates:
         style = (
             "bold green"
@@ -250,18 +261,27 @@ def plot_scaling(rep: FloorReport, path: Path) -> None:
     import matplotlib.ticker
 
     cands = [c for c in rep.candidates if c["success"] is not None]
-    fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=150)
+    fig, ax = plt.subplots(figsize=(7.6, 4.0), dpi=150)
     if cands:
         p = np.array([c["params"] for c in cands], dtype=float)
         s = np.array([c["success"] for c in cands]) * 100
         lo = np.array([c["success_low"] for c in cands]) * 100
         hi = np.array([c["success_high"] for c in cands]) * 100
-        suites = sorted({su for c in cands for su in c["per_suite"]})
+        suites, headers = _suites(rep)
         if len(suites) > 1:
-            for i, su in enumerate(suites):
+            for i, (su, label) in enumerate(zip(suites, headers, strict=True)):
                 pts = [(c["params"], 100 * c["per_suite"][su]) for c in cands if su in c["per_suite"]]
-                ax.plot(*zip(*pts, strict=True), marker=".", lw=1, alpha=0.75, color=f"C{i + 1}", label=su)
-        ax.errorbar(p, s, yerr=[s - lo, hi - s], color="k", marker="o", lw=1.8, capsize=3, label="overall")
+                ax.plot(*zip(*pts, strict=True), marker=".", lw=1, alpha=0.75, color=f"C{i + 1}", label=label)
+        ax.errorbar(
+            p,
+            s,
+            yerr=[np.maximum(s - lo, 0), np.maximum(hi - s, 0)],
+            color="k",
+            marker="o",
+            lw=1.8,
+            capsize=3,
+            label="overall",
+        )
         if rep.fit is not None:
             fit = CurveFit(**rep.fit)
             xs = np.logspace(math.log10(p.min()) - 0.1, math.log10(p.max()) + 0.1, 200)
@@ -288,13 +308,14 @@ def plot_scaling(rep: FloorReport, path: Path) -> None:
             )
     ax.axhline(100 * rep.target, color="C3", ls=":", lw=1.2, label=f"target {100 * rep.target:.0f}%")
     ax.set_xscale("log")
-    ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f"{v / 1e6:g}M"))
+    ax.xaxis.set_major_locator(matplotlib.ticker.LogLocator(subs=(1.0, 2.0, 3.0, 5.0)))
+    ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f"{v / 1e6:.3g}M"))
     ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
     ax.set_xlabel("total parameters")
     ax.set_ylabel("success rate (%)")
     ax.set_title(f"{rep.study}: success vs parameters ({rep.tasks})")
     ax.grid(True, which="both", alpha=0.25)
-    ax.legend(fontsize=7, loc="lower right")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
