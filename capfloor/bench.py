@@ -114,6 +114,7 @@ def _timed(fn, steps: int, warmup: int, sync) -> dict[str, float]:
     return {
         "rss": rss,
         "median": statistics.median(wall) * 1e3,
+        "min": wall[0] * 1e3,
         "p10": wall[int(0.1 * (len(wall) - 1))] * 1e3,
         "p90": wall[int(0.9 * (len(wall) - 1))] * 1e3,
         "cpu": statistics.median(cpu) * 1e3,
@@ -218,6 +219,7 @@ def bench_policy(
         "weights_mb": round(weights_mb, 3),
     }
     for key, name in (("step", "control_step"), ("step_full", "control_step_full"), ("chunk", "chunk")):
+        out[f"ms_per_{name}_min"] = round(results[key]["min"], 3)
         out[f"ms_per_{name}_p10"] = round(results[key]["p10"], 3)
         out[f"ms_per_{name}_p90"] = round(results[key]["p90"], 3)
         out[f"cpu_ms_per_{name}"] = round(results[key]["cpu"], 3)

@@ -108,23 +108,24 @@ class _FiLMResBlock(nn.Module):
 
     def forward(self, x: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
         gamma, beta = self.film(cond).unsqueeze(-1).unsqueeze(-1).chunk(2, dim=1)  # (N, C, 1, 1) each
-        if self.training:
+        if self.training or not torch.is_inference_mode_enabled():
             h = self.norm(self.dw(x))
-        else:  # BatchNorm folded into the depthwise conv: one pass over the feature map less
+        else:  # under inference_mode: BatchNorm folded into the depthwise conv, one pass less
             h = _conv(self.dw, x, *self._folded(self.dw, self.norm))
         h = torch.addcmul(beta, h, 1.0 + gamma)
         return x + self.pw(F.silu(h))
 
 
 class _ConvBNAct(nn.Sequential):
-    """``convs..., BatchNorm, SiLU``; in eval mode the BatchNorm is folded into the last conv."""
+    """``convs..., BatchNorm, SiLU``; in eval mode under ``torch.inference_mode`` (executors, bench) the
+    BatchNorm is folded into the last conv."""
 
     def __init__(self, *convs: nn.Conv2d):
         super().__init__(*convs, nn.BatchNorm2d(convs[-1].out_channels), nn.SiLU())
         self._folded = _FoldedBN()
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if self.training:
+        if self.training or not torch.is_inference_mode_enabled():
             return super().forward(x)
         *convs, bn, act = list(self)
         for conv in convs[:-1]:

@@ -193,8 +193,10 @@ class MinervaPolicy(nn.Module):
     ) -> torch.Tensor:
         """uint8 frames (B, T, V, 3, H, W) at any H, W + raw state (B, T, sd) + task (B,) -> raw chunk.
 
-        Uses the current mode's crop (call ``eval()`` first for deployment). ``temperature`` scales
-        the flow head's initial noise (None: ``config.noise_temperature``; 0: deterministic).
+        Uses the current mode's crop (call ``eval()`` first for deployment; under
+        ``torch.inference_mode()`` the encoder also folds its BatchNorms into the convs, as the
+        executors do). ``temperature`` scales the flow head's initial noise (None:
+        ``config.noise_temperature``; 0: deterministic).
         """
         features = self.encode_frames(images, task_index)
         return self.predict_chunk_from_features(features, state, task_index, generator, temperature)

@@ -221,3 +221,44 @@ def test_bad_inputs_raise_one_line_errors():
         policy.compute_loss(dict(batch, task_index=torch.tensor([0, 1, 2, 3])))
     with pytest.raises(MinervaError, match="MinervaConfig"):
         MinervaPolicy({"head": "l1"})
+
+
+@pytest.mark.parametrize("head", ["flow", "l1"])
+def test_bf16_autocast_and_eval_mode_gradients(head):
+    cfg = tiny_config(head=head)
+    policy = MinervaPolicy(cfg, seed=0)
+    policy.set_normalization(STATS)
+    batch = tiny_batch(cfg)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        out = policy.compute_loss(batch, teacher=policy)
+    assert out["loss"].dtype == torch.float32 and torch.isfinite(out["loss"])
+    out["loss"].backward()
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        chunk = policy.eval().predict_chunk(
+            batch["observation.images"], batch["observation.state"], batch["task_index"]
+        )
+    assert chunk.dtype == torch.float32 and torch.isfinite(chunk).all()
+    # eval mode with gradients on (frozen BatchNorm statistics) still trains the convs
+    policy.zero_grad()
+    policy.compute_loss(batch)["loss"].backward()
+    assert policy.encoder.stages[0][0].dw.weight.grad is not None
+
+
+def test_folded_inference_matches_unfolded_eval():
+    cfg = tiny_config(head="l1")
+    policy = MinervaPolicy(cfg, seed=0)
+    policy.compute_loss(tiny_batch(cfg))  # non-trivial BatchNorm running statistics
+    policy.eval()
+    with torch.no_grad():
+        for p in policy.parameters():
+            p.add_(torch.randn_like(p) * 0.1)
+    batch = tiny_batch(cfg, seed=1)
+    task = batch["task_index"]
+    with torch.inference_mode():
+        folded = policy.encode_frames(batch["observation.images"], task)
+    with torch.no_grad():
+        unfolded = policy.encode_frames(batch["observation.images"], task)  # the plain path
+        assert torch.allclose(folded, unfolded, atol=1e-5)
+        policy.encoder.stem[0].weight.mul_(2.0)
+    with torch.inference_mode():  # the fold is recomputed after the weights change
+        assert not torch.allclose(policy.encode_frames(batch["observation.images"], task), folded, atol=1e-3)
