@@ -300,7 +300,7 @@ def search_command(
     workers: int = typer.Option(1, "--workers", help="Local worker processes (one per GPU if any)."),
     storage: str = typer.Option(None, "--storage", help="postgresql+psycopg2://... (default: journal)."),
     name: str = typer.Option(None, "--name", help="Study name (default: the study file's)."),
-    teacher: str = typer.Option(None, "--teacher", help="Checkpoint every candidate is distilled from."),
+    teacher: str = typer.Option(None, "--teacher", help="Checkpoint to distil from, or auto."),
     run_dir: str = typer.Option(None, "--run-dir", help="Run directory (default runs/<name>)."),
     backend: str = typer.Option("train_eval", "--backend", hidden=True, help="train_eval or oracle."),
 ):

@@ -329,7 +329,7 @@ class TrainEvalBackend:
 
         kwargs = {"tasks": self.cfg.tasks, "dataset": None, **self.cfg.train}
         kwargs.update(model=self._model_config(candidate.knobs), seed=seed)
-        if self.cfg.teacher is not None:
+        if self.cfg.teacher not in (None, "auto"):
             kwargs["teacher"] = self.cfg.teacher
         try:
             tcfg = TrainConfig(**kwargs)
@@ -977,8 +977,27 @@ def ensure_demos(cfg: StudyConfig) -> None:
         raise CapfloorError(f"study demos section: {exc} (use record_demos arguments)") from exc
 
 
-def _worker_entry(storage_spec: str | None, study_name: str, run_dir: str) -> None:
+def _worker_entry(storage_spec: str | None, study_name: str, run_dir: str, gpu: int | None = None) -> None:
+    if gpu is not None:  # one worker per GPU: pin before torch initialises CUDA
+        os.environ["CUDA_VISIBLE_DEVICES"] = str(gpu)
     run_worker(storage_spec, study_name, Path(run_dir), progress=False)
+
+
+def _cuda_count() -> int:
+    try:
+        import torch
+
+        return torch.cuda.device_count()
+    except ImportError:
+        return 0
+
+
+def _train_teacher(cfg: StudyConfig, run_dir: Path) -> StudyConfig:
+    """``teacher: auto``: train the widest candidate of the space once and distil every trial from it."""
+    backend = TrainEvalBackend(cfg)
+    cand = backend.describe({"width": cfg.space.width[1]})
+    ckpt = backend.train(cand, cfg.seed, run_dir / "teacher")
+    return cfg.with_overrides(teacher=str(ckpt))
 
 
 def run_worker(
@@ -1027,6 +1046,8 @@ def run_search(
     store = open_storage(storage, run_dir)
     if backend_spec.get("kind") == "train_eval":
         ensure_demos(cfg)
+        if cfg.teacher == "auto":
+            cfg = _train_teacher(cfg, run_dir)
     backend = make_backend(cfg, backend_spec)
     (run_dir / "study.json").write_text(json.dumps(cfg.to_dict(), indent=1))
     with _progress(cfg, progress) as bar:
@@ -1037,9 +1058,12 @@ def run_search(
             state = search.work()
         else:
             ctx = multiprocessing.get_context("spawn")
+            gpus = _cuda_count() if backend_spec.get("kind") == "train_eval" else 0
             procs = [
-                ctx.Process(target=_worker_entry, args=(storage, cfg.name, str(run_dir)))
-                for _ in range(workers)
+                ctx.Process(
+                    target=_worker_entry, args=(storage, cfg.name, str(run_dir), i % gpus if gpus else None)
+                )
+                for i in range(workers)
             ]
             for p in procs:
                 p.start()

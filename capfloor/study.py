@@ -187,7 +187,9 @@ class StudyConfig:
         train: fields of ``capfloor.train.TrainConfig`` for one trial's training (steps, batch size, ...).
         eval: evaluation budget of one trial.
         decision: decision and stop rule.
-        teacher: optional checkpoint dir every candidate is distilled from.
+        teacher: optional checkpoint dir every candidate is distilled from, or ``auto``: the study
+            first trains the widest candidate of the space (not counted in ``max_trainings``) and
+            distils every trial from it.
         demos: when ``train.dataset`` is a missing local path, record the task set's scripted-expert
             demos there first with these ``capfloor.demos.record_demos`` arguments
             (``episodes_per_task``, ``noise``); None means the dataset must exist.
