@@ -93,6 +93,19 @@ def _conv(conv: nn.Conv2d, x: torch.Tensor, weight: torch.Tensor, bias: torch.Te
     return F.conv2d(x, weight, bias, conv.stride, conv.padding, conv.dilation, conv.groups)
 
 
+def _pointwise(
+    conv: nn.Conv2d, x: torch.Tensor, weight: torch.Tensor | None = None, bias: torch.Tensor | None = None
+) -> torch.Tensor:
+    """A 1x1 conv on a channels-last map as one matrix multiply, (N, H, W, C) @ (C, C'): no copies,
+    and faster than the convolution path torch takes for 1x1 kernels on CPU."""
+    weight = conv.weight if weight is None else weight
+    bias = conv.bias if bias is None else bias
+    if not x.is_contiguous(memory_format=torch.channels_last):
+        return _conv(conv, x, weight, bias)
+    y = F.linear(x.permute(0, 2, 3, 1), weight.reshape(weight.shape[0], -1), bias)  # (N, H, W, C')
+    return y.permute(0, 3, 1, 2)  # (N, C', H, W), channels-last memory
+
+
 class _FiLMResBlock(nn.Module):
     """x + pw(SiLU(FiLM(BN(dw(x))))): one depthwise-separable residual block."""
 
@@ -109,11 +122,11 @@ class _FiLMResBlock(nn.Module):
     def forward(self, x: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
         gamma, beta = self.film(cond).unsqueeze(-1).unsqueeze(-1).chunk(2, dim=1)  # (N, C, 1, 1) each
         if self.training or not torch.is_inference_mode_enabled():
-            h = self.norm(self.dw(x))
-        else:  # under inference_mode: BatchNorm folded into the depthwise conv, one pass less
-            h = _conv(self.dw, x, *self._folded(self.dw, self.norm))
-        h = torch.addcmul(beta, h, 1.0 + gamma)
-        return x + self.pw(F.silu(h))
+            h = torch.addcmul(beta, self.norm(self.dw(x)), 1.0 + gamma)
+            return x + self.pw(F.silu(h))
+        # inference: BatchNorm folded into the depthwise conv, in-place activation and residual
+        h = torch.addcmul(beta, _conv(self.dw, x, *self._folded(self.dw, self.norm)), 1.0 + gamma)
+        return _pointwise(self.pw, F.silu(h, inplace=True)).add_(x)
 
 
 class _ConvBNAct(nn.Sequential):
@@ -127,10 +140,13 @@ class _ConvBNAct(nn.Sequential):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if self.training or not torch.is_inference_mode_enabled():
             return super().forward(x)
-        *convs, bn, act = list(self)
+        *convs, bn, _ = list(self)
         for conv in convs[:-1]:
             x = conv(x)
-        return act(_conv(convs[-1], x, *self._folded(convs[-1], bn)))
+        last = convs[-1]
+        weight, bias = self._folded(last, bn)
+        y = _pointwise(last, x, weight, bias) if last.kernel_size == (1, 1) else _conv(last, x, weight, bias)
+        return F.silu(y, inplace=True)
 
 
 def _downsample(c_in: int, c_out: int) -> _ConvBNAct:
