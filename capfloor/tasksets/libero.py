@@ -29,10 +29,12 @@ from __future__ import annotations
 import atexit
 import contextlib
 import functools
+import gc
 import importlib.util
 import io
 import logging
 import os
+import sys
 import warnings
 import weakref
 from dataclasses import dataclass
@@ -283,7 +285,6 @@ def libero_state(raw_obs: dict[str, np.ndarray]) -> np.ndarray:
 # --- the env -------------------------------------------------------------------------------------
 
 _LIVE_ENVS: weakref.WeakSet = weakref.WeakSet()
-_CLOSE_AT_EXIT = {"registered": False}
 
 
 def _close_live_envs() -> None:
@@ -292,13 +293,27 @@ def _close_live_envs() -> None:
 
 
 def _track(env: LiberoEnv) -> None:
-    # robosuite registers eglTerminate with atexit when it creates the first EGL context; a context
-    # freed after that (by the garbage collector at shutdown) prints EGLError tracebacks. Registering
-    # our closer after robosuite's makes it run first (atexit is last-in, first-out).
+    # robosuite registers eglTerminate with atexit when it opens its EGL display; a context freed
+    # after that (by the garbage collector at shutdown) prints EGLError tracebacks. Re-registering our
+    # closer after every env creation keeps it last, so it runs first (atexit is last-in, first-out).
     _LIVE_ENVS.add(env)
-    if not _CLOSE_AT_EXIT["registered"]:
-        atexit.register(_close_live_envs)
-        _CLOSE_AT_EXIT["registered"] = True
+    atexit.unregister(_close_live_envs)
+    atexit.register(_close_live_envs)
+
+
+def _release_egl_display() -> None:
+    """Terminate robosuite's EGL display once no LIBERO env is left (it opens a new one when needed).
+
+    Mesa's software rasteriser keeps threads and locks behind an initialised display; a process
+    forked while it is open hangs on its first render (any MuJoCo renderer, not only LIBERO's).
+    """
+    egl_context = sys.modules.get("robosuite.renderers.context.egl_context")
+    if egl_context is None or getattr(egl_context, "EGL_DISPLAY", None) is None:
+        return
+    gc.collect()  # free the closed envs' render contexts while the display still exists
+    with contextlib.suppress(Exception):
+        egl_context.EGL.eglTerminate(egl_context.EGL_DISPLAY)
+    egl_context.EGL_DISPLAY = None
 
 
 class LiberoEnv:
@@ -395,6 +410,9 @@ class LiberoEnv:
         if env is not None:
             with _quiet(), contextlib.suppress(Exception):
                 env.close()
+            del env
+            if not _LIVE_ENVS:
+                _release_egl_display()
 
 
 # --- the task sets -------------------------------------------------------------------------------

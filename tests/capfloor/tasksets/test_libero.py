@@ -15,8 +15,9 @@ import pytest
 
 from capfloor.errors import CapfloorError
 from capfloor.tasksets import OBS_STATE, get_taskset, image_key, taskset_names
-from capfloor.tasksets import libero as lib
 
+taskset_names()  # register the built-in task sets in their own order before importing libero directly
+lib = importlib.import_module("capfloor.tasksets.libero")
 libero = pytest.mark.libero
 IMAGE, WRIST = image_key("image"), image_key("wrist_image")
 
@@ -218,17 +219,6 @@ def test_object_placed_in_the_basket_succeeds_and_noop_episode_fails(object_env)
     assert full.max_steps == 280
 
 
-@libero
-def test_pro_language_suite_states_the_perturbed_instruction():
-    ts = get_taskset("libero_object_lan")
-    env = ts.make_env(ts.tasks[0], resolution=64)
-    try:
-        assert env.language_instruction == ts.tasks[0].prompt == "grab alphabet soup and put it into basket"
-        assert ts.task_id_for_instruction(env.language_instruction) == 0
-    finally:
-        env.close()
-
-
 def _write_libero_schema_dataset(root, episodes, wrist_key="wrist_image", resolution=32):
     """A few episodes in the schema of ``lerobot/libero`` (frames stored as images in the parquet files,
     8-D state named as there, 7-D action, fps 10), with that dataset's task strings."""
@@ -325,3 +315,43 @@ def test_checkpoint_round_trips_through_capfloor_eval(tmp_path, monkeypatch):
     (episode,) = result["episodes"]
     assert episode["suite"] == "libero_object" and episode["init_index"] == 0
     assert episode["success"] is False and episode["length"] == 280  # an untrained policy runs out of time
+
+
+def _render_in_child(queue):
+    import mujoco
+
+    model = mujoco.MjModel.from_xml_string(
+        "<mujoco><worldbody><light pos='0 0 1'/><geom type='box' size='.1 .1 .1' rgba='1 0 0 1'/>"
+        "</worldbody></mujoco>"
+    )
+    with mujoco.Renderer(model, 32, 32) as renderer:
+        data = mujoco.MjData(model)
+        mujoco.mj_forward(model, data)
+        renderer.update_scene(data)
+        queue.put(float(renderer.render().mean()))
+
+
+@libero
+def test_pro_language_suite_and_fork_safety_after_close():
+    import multiprocessing as mp
+    import queue
+
+    ts = get_taskset("libero_object_lan")
+    env = ts.make_env(ts.tasks[0], resolution=64)
+    assert env.language_instruction == ts.tasks[0].prompt == "grab alphabet soup and put it into basket"
+    assert ts.task_id_for_instruction(env.language_instruction) == 0
+    env.reset(0)
+    lib._close_live_envs()  # this and the module's shared env: no LIBERO env is left open
+    # With every LIBERO env closed, a forked process renders (an open EGL display would hang it).
+    ctx = mp.get_context("fork")
+    results = ctx.Queue()
+    child = ctx.Process(target=_render_in_child, args=(results,))
+    child.start()
+    try:
+        assert results.get(timeout=60) > 0
+    except queue.Empty:
+        pytest.fail("a process forked after the LIBERO envs were closed could not render")
+    finally:
+        child.join(5)
+        if child.is_alive():
+            child.kill()
