@@ -416,15 +416,20 @@ def load_demos(
     image_size: int,
     view_map: Mapping[str, str] | None = None,
     progress: bool = True,
+    crop_size: int | None = None,
 ) -> DemoData:
     """Read a LeRobot v3 dataset for training on ``taskset`` at ``image_size``.
 
     Builds the frame cache on first use (with a progress bar) and memory-maps it afterwards; a second
     process waiting on the same cache blocks until the first finishes, then reuses it.
 
+    Args:
+        crop_size: the model's crop; a dataset whose frames are smaller is refused (the model would
+            look at upsampled pixels, almost surely a model config meant for another task set).
+
     Raises:
         CapfloorError: missing dataset, task strings the task set does not know, views it cannot map,
-            or state/action sizes that differ from the task set's.
+            state/action sizes that differ from the task set's, or frames smaller than ``crop_size``.
     """
     root = resolve_dataset_root(dataset)
     ds, info = _open_lerobot(root)
@@ -450,6 +455,11 @@ def load_demos(
             f"dataset views have shapes {sorted(shapes)}; capfloor needs square views of one size"
         )
     data_resolution = sizes.pop()
+    if crop_size is not None and crop_size > data_resolution:
+        raise CapfloorError(
+            f"model crops {crop_size} px but dataset images are {data_resolution} px (use a model config for "
+            f"{data_resolution} px images, e.g. a preset, which takes its sizes from the task set)"
+        )
 
     columns = ds.hf_dataset.with_format(
         "numpy", columns=[OBS_STATE, ACTION, "episode_index", "frame_index", "index", "task_index"]

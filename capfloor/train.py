@@ -460,7 +460,14 @@ def train(cfg: TrainConfig, out_dir: Path, progress: bool = True) -> Path:
     dataset = cfg.dataset or taskset.dataset
     if dataset is None:
         raise CapfloorError(f"task set {taskset.name!r} has no default dataset (pass --dataset)")
-    data = load_demos(dataset, taskset, cfg.model.image_size, view_map=cfg.view_map, progress=progress)
+    data = load_demos(
+        dataset,
+        taskset,
+        cfg.model.image_size,
+        view_map=cfg.view_map,
+        progress=progress,
+        crop_size=cfg.model.crop_size,
+    )
     task_map = {t.task_id: t.instruction for t in taskset.tasks}
     suite_of = np.array([t.suite for t in taskset.tasks])
 

@@ -150,6 +150,9 @@ def test_bad_inputs_are_one_line_errors(tiny_root, tmp_path):
     wrong = _config(tiny_root).model.replace(n_tasks=5)
     with pytest.raises(CapfloorError, match="n_tasks=5 vs 2 tasks"):
         train(_config(tiny_root, model=wrong), tmp_path / "b", progress=False)
+    too_big = _config(tiny_root).model.replace(image_size=72, crop_size=64)
+    with pytest.raises(CapfloorError, match="model crops 64 px but dataset images are 32 px"):
+        train(_config(tiny_root, model=too_big), tmp_path / "r", progress=False)
     train(_config(tiny_root, steps=2), tmp_path / "c", progress=False)
     with pytest.raises(CapfloorError, match="different config"):
         train(_config(tiny_root, steps=2, seed=1), tmp_path / "c", progress=False)
