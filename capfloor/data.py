@@ -84,6 +84,11 @@ def resolve_dataset_root(dataset: str | Path) -> Path:
     Never downloads: capfloor runs offline, so a dataset that is not on disk is a user error.
     """
     path = Path(dataset).expanduser()
+    if (path / "meta" / "capfloor_demos.partial").exists():
+        raise CapfloorError(
+            f"dataset {str(path)!r} is a demo recording that was cut off (record it again with "
+            "`capfloor demos ... --overwrite`)"
+        )
     if (path / "meta" / "info.json").is_file():
         return path
     repo_id = str(dataset)

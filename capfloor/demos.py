@@ -38,11 +38,12 @@ import numpy as np
 from capfloor.errors import CapfloorError
 from capfloor.tasksets.base import ACTION, OBS_STATE, TaskSet, image_key
 
-__all__ = ["DemoSummary", "LeRobotWriter", "demo_features", "record_demos"]
+__all__ = ["DemoSummary", "LeRobotWriter", "check_video_frames", "demo_features", "record_demos"]
 
 DEFAULT_EPISODES_PER_TASK = 30
 DEFAULT_NOISE = 0.1
 DEFAULT_VCODEC = "libsvtav1"
+_UNBOUNDED_QUEUE = 10**9  # queue.Queue allocates per item, so this only removes the bound
 
 
 def demo_features(views: tuple[str, ...], resolution: int, state_dim: int, action_dim: int) -> dict:
@@ -112,6 +113,10 @@ class LeRobotWriter:
                 vcodec=vcodec,
                 video_backend="pyav",
                 streaming_encoding=True,
+                # lerobot's streaming encoder silently drops a frame whenever its queue is full for
+                # 0.1 s (it is built for live cameras). We feed whole episodes at once, so on a busy
+                # machine a bounded queue loses frames and the videos no longer match the parquet rows.
+                encoder_queue_maxsize=_UNBOUNDED_QUEUE,
             )
 
     def add_episode(self, frames: list[dict[str, np.ndarray]], task: str) -> None:
@@ -122,19 +127,61 @@ class LeRobotWriter:
             for frame in frames:
                 self.dataset.add_frame({**{k: frame[k] for k in self.features}, "task": task})
             self.dataset.save_episode()
+        encoder = getattr(self.dataset, "_streaming_encoder", None)
+        dropped = sum(getattr(encoder, "_dropped_frames", {}).values())
+        if dropped:
+            raise RuntimeError(
+                f"lerobot's video encoder dropped {dropped} frame(s) of episode {self.episodes - 1}"
+            )
+
+    @property
+    def episodes(self) -> int:
+        """Episodes written so far."""
+        return self.dataset.meta.total_episodes
 
     def finalize(self) -> None:
-        """Close the parquet writers and the encoder (without this the dataset does not load)."""
+        """Close the parquet writers and the encoder (without this the dataset does not load), then
+        check that every video holds exactly as many frames as the episodes stored in it."""
         if not self._finalized:
             with _quiet_lerobot():
                 self.dataset.finalize()
             self._finalized = True
+            check_video_frames(self.root)
 
     def __enter__(self) -> LeRobotWriter:
         return self
 
     def __exit__(self, *exc) -> None:
         self.finalize()
+
+
+def check_video_frames(root: str | Path) -> None:
+    """Raise :class:`CapfloorError` if a video file's frame count differs from its episodes' lengths.
+
+    Reads only the mp4 headers (``nb_frames``), not the pixels.
+    """
+    import av
+    import pandas as pd
+
+    root = Path(root)
+    info = json.loads((root / "meta" / "info.json").read_text())
+    parts = [pd.read_parquet(p) for p in sorted((root / "meta" / "episodes").rglob("*.parquet"))]
+    if not parts:
+        return  # no episode was written, so there is no video to check
+    episodes = pd.concat(parts)
+    for key, feature in info["features"].items():
+        if feature["dtype"] != "video":
+            continue
+        by_file = episodes.groupby([f"videos/{key}/chunk_index", f"videos/{key}/file_index"])["length"].sum()
+        for (chunk, file), want in by_file.items():
+            path = root / info["video_path"].format(video_key=key, chunk_index=chunk, file_index=file)
+            with av.open(str(path)) as container:
+                got = container.streams.video[0].frames
+            if got != want:
+                raise CapfloorError(
+                    f"{path} holds {got} frames but its episodes have {want} (the dataset is corrupt: "
+                    "write it again)"
+                )
 
 
 @contextlib.contextmanager
@@ -210,6 +257,9 @@ def record_demos(
     writer = LeRobotWriter(
         out, taskset.fps, features, repo_id=f"capfloor/{taskset.name}", vcodec=vcodec, overwrite=overwrite
     )
+    partial = Path(out) / "meta" / "capfloor_demos.partial"  # removed once the recording is complete
+    partial.parent.mkdir(parents=True, exist_ok=True)
+    partial.touch()
     with writer, Progress(*columns, disable=not progress, transient=False) as bar:
         job = bar.add_task("demos", total=total, name="", rate="")
         for task in taskset.tasks:
@@ -240,6 +290,7 @@ def record_demos(
             summary.per_task[task.name] = kept
     summary.seconds = time.perf_counter() - started
     (Path(out) / "meta" / "capfloor_demos.json").write_text(json.dumps(asdict(summary), indent=2))
+    partial.unlink()
     return summary
 
 

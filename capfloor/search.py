@@ -964,15 +964,20 @@ def make_backend(cfg: StudyConfig, spec: dict[str, Any]) -> Backend:
 
 
 def ensure_demos(cfg: StudyConfig) -> None:
-    """Record the study's demos (``cfg.demos``) when its ``train.dataset`` path does not exist yet."""
+    """Record the study's demos (``cfg.demos``) when its ``train.dataset`` path does not hold a finished
+    recording yet: a recording cut off by Ctrl-C or a crash (``record_demos`` leaves its
+    ``meta/capfloor_demos.partial`` marker there) is recorded again from the start."""
     dataset = cfg.train.get("dataset")
-    if cfg.demos is None or dataset is None or Path(dataset).exists():
+    if cfg.demos is None or dataset is None:
+        return
+    path = Path(dataset)
+    if path.exists() and not (path / "meta" / "capfloor_demos.partial").exists():
         return
     from capfloor.demos import record_demos
     from capfloor.tasksets import get_taskset
 
     try:
-        record_demos(get_taskset(cfg.tasks), dataset, **cfg.demos)
+        record_demos(get_taskset(cfg.tasks), dataset, overwrite=path.exists(), **cfg.demos)
     except TypeError as exc:
         raise CapfloorError(f"study demos section: {exc} (use record_demos arguments)") from exc
 

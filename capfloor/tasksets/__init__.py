@@ -53,7 +53,8 @@ def get_taskset(name: str) -> TaskSet:
             module = importlib.import_module(module_name)
         except ModuleNotFoundError as exc:
             raise CapfloorError(
-                f"cannot import task-set module {module_name!r} (check the spelling and that it is on PYTHONPATH)"
+                f"cannot import task-set module {module_name!r} "
+                "(check the spelling and that it is on PYTHONPATH)"
             ) from exc
         factory = getattr(module, attr, None)
         if not callable(factory):

@@ -125,7 +125,8 @@ def _scene_xml(spec: SceneSpec, resolution: int) -> str:
   <option timestep="{1.0 / (CONTROL_HZ * SUBSTEPS)}" integrator="implicitfast" cone="elliptic"/>
   <visual>
     <global offwidth="{2 * resolution}" offheight="{resolution}" fovy="45"/>
-    <quality shadowsize="0" offsamples="0"/>
+    <!-- Coarse tessellation: at 64 px it looks the same and renders several times faster. -->
+    <quality shadowsize="0" offsamples="0" numslices="12" numstacks="4" numquads="1"/>
     <headlight ambient="0.4 0.4 0.4" diffuse="0.7 0.7 0.7" specular="0 0 0"/>
     <map znear="0.01" zfar="3"/>
   </visual>

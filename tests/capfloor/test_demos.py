@@ -75,6 +75,33 @@ def test_summary_is_saved_and_counts_only_successes(written):
     saved = json.loads((root / "meta" / "capfloor_demos.json").read_text())
     assert saved["per_task"] == {name: 2 for name in TASKS}
     assert saved["attempts"] >= saved["episodes"] == 4
+    assert not (root / "meta" / "capfloor_demos.partial").exists()
+
+
+def test_a_cut_off_recording_is_refused_and_recorded_again(tmp_path):
+    from capfloor.data import resolve_dataset_root
+    from capfloor.search import ensure_demos
+    from capfloor.study import study_from_dict
+
+    root = tmp_path / "demos"
+    taskset = TabletopTaskSet(suites=["tabletop_goal"], tasks=["red_to_blue"])
+    taskset.make_expert = lambda env, noise=0.0, seed=0: _IdleExpert()
+    with pytest.raises(CapfloorError):  # stands for a crash or Ctrl-C mid-recording
+        record_demos(taskset, root, episodes_per_task=1, max_attempts_per_episode=1, progress=False)
+    with pytest.raises(CapfloorError, match="cut off"):
+        resolve_dataset_root(root)
+    cfg = study_from_dict(
+        {
+            "name": "t",
+            "tasks": "tabletop_goal",
+            "target": 0.5,
+            "train": {"dataset": str(root)},
+            "demos": {"episodes_per_task": 1, "progress": False},
+        }
+    )
+    ensure_demos(cfg)
+    assert resolve_dataset_root(root) == root
+    assert json.loads((root / "meta" / "capfloor_demos.json").read_text())["episodes"] == 5
 
 
 class _IdleExpert:
