@@ -337,11 +337,9 @@ class TrainEvalBackend:
             raise CapfloorError(f"study train section: {exc} (use TrainConfig fields)") from exc
         import torch
 
-        # On a shared CPU, one intra-op thread trains a small model ~10x faster than two that fight
-        # the rollout workers and other processes (measured here: 166 ms vs 3.2 s per step under load).
         threads = torch.get_num_threads()
         if not torch.cuda.is_available():
-            torch.set_num_threads(int(os.environ.get("CAPFLOOR_TORCH_THREADS", "1")))
+            torch.set_num_threads(_train_threads())
         try:
             return Path(train(tcfg, trial_dir / "train", progress=False))
         finally:
@@ -982,7 +980,24 @@ def ensure_demos(cfg: StudyConfig) -> None:
         raise CapfloorError(f"study demos section: {exc} (use record_demos arguments)") from exc
 
 
-def _worker_entry(storage_spec: str | None, study_name: str, run_dir: str, gpu: int | None = None) -> None:
+def _train_threads() -> int:
+    """Torch threads for one CPU training: ``CAPFLOOR_TORCH_THREADS``, else the cores this process may
+    use divided among the local search workers (``CAPFLOOR_LOCAL_WORKERS``, set by ``--workers``).
+
+    Oversubscribing is what hurts: with other processes busy on the same two cores, a step took 3.2 s
+    at two threads against 166 ms at one (measured here); one worker alone on an idle 2-core machine
+    trains the 0.54M preset 1.7x faster with both cores (139 vs 81 samples/s at batch 32,
+    ``benchmarks/train_throughput.py --threads 1,2 --batch-size 32``)."""
+    if "CAPFLOOR_TORCH_THREADS" in os.environ:
+        return max(1, int(os.environ["CAPFLOOR_TORCH_THREADS"]))
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, cores // max(1, int(os.environ.get("CAPFLOOR_LOCAL_WORKERS", "1"))))
+
+
+def _worker_entry(
+    storage_spec: str | None, study_name: str, run_dir: str, gpu: int | None = None, local_workers: int = 1
+) -> None:
+    os.environ["CAPFLOOR_LOCAL_WORKERS"] = str(local_workers)
     if gpu is not None:  # one worker per GPU: pin before torch initialises CUDA
         os.environ["CUDA_VISIBLE_DEVICES"] = str(gpu)
     run_worker(storage_spec, study_name, Path(run_dir), progress=False)
@@ -1066,7 +1081,8 @@ def run_search(
             gpus = _cuda_count() if backend_spec.get("kind") == "train_eval" else 0
             procs = [
                 ctx.Process(
-                    target=_worker_entry, args=(storage, cfg.name, str(run_dir), i % gpus if gpus else None)
+                    target=_worker_entry,
+                    args=(storage, cfg.name, str(run_dir), i % gpus if gpus else None, workers),
                 )
                 for i in range(workers)
             ]

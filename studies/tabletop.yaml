@@ -1,11 +1,14 @@
 # The embedded quick study: `capfloor search` with no arguments. Sized to finish in about 30 minutes
 # on a 2-core CPU: small trainings, small evaluation batches, a coarse bracket, one extra seed.
+# At this budget (1,500 steps of batch 32, 20 demos per task) the 0.54M preset reaches about 47% over
+# the 20 tasks and the 0.09M preset 0% (5 init states per task each, measured here), so the quick
+# target is 30%; the paper's 95% needs a GPU-scale budget (studies/libero.yaml).
 name: tabletop
 tasks: tabletop
-target: 0.8
+target: 0.3
 space:
   base: minerva-0.5m
-  width: [0.1, 1.0]         # ~0.02M .. 0.54M parameters
+  width: [0.1, 1.0]         # 0.035M .. 0.54M parameters
   anchors: [0.1, 1.0]       # both ends first: the transition must lie between them
   overrides: {head: l1}
 train:
@@ -15,13 +18,13 @@ train:
   lr: 1.0e-3
   checkpoint_every: 500
 demos:
-  episodes_per_task: 10
+  episodes_per_task: 20
 eval:
   batch_inits: 1            # 20 rollouts (one per task) per batch
   max_inits: 5
   workers: 2
 decision:
-  indifference: 0.05
+  indifference: 0.1         # SPRT tells 20% from 40%: a few batches of 20 rollouts decide
   seeds: 2
   resolution: 2.0
   max_trainings: 8

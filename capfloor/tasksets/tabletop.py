@@ -16,8 +16,12 @@ target through a soft weld, so the observed eef position lags it by up to about 
 The scripted expert needs about 33 steps for one pick-and-place and about 70 for a long task; the
 step limits are 80 and 150.
 
-Init states are regenerated from ``(seed, task_id, stream, index)``, so they need no stored files and
-evaluation states never coincide with demo states (different streams of the same generator).
+As in LIBERO, each task has a nominal layout (the goal suite shares one scene; every other task has
+its own, drawn once from the scene's wide distribution, which for the spatial suite keeps the relation
+the instruction names), and its init states move every object and pad by up to 1.5 cm around it and
+the gripper start by up to 2 cm. Init states are regenerated from
+``(seed, task_id, stream, index)``, so they need no stored files and evaluation states never coincide
+with demo states (different streams of the same generator).
 """
 
 from __future__ import annotations
@@ -35,6 +39,10 @@ __all__ = [
     "SUITES",
     "EVAL_STREAM",
     "DEMO_STREAM",
+    "LAYOUT_STREAM",
+    "INIT_JITTER",
+    "nominal_layout",
+    "jitter_init",
     "init_state",
     "sample_init",
     "Subgoal",
@@ -46,7 +54,12 @@ __all__ = [
 ]
 
 SUITES = ("tabletop_spatial", "tabletop_object", "tabletop_goal", "tabletop_long")
-EVAL_STREAM, DEMO_STREAM = 0, 1
+EVAL_STREAM, DEMO_STREAM, LAYOUT_STREAM = 0, 1, 2
+# Like LIBERO, every task has a nominal layout and its init states vary objects and pads around it
+# within a few centimetres; a task's scene is learnt from its demos, not inferred from scratch.
+INIT_JITTER = 0.015  # metres, in x and in y
+HAND_JITTER = np.array([0.02, 0.02, 0.01])  # gripper start, metres in x, y, z
+_SHARED_LAYOUT_KEY = 1000
 DEFAULT_SEED = 0
 OBJECT_LOW, OBJECT_HIGH = (-0.14, -0.19), (0.16, 0.19)  # object centres (x, y), metres
 PAD_LOW, PAD_HIGH = (-0.06, -0.17), (0.16, 0.17)
@@ -268,11 +281,57 @@ def sample_init(task: TabletopTask, rng: np.random.Generator) -> TabletopInit:
     )
 
 
+def _layout_key(task: TabletopTask) -> int:
+    """Which nominal layout a task uses: the goal suite shares one scene (as LIBERO-Goal does), every
+    other task has its own."""
+    return _SHARED_LAYOUT_KEY if task.suite == "tabletop_goal" else task.task_id
+
+
+def nominal_layout(task: TabletopTask, seed: int = DEFAULT_SEED) -> TabletopInit:
+    """The task's nominal layout, drawn once from the wide scene distribution (:func:`sample_init`)."""
+    return sample_init(task, np.random.default_rng([seed, _layout_key(task), LAYOUT_STREAM, 0]))
+
+
+def _relations_hold(task: TabletopTask, objects: dict[str, np.ndarray]) -> bool:
+    if task.scene != "spatial":
+        return True
+    target, others = objects["cube_0"], [objects["cube_1"], objects["cube_2"]]
+    ys, xs = [o[1] for o in others], [o[0] for o in others]
+    return {
+        "left": target[1] > max(ys),
+        "right": target[1] < min(ys),
+        "middle": min(ys) < target[1] < max(ys),
+        "nearest": target[0] < min(xs),
+        "farthest": target[0] > max(xs),
+    }[task.layout]
+
+
+def jitter_init(task: TabletopTask, nominal: TabletopInit, rng: np.random.Generator) -> TabletopInit:
+    """``nominal`` with every object and pad moved by up to :data:`INIT_JITTER` in x and y.
+
+    Rejection-sampled so that objects stay clear of each other and of the pads (gaps 1 cm looser than
+    the nominal layout's) and a spatial task's target cube keeps the relation its instruction names.
+    """
+    hand = HOME + rng.uniform(-HAND_JITTER, HAND_JITTER)
+    for _attempt in range(200):
+        objects = {k: v + rng.uniform(-INIT_JITTER, INIT_JITTER, 2) for k, v in nominal.objects.items()}
+        pads = {k: v + rng.uniform(-INIT_JITTER, INIT_JITTER, 2) for k, v in nominal.pads.items()}
+        obj, pad = list(objects.values()), list(pads.values())
+        ok = all(_far_enough(o, obj[:i], OBJECT_GAP - 0.01) for i, o in enumerate(obj))
+        ok = ok and all(_far_enough(p, pad[:i], PAD_GAP - 0.01) for i, p in enumerate(pad))
+        ok = ok and all(_far_enough(o, pad, PAD_OBJECT_GAP - 0.01) for o in obj)
+        if ok and _relations_hold(task, objects):
+            return TabletopInit(objects=objects, pads=pads, hand=hand)
+    return TabletopInit(objects=dict(nominal.objects), pads=dict(nominal.pads), hand=hand)
+
+
 def init_state(
     task: TabletopTask, index: int, stream: int = EVAL_STREAM, seed: int = DEFAULT_SEED
 ) -> TabletopInit:
-    """Init state ``index`` of ``task`` in ``stream`` (0 evaluation, 1 demos), the same on every machine."""
-    return sample_init(task, np.random.default_rng([seed, task.task_id, stream, index]))
+    """Init state ``index`` of ``task`` in ``stream`` (0 evaluation, 1 demos), the same on every machine:
+    the task's nominal layout with objects and pads jittered by up to :data:`INIT_JITTER`."""
+    rng = np.random.default_rng([seed, task.task_id, stream, index])
+    return jitter_init(task, nominal_layout(task, seed), rng)
 
 
 class TabletopEnv:

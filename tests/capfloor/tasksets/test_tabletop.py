@@ -11,7 +11,7 @@ import pytest
 
 from capfloor.errors import CapfloorError
 from capfloor.tasksets import OBS_STATE, get_taskset, image_key, taskset_names
-from capfloor.tasksets.tabletop import SUITES, TabletopTaskSet, init_state
+from capfloor.tasksets.tabletop import INIT_JITTER, SUITES, TabletopTaskSet, init_state, nominal_layout
 
 IMAGE = image_key("image")
 WRIST = image_key("wrist_image")
@@ -97,6 +97,25 @@ def test_init_states_are_fixed_and_disjoint_between_eval_and_demo(tabletop):
     evals = {tuple(np.round(init_state(task, i).hand, 6)) for i in range(50)}
     demos = {tuple(np.round(init_state(task, i, stream=1).hand, 6)) for i in range(200)}
     assert len(evals) == 50 and not evals & demos
+
+
+def test_init_states_vary_around_each_tasks_nominal_layout(tabletop):
+    by_suite = {}
+    for task in tabletop.tasks:
+        nominal = nominal_layout(task)
+        by_suite.setdefault(task.suite, []).append(nominal)
+        moved = []
+        for i in range(50):
+            state = init_state(task, i, stream=i % 2)
+            for name, xy in state.objects.items():
+                offset = np.abs(xy - nominal.objects[name])
+                assert offset.max() <= INIT_JITTER + 1e-12, (task.name, i, name)
+                moved.append(offset.max())
+        assert np.mean(moved) > INIT_JITTER / 4, task.name  # the states really vary
+    goal = by_suite["tabletop_goal"]
+    assert all(np.array_equal(g.objects["red_cube"], goal[0].objects["red_cube"]) for g in goal)
+    spatial = [n.objects["cube_0"] for n in by_suite["tabletop_spatial"]]
+    assert len({tuple(np.round(c, 6)) for c in spatial}) == len(spatial)  # each task its own layout
 
 
 @pytest.mark.parametrize("layout", ["left", "middle", "right", "nearest", "farthest"])
