@@ -1,9 +1,10 @@
 """Training throughput (samples/s) and the share of step time spent waiting for data.
 
 Trains a preset for a few steps on a tabletop demo dataset at the tabletop resolution (images 72,
-crops 64) and at the LIBERO resolution (images 144, crops 128; the frame cache is built at 144 px from
-the 64 px demos, so the model sees LIBERO-sized inputs), for each torch thread count asked for. The
-first ``--skip`` steps (allocator and cache warm-up) are excluded. Prints one JSON object.
+crops 64) and at the LIBERO resolution (images 144, crops 128, from tabletop demos rendered at 128 px:
+``--libero-dataset``, or two per task recorded into a temporary directory), for each torch thread
+count asked for. The first ``--skip`` steps (allocator and cache warm-up) are excluded. Prints one
+JSON object.
 
     .venv/bin/python benchmarks/train_throughput.py --dataset data/tabletop --steps 30 --threads 1,2
 """
@@ -25,14 +26,14 @@ from capfloor.train import TrainConfig, build_model_config, train
 RESOLUTIONS = {"tabletop": (72, 64), "libero": (144, 128)}
 
 
-def _measure(args, name: str, image_size: int, crop_size: int, threads: int) -> dict:
+def _measure(args, name: str, dataset: str, image_size: int, crop_size: int, threads: int) -> dict:
     ts = get_taskset(args.tasks)
     model = build_model_config(args.model, ts, head=args.head).replace(
         image_size=image_size, crop_size=crop_size
     )
     cfg = TrainConfig(
         tasks=args.tasks,
-        dataset=args.dataset,
+        dataset=dataset,
         model=model,
         steps=args.steps,
         batch_size=args.batch_size,
@@ -78,12 +79,25 @@ def main() -> None:
     parser.add_argument("--skip", type=int, default=5, help="warm-up steps left out of the rates")
     parser.add_argument("--threads", default="1,2", help="torch intra-op thread counts to try")
     parser.add_argument("--resolutions", default="tabletop,libero")
+    parser.add_argument(
+        "--libero-dataset",
+        help="demos rendered at 128 px or more for the LIBERO resolution (default: record 2 per task)",
+    )
     args = parser.parse_args()
     runs = []
-    for name in args.resolutions.split(","):
-        image_size, crop_size = RESOLUTIONS[name]
-        for threads in (int(t) for t in args.threads.split(",")):
-            runs.append(_measure(args, name, image_size, crop_size, threads))
+    with tempfile.TemporaryDirectory() as tmp:
+        datasets = {"tabletop": args.dataset, "libero": args.libero_dataset}
+        if "libero" in args.resolutions.split(",") and not args.libero_dataset:
+            # The trainer refuses frames smaller than the crop, so LIBERO-sized inputs need demos
+            # rendered at LIBERO's camera size; a few per task are enough for a throughput measurement.
+            from capfloor.demos import record_demos
+
+            datasets["libero"] = str(Path(tmp) / "demos128")
+            record_demos(get_taskset(args.tasks), datasets["libero"], 2, resolution=128, progress=False)
+        for name in args.resolutions.split(","):
+            image_size, crop_size = RESOLUTIONS[name]
+            for threads in (int(t) for t in args.threads.split(",")):
+                runs.append(_measure(args, name, datasets[name], image_size, crop_size, threads))
     out = {
         "benchmark": "train_throughput",
         "model": args.model,
