@@ -12,11 +12,15 @@ the median (``*_p10``/``*_p90`` beside it). On a shared CPU the wall clock inclu
 other processes, so the load average before and after is recorded, and ``cpu_ms_*`` gives the
 median CPU time of the calling thread (on one thread: the latency an idle machine would show).
 
-Two process-level settings matter a lot on a loaded CPU and are applied here (``tune=True``):
-OpenMP threads that sleep instead of spinning while they wait (``OMP_WAIT_POLICY=PASSIVE``, set only
-if the caller has not set it and torch is not yet imported), and glibc malloc thresholds that keep
-freed feature maps in the heap instead of returning them to the OS (otherwise every ~1 MB activation
-is a fresh ``mmap`` and page faults dominate the early CNN stages).
+Two process-level settings matter a lot and are applied here (``tune=True``): the OpenMP wait
+policy (set only if the caller has not set it and torch is not yet imported), and glibc malloc
+thresholds that keep freed feature maps in the heap instead of returning them to the OS (otherwise
+every ~1 MB activation is a fresh ``mmap`` and page faults dominate the early CNN stages). On an idle
+machine (1-minute load average under half the cores) worker threads spin between the ~100 small ops
+of a step (``OMP_WAIT_POLICY=ACTIVE``): measured here, the 0.54M preset's L1 step at 2 threads takes
+6.2 ms spinning against 26 ms sleeping (each op pays a futex wake-up). On a loaded machine they sleep
+(``PASSIVE``), because spinning threads then steal the cores other processes need. A robot
+controller owns its CPU: set ``OMP_WAIT_POLICY=ACTIVE`` there.
 """
 
 from __future__ import annotations
@@ -39,10 +43,9 @@ _M_MMAP_THRESHOLD = -3
 
 def tune_process() -> dict[str, bool]:
     """Apply the two CPU settings described in the module docstring; returns what took effect."""
-    omp = False
     if "OMP_WAIT_POLICY" not in os.environ and "torch" not in sys.modules:
-        os.environ["OMP_WAIT_POLICY"] = "PASSIVE"
-        omp = True
+        idle = os.getloadavg()[0] < 0.5 * (os.cpu_count() or 1)
+        os.environ["OMP_WAIT_POLICY"] = "ACTIVE" if idle else "PASSIVE"
     malloc = False
     try:
         libc = ctypes.CDLL("libc.so.6")
@@ -52,7 +55,8 @@ def tune_process() -> dict[str, bool]:
     except (OSError, AttributeError):  # not glibc
         malloc = False
     return {
-        "omp_passive": omp or os.environ.get("OMP_WAIT_POLICY", "").upper() == "PASSIVE",
+        "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY", "default").upper(),
+        "omp_passive": os.environ.get("OMP_WAIT_POLICY", "").upper() == "PASSIVE",
         "malloc_tuned": malloc,
     }
 
@@ -256,7 +260,11 @@ def bench(
     tune: bool = True,
 ) -> dict[str, Any]:
     """Build or load ``spec`` (preset name or checkpoint dir) and measure it."""
-    tuned = tune_process() if tune else {"omp_passive": False, "malloc_tuned": False}
+    tuned = (
+        tune_process()
+        if tune
+        else {"omp_wait_policy": "untouched", "omp_passive": False, "malloc_tuned": False}
+    )
     load_before = os.getloadavg()[0]
     import minerva_models  # noqa: F401  (torch's own footprint is not the policy's)
 

@@ -370,7 +370,9 @@ def bench_command(
     image_size: int = typer.Option(None, "--image-size", help="Preset image size (default: LIBERO's 144)."),
     crop_size: int = typer.Option(None, "--crop-size", help="Preset crop size (default: LIBERO's 128)."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
-    tune: bool = typer.Option(True, "--tune/--no-tune", help="Passive OpenMP waits + malloc thresholds."),
+    tune: bool = typer.Option(
+        True, "--tune/--no-tune", help="OpenMP wait policy by machine load + malloc thresholds."
+    ),
 ):
     """Parameter counts, latency per control step and per chunk, and memory of one policy."""
     import json
