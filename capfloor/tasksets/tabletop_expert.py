@@ -19,6 +19,11 @@ CARRY_Z = 0.10  # gripper height while moving between objects
 SPEED = 0.8  # fraction of the maximum step the expert uses
 GRASP_STEPS = 3
 RELEASE_STEPS = 2
+# The open fingers reach 5.9 cm either side of the object along the gripper's opening axis (y at yaw
+# 0), so a neighbouring object whose centre lies within this box (its half-size and a margin added)
+# is struck on the way down: the expert then grasps with the gripper turned 90 degrees.
+SWEEP_REACH, SWEEP_HALF_WIDTH = 0.09, 0.04
+YAW_TOL = 0.05
 
 
 class TabletopExpert:
@@ -35,6 +40,7 @@ class TabletopExpert:
         self.noise = noise
         self.rng = np.random.default_rng(seed)
         self.label = np.zeros(7, dtype=np.float32)
+        self.yaw = 0.0
         self.reset()
 
     def reset(self) -> None:
@@ -53,11 +59,28 @@ class TabletopExpert:
         xy = p.pad_pos(goal.onto)[:2] + np.asarray(goal.offset)
         return np.array([xy[0], xy[1], 0.023])
 
+    def _grasp_yaw(self, name: str) -> float:
+        """0, or 90 degrees when a neighbour sits where the open fingers would sweep at yaw 0."""
+        p = self.env.physics
+        obj = p.object_pos(name)[:2]
+
+        def crowded(axis: int) -> bool:
+            for other in p.spec.objects:
+                if other.name != name:
+                    d = np.abs(p.object_pos(other.name)[:2] - obj)
+                    if d[axis] < SWEEP_REACH and d[1 - axis] < SWEEP_HALF_WIDTH:
+                        return True
+            return False
+
+        return np.pi / 2 if crowded(1) and not crowded(0) else 0.0
+
     def _plan(self) -> tuple[np.ndarray, float]:
-        """Advance the phase machine; return the gripper target position and the gripper command."""
+        """Advance the phase machine; return the gripper target position and the gripper command
+        (the gripper yaw it steers to is left in :attr:`yaw`)."""
         goals = self.env.task.subgoals
         p = self.env.physics
         eef = p.eef_pos()
+        self.yaw = 0.0
         while True:
             if self.goal_index >= len(goals):
                 return np.array([eef[0], eef[1], CARRY_Z]), -1.0
@@ -65,11 +88,14 @@ class TabletopExpert:
             obj = p.object_pos(goal.obj)
             dest = self._goal_xyz(goal)
             above_obj = np.array([obj[0], obj[1], CARRY_Z])
+            # Grasp turned when crowded; carry, place and release at yaw 0 (fingers open along y).
+            self.yaw = self._grasp_yaw(goal.obj) if self.phase in ("approach", "descend", "grasp") else 0.0
+            yaw_ready = abs(p.target_yaw - self.yaw) < YAW_TOL
             if self.phase == "approach":
                 if self.env.subgoal_done(goal) and self.goal_index < len(goals) - 1:
                     self.goal_index += 1
                     continue
-                if np.linalg.norm(eef[:2] - obj[:2]) < 0.01:
+                if np.linalg.norm(eef[:2] - obj[:2]) < 0.01 and yaw_ready:
                     self.phase = "descend"
                     continue
                 # Rise first when low, so the fingers do not sweep other objects.
@@ -100,7 +126,7 @@ class TabletopExpert:
                         continue
                     return np.array([eef[0], eef[1], CARRY_Z]), 1.0
                 if self.phase == "carry":
-                    if np.linalg.norm(eef[:2] - dest[:2]) < 0.006:
+                    if np.linalg.norm(eef[:2] - dest[:2]) < 0.006 and yaw_ready:
                         self.phase = "lower"
                         continue
                     return np.array([dest[0], dest[1], CARRY_Z]), 1.0
@@ -134,7 +160,7 @@ class TabletopExpert:
             delta *= SPEED / norm
         label = np.zeros(7)
         label[:3] = delta
-        label[5] = np.clip(-p.target_yaw / MAX_DELTA_YAW, -1.0, 1.0)
+        label[5] = np.clip((self.yaw - p.target_yaw) / MAX_DELTA_YAW, -1.0, 1.0)
         label[6] = grip
         self.label = np.clip(label, -1.0, 1.0).astype(np.float32)
         action = label.copy()
