@@ -191,6 +191,24 @@ def test_expert_success_on_a_sample_of_eval_init_states(tabletop):
     assert len(failures) <= 1, failures
 
 
+def test_expert_turns_the_gripper_when_a_placed_cube_is_in_the_fingers_sweep(tabletop):
+    """both_to_yellow leaves the red cube where open fingers would strike it while grasping the green
+    one (init states 14, 25 and 26 failed before the expert learnt to grasp turned)."""
+    task = next(t for t in tabletop.tasks if t.name == "both_to_yellow")
+    env = tabletop.make_env(task, render=False)
+    expert = tabletop.make_expert(env)
+    yaws = []
+    for i in (14, 25, 26):
+        obs = env.reset(i)
+        expert.reset()
+        done = success = False
+        while not done:
+            obs, success, done = env.step(expert.act(obs))
+            yaws.append(abs(env.physics.target_yaw))
+        assert success, i
+    assert max(yaws) > 1.4  # it really turned
+
+
 def test_noisy_expert_recovers(tabletop):
     task = tabletop.tasks[15]  # a long task: two subgoals
     env = tabletop.make_env(task, render=False)
