@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 from collections import Counter
 from pathlib import Path
 
@@ -178,3 +179,18 @@ def test_two_local_workers_share_one_journal_study(tmp_path):
     assert len(workers) == 2, "both processes ran trials"
     keys = [(tuple(sorted(t.params.items())), t.user_attrs["seed"]) for t in study.get_trials()]
     assert len(keys) == len(set(keys)), "no candidate/seed ran twice"
+
+
+def test_cpu_training_threads_split_the_cores_among_local_workers(monkeypatch):
+    from capfloor.search import _train_threads
+
+    cores = len(os.sched_getaffinity(0))
+    monkeypatch.delenv("CAPFLOOR_TORCH_THREADS", raising=False)
+    monkeypatch.delenv("CAPFLOOR_LOCAL_WORKERS", raising=False)
+    assert _train_threads() == cores
+    monkeypatch.setenv("CAPFLOOR_LOCAL_WORKERS", str(cores))
+    assert _train_threads() == 1
+    monkeypatch.setenv("CAPFLOOR_LOCAL_WORKERS", str(4 * cores))
+    assert _train_threads() == 1  # never zero
+    monkeypatch.setenv("CAPFLOOR_TORCH_THREADS", "3")
+    assert _train_threads() == 3
