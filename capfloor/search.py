@@ -1057,8 +1057,12 @@ def run_search(
     """``capfloor search``: create or resume the study, run ``workers`` local workers, return the floor."""
     _quiet_optuna()
     run_dir = Path(run_dir) if run_dir is not None else Path("runs") / cfg.name
-    run_dir.mkdir(parents=True, exist_ok=True)
     backend_spec = backend_spec or {"kind": "train_eval"}
+    if backend_spec.get("kind") == "train_eval":
+        from capfloor.tasksets import get_taskset
+
+        get_taskset(cfg.tasks)  # an unknown task set fails before anything is written
+    run_dir.mkdir(parents=True, exist_ok=True)
     if workers > 1 and storage == ":memory:":
         raise CapfloorError(
             "--workers > 1 needs a shared storage (leave --storage out for the run-dir journal)"

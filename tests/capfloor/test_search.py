@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from collections import Counter
@@ -9,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from capfloor.errors import CapfloorError
 from capfloor.search import (
     PAPER_CURVE,
     Counts,
@@ -194,3 +196,10 @@ def test_cpu_training_threads_split_the_cores_among_local_workers(monkeypatch):
     assert _train_threads() == 1  # never zero
     monkeypatch.setenv("CAPFLOOR_TORCH_THREADS", "3")
     assert _train_threads() == 3
+
+
+def test_unknown_task_set_fails_before_the_run_dir_is_written(tmp_path):
+    cfg = dataclasses.replace(_paper_study("bad-tasks", seed=1), tasks="no_such_taskset")
+    with pytest.raises(CapfloorError, match="unknown task set 'no_such_taskset'"):
+        run_search(cfg, run_dir=tmp_path / "run", progress=False)
+    assert not (tmp_path / "run").exists()
