@@ -37,21 +37,19 @@ def _user_error_types() -> tuple[type[BaseException], ...]:
 
 def main() -> None:
     """Console entry point with the one-line error contract."""
+    import click
+
     try:
         app(standalone_mode=False)
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, click.exceptions.Abort):  # click turns Ctrl-C into Abort
         print("interrupted (the run directory is kept; rerun the same command to resume)", file=sys.stderr)
         sys.exit(130)
     except Exception as exc:  # noqa: BLE001 - the CLI boundary
-        import click
-
         if isinstance(exc, click.exceptions.Exit):
             sys.exit(exc.exit_code)
         if isinstance(exc, click.ClickException):
             exc.show()
             sys.exit(exc.exit_code)
-        if isinstance(exc, click.exceptions.Abort):
-            sys.exit(130)
         if _DEBUG["on"] or not isinstance(exc, _user_error_types()):
             raise
         print(f"error: {exc}", file=sys.stderr)

@@ -795,14 +795,17 @@ class Search:
         for key, ts in fails.items():
             if key in live:
                 continue
-            if len(ts) > _MAX_RETRY:
+            crashes = [t for t in ts if not t.user_attrs.get("interrupted")]
+            if len(crashes) > _MAX_RETRY:
                 raise CapfloorError(
-                    f"trial {key} failed {len(ts)} times (see {self.run_dir / 'trials' / key}; fix, rerun)"
+                    f"trial {key} failed {len(crashes)} times "
+                    f"(see {self.run_dir / 'trials' / key}; fix, rerun)"
                 )
             last = ts[-1]
             fixed = dict(last.system_attrs.get("fixed_params", {}))
             fixed.update(last.params)
-            self.study.enqueue_trial(fixed, user_attrs=dict(last.user_attrs), skip_if_exists=False)
+            attrs = {k: v for k, v in last.user_attrs.items() if k != "interrupted"}
+            self.study.enqueue_trial(fixed, user_attrs=attrs, skip_if_exists=False)
             requeued += 1
         return requeued
 
@@ -853,6 +856,15 @@ class Search:
         return state
 
     def _objective(self, trial: Any) -> float:
+        try:
+            return self._run_trial(trial)
+        except KeyboardInterrupt:
+            # Optuna records the trial as failed; a Ctrl-C is not the trial's fault, so it does not
+            # count against the retry limit when the search is resumed (see ``recover``).
+            trial.set_user_attr("interrupted", True)
+            raise
+
+    def _run_trial(self, trial: Any) -> float:
         self._lock.release()
         space = self.cfg.space
         knobs = {"width": trial.suggest_float("width", space.width[0], space.width[1], log=True)}
@@ -1168,11 +1180,12 @@ def _progress(cfg: StudyConfig, enabled: bool) -> Iterator[_Bar]:
 
 
 def _quiet_optuna() -> None:
-    """Optuna logs every trial and warns that fail_stale_trials is experimental; our bar says it all."""
+    """Optuna logs every trial (and, at WARNING, a traceback for a trial stopped by Ctrl-C) and warns
+    that fail_stale_trials is experimental; our bar and the CLI's one-line errors say it all."""
     import warnings
 
     import optuna
 
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    optuna.logging.set_verbosity(optuna.logging.ERROR)
     warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
     warnings.filterwarnings("ignore", message=".*heartbeat_interval.*")

@@ -148,6 +148,18 @@ def test_resume_after_ctrl_c_redoes_no_finished_trial(tmp_path):
     assert fresh.floor.params == state.floor.params
 
 
+def test_repeated_ctrl_c_does_not_use_up_the_retry_limit(tmp_path):
+    cfg = _paper_study("ctrl-c", seed=2)
+    storage = str(tmp_path / "study.journal")
+    for _ in range(5):  # more than the crash-retry limit, all in the same trial
+        oracle = CountingOracle(interrupt_at=1)
+        with pytest.raises(KeyboardInterrupt):
+            Search(cfg, oracle, tmp_path, open_storage(storage, tmp_path)).work()
+    assert list(oracle.calls) == ["0000"]
+    state = Search(cfg, CountingOracle(), tmp_path, open_storage(storage, tmp_path)).work()
+    assert state.done
+
+
 def test_run_search_writes_a_resumable_run_dir(tmp_path):
     cfg = _paper_study("cli", seed=3)
     state = run_search(
@@ -171,7 +183,7 @@ def test_killed_worker_trial_is_retried_on_the_journal_storage(tmp_path):
 
 def test_two_local_workers_share_one_journal_study(tmp_path):
     cfg = _paper_study("two-workers", seed=6)
-    spec = {"kind": "oracle", "oracle_seed": 6}
+    spec = {"kind": "oracle", "oracle_seed": 6, "train_seconds": 0.5}  # trials outlast a worker start-up
     state = run_search(cfg, run_dir=tmp_path, workers=2, backend_spec=spec, progress=False)
     assert state.done
     import optuna
