@@ -7,6 +7,7 @@ with status 2; ``--debug`` shows the traceback instead.
 
 from __future__ import annotations
 
+import json
 import os
 import sys
 
@@ -35,25 +36,38 @@ def _user_error_types() -> tuple[type[BaseException], ...]:
     return (CapfloorError, MinervaError)
 
 
+_INTERRUPTED = 130  # the shell's status for SIGINT
+
+
 def main() -> None:
     """Console entry point with the one-line error contract."""
+    code = _run_app()
+    if code == _INTERRUPTED:
+        print("interrupted (the run directory is kept; rerun the same command to resume)", file=sys.stderr)
+        sys.exit(_INTERRUPTED)
+    if isinstance(code, int) and code:
+        sys.exit(code)
+
+
+def _run_app() -> int | None:
+    """Run the app; returns an exit code. A Ctrl-C comes back as 130 whichever way typer reports it:
+    typer 0.2x raises ``Exit(130)``, which non-standalone mode *returns*; click raises ``Abort``."""
     import click
 
     try:
-        app(standalone_mode=False)
-    except (KeyboardInterrupt, click.exceptions.Abort):  # click turns Ctrl-C into Abort
-        print("interrupted (the run directory is kept; rerun the same command to resume)", file=sys.stderr)
-        sys.exit(130)
+        return app(standalone_mode=False)
+    except (KeyboardInterrupt, click.exceptions.Abort):
+        return _INTERRUPTED
     except Exception as exc:  # noqa: BLE001 - the CLI boundary
         if isinstance(exc, click.exceptions.Exit):
-            sys.exit(exc.exit_code)
+            return exc.exit_code
         if isinstance(exc, click.ClickException):
             exc.show()
-            sys.exit(exc.exit_code)
+            return exc.exit_code
         if _DEBUG["on"] or not isinstance(exc, _user_error_types()):
             raise
         print(f"error: {exc}", file=sys.stderr)
-        sys.exit(2)
+        return 2
 
 
 # Commands are added below, one section per verb, each importing its stage lazily so that
@@ -300,7 +314,9 @@ def search_command(
     name: str = typer.Option(None, "--name", help="Study name (default: the study file's)."),
     teacher: str = typer.Option(None, "--teacher", help="Checkpoint to distil from, or auto."),
     run_dir: str = typer.Option(None, "--run-dir", help="Run directory (default runs/<name>)."),
-    backend: str = typer.Option("train_eval", "--backend", hidden=True, help="train_eval or oracle."),
+    backend: str = typer.Option(
+        "train_eval", "--backend", hidden=True, help="train_eval, oracle, or a JSON backend spec (tests)."
+    ),
 ):
     """Find the smallest MINERVA policy meeting --target; rerun the same command to resume."""
     from pathlib import Path
@@ -323,7 +339,8 @@ def search_command(
         name=name, target=target, teacher=teacher, seeds=seeds, resolution=resolution, max_trainings=trials
     )
     out = Path(run_dir) if run_dir else Path("runs") / cfg.name
-    run_search(cfg, run_dir=out, storage=storage, workers=workers, backend_spec={"kind": backend})
+    spec = json.loads(backend) if backend.startswith("{") else {"kind": backend}
+    run_search(cfg, run_dir=out, storage=storage, workers=workers, backend_spec=spec)
     report_run(out, storage=storage, console=Console())
 
 

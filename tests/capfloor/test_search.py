@@ -215,3 +215,44 @@ def test_unknown_task_set_fails_before_the_run_dir_is_written(tmp_path):
     with pytest.raises(CapfloorError, match="unknown task set 'no_such_taskset'"):
         run_search(cfg, run_dir=tmp_path / "run", progress=False)
     assert not (tmp_path / "run").exists()
+
+
+def test_ctrl_c_on_the_cli_exits_130_with_the_resume_hint_and_resumes(tmp_path):
+    import json
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    study = tmp_path / "oracle.yaml"
+    study.write_text(
+        "name: cli-ctrl-c\ntasks: oracle\ntarget: 0.95\n"
+        "space: {base: oracle, width: [0.4, 4.2]}\n"
+        "eval: {batch_inits: 5, max_inits: 50}\n"
+    )
+    run_dir = tmp_path / "run"
+    cmd = [
+        sys.executable,
+        "-c",
+        "from capfloor.cli import main; main()",
+        "search",
+        "--study",
+        str(study),
+        "--run-dir",
+        str(run_dir),
+        "--backend",
+        json.dumps({"kind": "oracle", "train_seconds": 2}),
+    ]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    progress = run_dir / "trials" / "0000" / "oracle_train.json"
+    deadline = time.time() + 120
+    while time.time() < deadline and not (progress.exists() and proc.poll() is None):
+        time.sleep(0.1)
+    assert progress.exists(), "the first training never started"
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "interrupted" in err and "resume" in err
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert "floor" in done.stdout.lower()
