@@ -310,7 +310,12 @@ class TrainEvalBackend:
         if overrides:
             base = base.replace(**overrides)
         width = float(knobs["width"])
-        cfg = scale_config(base, width=width, head=width * float(knobs.get("head_width", 1.0)))
+        cfg = scale_config(
+            base,
+            width=width,
+            head=width * float(knobs.get("head_width", 1.0)),
+            channel_multiple=space.channel_multiple,
+        )
         if "keypoints" in knobs:
             cfg = cfg.replace(n_keypoints=max(4, int(round(cfg.n_keypoints * knobs["keypoints"]))))
         return cfg

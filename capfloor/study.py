@@ -66,6 +66,8 @@ class SpaceConfig:
         anchors: widths evaluated first, in order, before bisection starts; empty means the geometric
             middle of the width range.
         overrides: preset fields set before scaling (``head``, ``image_size``, ``crop_size``, ...).
+        channel_multiple: CNN stage widths are rounded to multiples of this (``scale_config``); 8
+            because CPU convolution kernels train up to 1.6x slower on widths like 20 or 44.
     """
 
     base: str = "minerva-0.5m"
@@ -74,9 +76,13 @@ class SpaceConfig:
     head_width: tuple[float, float] | None = None
     anchors: tuple[float, ...] = ()
     overrides: dict[str, Any] = field(default_factory=dict)
+    channel_multiple: int = 8
 
     def __post_init__(self) -> None:
         self.width = _range("space.width", self.width)
+        cm = self.channel_multiple
+        if isinstance(cm, bool) or not isinstance(cm, int) or cm < 1:
+            raise ValueError(f"space.channel_multiple={cm!r} (give a positive int, e.g. 8)")
         if self.keypoints is not None:
             self.keypoints = _range("space.keypoints", self.keypoints)
         if self.head_width is not None:

@@ -40,17 +40,26 @@ def _round_to(x: float, q: int, minimum: int) -> int:
 
 
 def scale_config(
-    cfg: MinervaConfig, width: float = 1.0, vision: float | None = None, head: float | None = None
+    cfg: MinervaConfig,
+    width: float = 1.0,
+    vision: float | None = None,
+    head: float | None = None,
+    channel_multiple: int = 4,
 ) -> MinervaConfig:
     """Shrink (or grow) a config along the family's width axis.
 
-    ``width`` multiplies the CNN stage widths (rounded to multiples of 4), the number of keypoints
-    (rounded) and the head width (rounded to a multiple of 4, and of ``n_heads`` for attention).
-    ``vision`` / ``head`` override the multiplier for the encoder / head side alone (the paper's
-    budget-allocation axis). Everything else is kept.
+    ``width`` multiplies the CNN stage widths (rounded to multiples of ``channel_multiple``, at least
+    4), the number of keypoints (rounded) and the head width (rounded to a multiple of 4, and of
+    ``n_heads`` for attention). ``vision`` / ``head`` override the multiplier for the encoder / head
+    side alone (the paper's budget-allocation axis). Everything else is kept. The presets use
+    multiples of 4; a multiple of 8 trains faster on CPU (oneDNN) kernels: one training step of
+    CNN 20/44/72/104 takes 1.6x as long as one of 24/48/72/104.
     """
     mv = width if vision is None else vision
     mh = width if head is None else head
+    cm = channel_multiple
+    if isinstance(cm, bool) or not isinstance(cm, int) or cm < 1:
+        raise MinervaError(f"scale_config channel_multiple={cm!r} must be a positive int (e.g. 8)")
     for name, m in (("width", width), ("vision", mv), ("head", mh)):
         if isinstance(m, bool) or not isinstance(m, (int, float)) or not m > 0:
             raise MinervaError(f"scale_config {name}={m!r} must be a positive number (e.g. width=0.5)")
@@ -58,7 +67,7 @@ def scale_config(
     if cfg.token_mixer == "attention":
         q_head = cfg.n_heads * 4 // _gcd(cfg.n_heads, 4)
     return cfg.replace(
-        cnn_widths=tuple(_round_to(c * mv, 4, 4) for c in cfg.cnn_widths),
+        cnn_widths=tuple(_round_to(c * mv, channel_multiple, 4) for c in cfg.cnn_widths),
         n_keypoints=max(4, int(round(cfg.n_keypoints * mv))),
         head_width=_round_to(cfg.head_width * mh, q_head, q_head),
     )

@@ -256,3 +256,14 @@ def test_ctrl_c_on_the_cli_exits_130_with_the_resume_hint_and_resumes(tmp_path):
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     assert "floor" in done.stdout.lower()
+
+
+def test_real_backend_rounds_cnn_widths_to_the_spaces_channel_multiple():
+    from capfloor.search import TrainEvalBackend
+    from capfloor.study import resolve_study
+
+    cfg = resolve_study(None, "tabletop")
+    widths = TrainEvalBackend(cfg).describe({"width": 0.66}).config["cnn_widths"]
+    assert all(c % 8 == 0 for c in widths), widths
+    four = dataclasses.replace(cfg, space=dataclasses.replace(cfg.space, channel_multiple=4))
+    assert list(TrainEvalBackend(four).describe({"width": 0.66}).config["cnn_widths"]) == [20, 44, 72, 104]

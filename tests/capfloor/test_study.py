@@ -49,6 +49,7 @@ def test_libero_study_is_the_papers_protocol():
         ("name: x\ntasks: tabletop\ntarget: 0.9\nspace: {widht: [0.1, 1]}\n", "unknown field space.widht"),
         ("name: x\ntasks: tabletop\ntarget: 0.9\nspace: {width: [1.0, 0.1]}\n", "space.width=[1.0, 0.1]"),
         ("name: x\ntasks: tabletop\ntarget: 0.9\nspace: {width: [0.1, 1], anchors: [2]}\n", "space.anchors"),
+        ("name: x\ntasks: tabletop\ntarget: 0.9\nspace: {channel_multiple: 0}\n", "space.channel_multiple=0"),
         ("name: x\ntasks: tabletop\ntarget: 0.9\ndecision: {resolution: 1.0}\n", "decision.resolution=1.0"),
         ("name: x\ntasks: tabletop\ntarget: 0.9\ndecision: {seeds: 0}\n", "decision.seeds=0"),
         (

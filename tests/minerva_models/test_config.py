@@ -71,6 +71,12 @@ def test_scale_config_scales_widths_keypoints_head():
     assert half.cnn_blocks == base.cnn_blocks and half.view_feature_dim == base.view_feature_dim
     vision_only = scale_config(base, width=1.0, vision=0.5)
     assert vision_only.cnn_widths == (16, 32, 56, 80) and vision_only.head_width == base.head_width
+    # 32/64/112/160 x 0.66 = 21.1/42.2/73.9/105.6: multiples of 4 by default, of 8 when asked
+    assert scale_config(base, width=0.66).cnn_widths == (20, 44, 72, 104)
+    assert scale_config(base, width=0.66, channel_multiple=8).cnn_widths == (24, 40, 72, 104)
+    assert scale_config(base, width=0.1, channel_multiple=8).cnn_widths == (4, 8, 8, 16)  # at least 4
+    with pytest.raises(MinervaError, match="channel_multiple=0"):
+        scale_config(base, width=0.5, channel_multiple=0)
     att = scale_config(get_preset("minerva-5m"), width=0.37)
     assert att.head_width % att.n_heads == 0
     with pytest.raises(MinervaError, match="width=0"):
