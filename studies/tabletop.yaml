@@ -8,7 +8,7 @@ tasks: tabletop
 target: 0.3
 space:
   base: minerva-0.5m
-  width: [0.1, 1.0]         # 0.035M .. 0.54M parameters
+  width: [0.1, 1.0]         # 0.034M .. 0.54M parameters (CNN widths in multiples of 8)
   anchors: [0.1, 1.0]       # both ends first: the transition must lie between them
   overrides: {head: l1}
 train:
