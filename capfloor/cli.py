@@ -79,11 +79,13 @@ def _run_app() -> int | None:
 
 @app.command("demos")
 def demos(
-    taskset: str = typer.Argument("tabletop", help="Task set with a scripted expert (tabletop or a suite)."),
+    taskset: str = typer.Argument(
+        "tabletop", help="Task set with a scripted expert (tabletop, libero_object, libero_spatial)."
+    ),
     out: str = typer.Option(..., "--out", help="Directory of the new LeRobot dataset."),
     suites: list[str] = typer.Option(None, "--suites", help="Only these suites (repeatable)."),
     episodes_per_task: int = typer.Option(None, "--episodes-per-task", help="Successful episodes per task."),
-    resolution: int = typer.Option(None, "--resolution", help="Camera resolution in pixels (default 64)."),
+    resolution: int = typer.Option(None, "--resolution", help="Camera pixels (64 tabletop, 256 LIBERO)."),
     noise: float = typer.Option(None, "--noise", help="Std of the expert's action noise."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing --out."),
 ):

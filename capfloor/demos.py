@@ -12,11 +12,20 @@ feature                         dtype      shape / meaning
 ``task`` (per frame)            string     the task's instruction (``meta/tasks``; ``task_index`` column)
 ==============================  =========  ==========================================================
 
+This is also the ``lerobot/libero`` schema (same keys, shapes and meanings; its frames are 256 px), so
+LIBERO demos written here load wherever that dataset does. ``observation.state`` and ``action`` carry
+that dataset's per-dimension names.
+
 Frame ``t`` holds the observation before action ``t``; an episode ends at the step its success
 predicate first holds, and only successful episodes are kept. The expert's executed actions are
 perturbed by noise (so episodes contain recoveries) while the recorded action is its noise-free label
-for the same state. ``fps`` is the task set's control rate (20 for tabletop), so ``delta_timestamps``
-in multiples of ``1 / fps`` select the observation history and the action chunk.
+for the same state. ``fps`` is the task set's control rate (20 for tabletop and LIBERO), so
+``delta_timestamps`` in multiples of ``1 / fps`` select the observation history and the action chunk.
+
+A task set can supply its own episodes through ``make_demo_source(task, resolution, noise, seed)``, an
+object with ``episode(index) -> frames | None`` and ``close()``: LIBERO's rolls its expert out with the
+cameras off and renders only the successful episodes
+(:class:`capfloor.tasksets.libero_expert.LiberoDemoSource`).
 
 Video: ``libsvtav1`` (lerobot's default) encodes and decodes here through PyAV; read the dataset with
 ``video_backend="pyav"`` unless torchcodec's FFmpeg libraries are installed.
@@ -46,6 +55,11 @@ DEFAULT_VCODEC = "libsvtav1"
 _UNBOUNDED_QUEUE = 10**9  # queue.Queue allocates per item, so this only removes the bound
 
 
+# The per-dimension names lerobot/libero gives its 8-D state and 7-D action (meta/info.json).
+STATE_NAMES = {"motors": ["x", "y", "z", "rx", "ry", "rz", "rw", "gripper"]}
+ACTION_NAMES = {"motors": ["x", "y", "z", "roll", "pitch", "yaw", "gripper"]}
+
+
 def demo_features(views: tuple[str, ...], resolution: int, state_dim: int, action_dim: int) -> dict:
     """The LeRobot ``features`` dict for the schema above (one video stream per view)."""
     features: dict[str, dict] = {}
@@ -55,8 +69,10 @@ def demo_features(views: tuple[str, ...], resolution: int, state_dim: int, actio
             "shape": (resolution, resolution, 3),
             "names": ["height", "width", "channels"],
         }
-    features[OBS_STATE] = {"dtype": "float32", "shape": (state_dim,), "names": None}
-    features[ACTION] = {"dtype": "float32", "shape": (action_dim,), "names": None}
+    state_names = STATE_NAMES if state_dim == len(STATE_NAMES["motors"]) else None
+    action_names = ACTION_NAMES if action_dim == len(ACTION_NAMES["motors"]) else None
+    features[OBS_STATE] = {"dtype": "float32", "shape": (state_dim,), "names": state_names}
+    features[ACTION] = {"dtype": "float32", "shape": (action_dim,), "names": action_names}
     return features
 
 
@@ -220,6 +236,28 @@ def _reset_demo(env, index: int):
     return reset_demo(index) if reset_demo is not None else env.reset(index)
 
 
+class _ExpertRollouts:
+    """The default demo source: the expert steps the task's (rendering) env and every frame is kept."""
+
+    def __init__(self, taskset: TaskSet, task, resolution: int, noise: float, seed: int):
+        self.env = taskset.make_env(task, resolution=resolution)
+        self.expert = taskset.make_expert(self.env, noise=noise, seed=seed)
+        self.max_steps = task.max_steps
+
+    def episode(self, index: int) -> list[dict] | None:
+        return _rollout(self.env, self.expert, self.max_steps, _reset_demo(self.env, index))
+
+    def close(self) -> None:
+        self.env.close()
+
+
+def _demo_source(taskset: TaskSet, task, resolution: int, noise: float):
+    make_source = getattr(taskset, "make_demo_source", None)
+    if make_source is not None:
+        return make_source(task, resolution=resolution, noise=noise, seed=task.task_id)
+    return _ExpertRollouts(taskset, task, resolution, noise, seed=task.task_id)
+
+
 def record_demos(
     taskset: TaskSet,
     out: str | Path,
@@ -235,8 +273,7 @@ def record_demos(
 
     The env's ``reset_demo(i)`` (when it has one) gives init states disjoint from the evaluation ones.
     """
-    make_expert = getattr(taskset, "make_expert", None)
-    if make_expert is None:
+    if getattr(taskset, "make_expert", None) is None and getattr(taskset, "make_demo_source", None) is None:
         raise CapfloorError(f"task set {taskset.name!r} has no scripted expert (record demos another way)")
     if episodes_per_task < 1:
         raise CapfloorError(f"--episodes-per-task must be at least 1, got {episodes_per_task}")
@@ -263,8 +300,7 @@ def record_demos(
     with writer, Progress(*columns, disable=not progress, transient=False) as bar:
         job = bar.add_task("demos", total=total, name="", rate="")
         for task in taskset.tasks:
-            env = taskset.make_env(task, resolution=resolution)
-            expert = make_expert(env, noise=noise, seed=task.task_id)
+            source = _demo_source(taskset, task, resolution, noise)
             kept, index = 0, 0
             try:
                 while kept < episodes_per_task:
@@ -273,7 +309,7 @@ def record_demos(
                             f"the expert succeeded on only {kept} of {index} demo episodes of {task.name!r} "
                             "(lower --noise or check the task's success predicate)"
                         )
-                    frames = _rollout(env, expert, task.max_steps, _reset_demo(env, index))
+                    frames = source.episode(index)
                     index += 1
                     summary.attempts += 1
                     if frames is None:
@@ -286,7 +322,7 @@ def record_demos(
                         job, advance=1, name=task.name, rate=f"{summary.episodes}/{summary.attempts} ok"
                     )
             finally:
-                env.close()
+                source.close()
             summary.per_task[task.name] = kept
     summary.seconds = time.perf_counter() - started
     (Path(out) / "meta" / "capfloor_demos.json").write_text(json.dumps(asdict(summary), indent=2))

@@ -37,6 +37,7 @@ import os
 import sys
 import warnings
 import weakref
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -63,6 +64,7 @@ __all__ = [
     "libero_state",
     "find_libero_dataset",
     "taskset_names",
+    "demo_seed",
 ]
 
 STANDARD_SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_10")
@@ -89,6 +91,11 @@ CAMERAS = {"image": "agentview_image", "wrist_image": "robot0_eye_in_hand_image"
 N_INIT_STATES = 50  # each task ships 50 fixed evaluation init states (.pruned_init)
 CONTROL_HZ = 20  # OSC_POSE controller at LIBERO's control_freq=20
 DEFAULT_RESOLUTION = 256  # lerobot/libero's frames are 256 x 256
+# Demo init states (``reset_demo(i)``) are fresh draws from the bddl placement regions, seeded by
+# (DEMO_SEED, suite, task, i); the 50 evaluation init states are fixed files, so the two do not overlap.
+DEMO_SEED = 20_240_601
+DEMO_DRAWS = 8
+DEMO_SETTLE_TOL = 0.02  # m an object may slide while settling before its draw is replaced
 
 INSTALL_HINT = "pip install 'capfloor[libero]'"
 DATASET_REPO = "lerobot/libero"
@@ -172,6 +179,15 @@ def _quiet():
     with warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
         warnings.simplefilter("ignore")
         yield
+
+
+@functools.lru_cache(maxsize=1)
+def _control_env_class():
+    """LIBERO's ``ControlEnv``: the env without the forced offscreen renderer (for cameras-off rollouts)."""
+    _libero()
+    with _quiet():
+        from libero.libero.envs.env_wrapper import ControlEnv
+    return ControlEnv
 
 
 @functools.cache
@@ -332,11 +348,24 @@ class LiberoEnv:
 
     The robosuite env (and its EGL context) is created on the first ``reset``, in the process that
     steps it, so an env made before forking a worker is safe to use in the worker.
+
+    With ``cameras=False`` nothing is rendered (no EGL context either) and observations hold only the
+    state; resets are soft (the scene is not rebuilt), which makes the env about as fast as its physics.
+    Scripted demos are rolled out that way, their sim states kept (:meth:`sim_state`,
+    :meth:`fixture_poses`) and replayed in a camera env (:meth:`render_state`).
     """
 
-    def __init__(self, task: LiberoTask, bddl_file: str, init_states: np.ndarray, resolution: int):
+    def __init__(
+        self,
+        task: LiberoTask,
+        bddl_file: str,
+        init_states: np.ndarray,
+        resolution: int,
+        cameras: bool = True,
+    ):
         self.task = task
         self.resolution = int(resolution)
+        self.cameras = bool(cameras)
         self._bddl_file = bddl_file
         self._init_states = np.asarray(init_states)
         self._env = None
@@ -348,15 +377,23 @@ class LiberoEnv:
 
     @property
     def raw_env(self):
-        """The underlying ``OffScreenRenderEnv`` (created on first use); for tests and inspection."""
+        """The underlying ``OffScreenRenderEnv`` (``ControlEnv`` without cameras), created on first use."""
         if self._env is None:
             _, offscreen_env, _ = _libero()
             with _quiet():
-                self._env = offscreen_env(
-                    bddl_file_name=self._bddl_file,
-                    camera_heights=self.resolution,
-                    camera_widths=self.resolution,
-                )
+                if self.cameras:
+                    self._env = offscreen_env(
+                        bddl_file_name=self._bddl_file,
+                        camera_heights=self.resolution,
+                        camera_widths=self.resolution,
+                    )
+                else:
+                    self._env = _control_env_class()(
+                        bddl_file_name=self._bddl_file,
+                        use_camera_obs=False,
+                        has_offscreen_renderer=False,
+                        hard_reset=False,
+                    )
             _track(self)
         return self._env
 
@@ -375,12 +412,92 @@ class LiberoEnv:
         with _quiet():
             env.reset()
             raw = env.set_init_state(self._init_states[init_index])
+        return self._settle(raw)
+
+    def reset_demo(self, index: int) -> dict[str, np.ndarray]:
+        """Reset to demo init state ``index``: objects and fixtures placed afresh in their bddl regions
+        (LIBERO's own placement samplers, seeded by :func:`demo_seed`), then the same settle steps.
+
+        LIBERO's samplers now and then place objects overlapping, and the settle steps fling one away
+        (off the table, into the robot); such a draw is replaced by the next seed of the same index. Some
+        scenes slide on every draw tried (the bowl on the ramekin of LIBERO-Spatial); then the steadiest
+        draw is used.
+        """
+        if index < 0:
+            raise CapfloorError(f"demo init state index must be >= 0, got {index}")
+        best = (np.inf, 0)
+        for attempt in range(DEMO_DRAWS):
+            obs = self._draw_demo(index, attempt)
+            moved = self._settle_displacement()
+            if moved < DEMO_SETTLE_TOL:
+                return obs
+            best = min(best, (moved, attempt))
+        return self._draw_demo(index, best[1])
+
+    def _settle_displacement(self) -> float:
+        """How far the farthest movable object slid during the settle steps (m, horizontally: LIBERO
+        drops every object a few centimetres onto its support)."""
+        problem = self.raw_env.env
+        sim = problem.sim
+        start = 1  # the flattened state is (time, qpos, qvel)
+        moved = 0.0
+        for obj in problem.objects_dict.values():
+            if not obj.joints:
+                continue
+            addr, _ = sim.model.get_joint_qpos_addr(obj.joints[-1])
+            before = self.reset_state[start + addr : start + addr + 2]
+            moved = max(moved, float(np.linalg.norm(sim.data.qpos[addr : addr + 2] - before)))
+        return moved
+
+    def _draw_demo(self, index: int, attempt: int) -> dict[str, np.ndarray]:
+        env = self.raw_env
+        if not env.env.hard_reset:
+            # LIBERO places objects on a fixture's site (a cabinet top, a stove) at the site's world
+            # position rotated and shifted by the fixture's new pose, which is right only while the
+            # fixture stands at its model-file pose, as after a hard reset. Put it back there first.
+            ids = _fixture_body_ids(env.env)
+            default = _fixture_file_poses(env.env)
+            env.sim.model.body_pos[ids] = default[:, :3]
+            env.sim.model.body_quat[ids] = default[:, 3:]
+        # LIBERO's placement samplers draw from numpy's global generator.
+        np.random.seed(demo_seed(self.task, index, attempt))
+        with _quiet():
+            raw = env.reset()
+        return self._settle(raw)
+
+    def _settle(self, raw: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        env = self.raw_env
+        with _quiet():
             self.reset_state = env.get_sim_state()
             for _ in range(NUM_WAIT_STEPS):
                 raw, _, _, _ = env.step(np.asarray(NOOP_ACTION))
         for robot in env.robots:
             robot.controller.use_delta = True
         self._steps = 0
+        return self._observation(raw)
+
+    def sim_state(self) -> np.ndarray:
+        """The flattened MuJoCo state (time, qpos, qvel) now."""
+        return self.raw_env.get_sim_state()
+
+    def fixture_poses(self) -> np.ndarray:
+        """``(F, 7)`` position and ``(w, x, y, z)`` quaternion of each fixture, in name order.
+
+        LIBERO places fixtures (cabinets, stoves) by editing the model's body poses at reset, so they are
+        not part of :meth:`sim_state` and must be carried beside it to replay an episode.
+        """
+        model = self.raw_env.sim.model
+        ids = _fixture_body_ids(self.raw_env.env)
+        return np.concatenate([model.body_pos[ids], model.body_quat[ids]], axis=1).copy()
+
+    def render_state(self, sim_state: np.ndarray, fixture_poses: np.ndarray) -> dict[str, np.ndarray]:
+        """The observation (cameras included) of a recorded state of this task's scene."""
+        env = self.raw_env
+        ids = _fixture_body_ids(env.env)
+        env.sim.model.body_pos[ids] = fixture_poses[:, :3]
+        env.sim.model.body_quat[ids] = fixture_poses[:, 3:]
+        with _quiet():
+            raw = env.regenerate_obs_from_state(np.asarray(sim_state))
         return self._observation(raw)
 
     def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], bool, bool]:
@@ -398,9 +515,12 @@ class LiberoEnv:
 
     def _observation(self, raw: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         self.last_raw_obs = raw
-        obs = {
-            image_key(view): np.ascontiguousarray(raw[camera][::-1, ::-1]) for view, camera in CAMERAS.items()
-        }
+        obs = {}
+        if self.cameras:
+            obs = {
+                image_key(view): np.ascontiguousarray(raw[camera][::-1, ::-1])
+                for view, camera in CAMERAS.items()
+            }
         obs[OBS_STATE] = libero_state(raw)
         return obs
 
@@ -413,6 +533,30 @@ class LiberoEnv:
             del env
             if not _LIVE_ENVS:
                 _release_egl_display()
+
+
+def demo_seed(task: LiberoTask, index: int, attempt: int = 0) -> int:
+    """The placement seed of demo init state ``index`` of ``task`` (``attempt``: its replacement draws)."""
+    suite = zlib.crc32(task.suite.encode())
+    return int(np.random.SeedSequence([DEMO_SEED, suite, task.index, index, attempt]).generate_state(1)[0])
+
+
+def _fixture_body_ids(problem) -> list[int]:
+    model = problem.sim.model
+    return [
+        model.body_name2id(problem.fixtures_dict[name].root_body) for name in sorted(problem.fixtures_dict)
+    ]
+
+
+def _fixture_file_poses(problem) -> np.ndarray:
+    """``(F, 7)`` the fixtures' poses in the scene's MJCF (before any reset moved them), in name order."""
+    poses = []
+    for name in sorted(problem.fixtures_dict):
+        body = problem.model.worldbody.find(f".//body[@name='{problem.fixtures_dict[name].root_body}']")
+        pos = np.array(body.get("pos", "0 0 0").split(), dtype=np.float64)
+        quat = np.array(body.get("quat", "1 0 0 0").split(), dtype=np.float64)
+        poses.append(np.concatenate([pos, quat]))
+    return np.array(poses).reshape(-1, 7)
 
 
 # --- the task sets -------------------------------------------------------------------------------
@@ -474,7 +618,8 @@ class LiberoTaskSet:
                 return task.task_id
         raise CapfloorError(f"no task of {self.name} has the instruction {text!r} (check --tasks)")
 
-    def make_env(self, task: Task, resolution: int | None = None) -> LiberoEnv:
+    def make_env(self, task: Task, resolution: int | None = None, cameras: bool = True) -> LiberoEnv:
+        """The env of ``task``; ``cameras=False`` gives the state-only, render-free env demos roll out in."""
         _require()
         if not isinstance(task, LiberoTask) or task not in self.tasks:
             raise CapfloorError(f"task {task.name!r} is not part of {self.name} (use one of its .tasks)")
@@ -486,7 +631,22 @@ class LiberoTaskSet:
             bddl_file=suite.get_task_bddl_file_path(task.index),
             init_states=init_states,
             resolution=resolution or self.resolution,
+            cameras=cameras,
         )
+
+    def make_expert(self, env: LiberoEnv, noise: float = 0.0, seed: int = 0):
+        """The scripted pick-and-place expert on privileged state (:mod:`capfloor.tasksets.libero_expert`)."""
+        from capfloor.tasksets.libero_expert import LiberoExpert
+
+        return LiberoExpert(env, noise=noise, seed=seed)
+
+    def make_demo_source(
+        self, task: LiberoTask, resolution: int | None = None, noise: float = 0.0, seed: int = 0
+    ):
+        """Demo episodes of ``task``: expert rollouts with the cameras off, successes re-rendered."""
+        from capfloor.tasksets.libero_expert import LiberoDemoSource
+
+        return LiberoDemoSource(self, task, resolution=resolution or self.resolution, noise=noise, seed=seed)
 
     def available(self) -> tuple[bool, str]:
         return _availability()

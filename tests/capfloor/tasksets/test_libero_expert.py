@@ -1,0 +1,144 @@
+"""The scripted LIBERO expert in the real simulator (marker ``libero``) and its demo source.
+
+Envs here run with the cameras off (physics only) except the replay check, which renders two frames at
+32 px: the expert does not depend on the cameras, and it keeps the module near a minute on two cores.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+import numpy as np
+import pytest
+
+from capfloor.tasksets import OBS_STATE, get_taskset, image_key, taskset_names
+
+taskset_names()  # register the built-in task sets in their own order before importing libero directly
+expert_module = importlib.import_module("capfloor.tasksets.libero_expert")
+libero = pytest.mark.libero
+
+
+def test_yaw_error_treats_the_two_finger_directions_alike():
+    x, y = np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
+    assert abs(expert_module._yaw_error(x, y)) == pytest.approx(np.pi / 2)  # either way round
+    assert expert_module._yaw_error(x, -x) == pytest.approx(0.0, abs=1e-12)
+    diagonal = np.array([1.0, 1.0, 0.0]) / np.sqrt(2)
+    assert expert_module._yaw_error(x, diagonal) == pytest.approx(np.pi / 4)
+    assert expert_module._yaw_error(x, -diagonal) == pytest.approx(np.pi / 4)  # the same grasp, turned less
+    assert expert_module._yaw_error(-x, np.array([1.0, -1.0, 0.0]) / np.sqrt(2)) == pytest.approx(-np.pi / 4)
+
+
+def _run(env, expert, task) -> tuple[bool, int]:
+    expert.reset()
+    for step in range(1, task.max_steps + 1):
+        _, success, done = env.step(expert.act())
+        if done:
+            return success, step
+    return False, task.max_steps
+
+
+@libero
+@pytest.mark.parametrize(
+    "suite, task_index",
+    [
+        ("libero_object", 0),  # alphabet soup into the basket
+        ("libero_spatial", 1),  # the bowl from the table centre onto the plate
+    ],
+)
+def test_expert_solves_a_task_from_an_eval_and_a_demo_init_state(suite, task_index):
+    ts = get_taskset(suite)
+    task = ts.tasks[task_index]
+    env = ts.make_env(task, cameras=False)
+    expert = ts.make_expert(env)
+    try:
+        env.reset(0)
+        success, steps = _run(env, expert, task)
+        assert success, f"eval init 0 of {task.name}: phases {expert.history}"
+        assert steps < task.max_steps
+        env.reset_demo(0)
+        success, _ = _run(env, expert, task)
+        assert success, f"demo init 0 of {task.name}: phases {expert.history}"
+    finally:
+        env.close()
+
+
+@libero
+def test_demo_init_states_are_fresh_reproducible_placements():
+    ts = get_taskset("libero_object")
+    env = ts.make_env(ts.tasks[0], cameras=False)
+    try:
+        env.reset_demo(3)
+        first = env.reset_state.copy()
+        env.reset_demo(4)
+        other = env.reset_state.copy()
+        env.reset_demo(3)
+        again = env.reset_state.copy()
+        env.reset(3)
+        evaluation = env.reset_state.copy()
+    finally:
+        env.close()
+    np.testing.assert_array_equal(first[1:], again[1:])  # [0] is the sim time
+    assert not np.allclose(first[1:], other[1:])
+    assert not np.allclose(first[1:], evaluation[1:])
+
+
+@libero
+def test_recorded_episode_replays_to_the_same_states_in_a_camera_env():
+    ts = get_taskset("libero_spatial")
+    task = ts.tasks[1]
+    source = ts.make_demo_source(task, resolution=32, noise=0.1, seed=0)
+    try:
+        recording = source.rollout(0)
+        assert recording.success and len(recording.states) == len(recording.actions) == len(
+            recording.observed
+        )
+        assert np.abs(recording.actions).max() <= 1.0
+        for t in (0, len(recording.states) - 1):
+            obs = source.camera.render_state(recording.states[t], recording.fixture_poses)
+            # (the env samples its observation one 2 ms physics substep before the stored state)
+            np.testing.assert_allclose(obs[OBS_STATE], recording.observed[t], atol=2e-3)
+            assert obs[image_key("image")].shape == (32, 32, 3)
+            assert obs[image_key("wrist_image")].std() > 0
+        # the cabinet and stove stand where the rollout placed them, not where the camera env's reset did
+        problem = source.camera.raw_env.env
+        np.testing.assert_allclose(source.camera.fixture_poses(), recording.fixture_poses)
+        assert len(problem.fixtures_dict) == len(recording.fixture_poses) == 2
+    finally:
+        source.close()
+
+
+@libero
+def test_capfloor_demos_writes_the_lerobot_libero_schema(tmp_path, monkeypatch):
+    import json
+    import sys
+
+    from capfloor import cli
+    from capfloor.data import load_demos
+
+    monkeypatch.setenv("CAPFLOOR_CACHE", str(tmp_path / "cache"))
+    out = tmp_path / "demos"
+    one_task = "_libero_one_task:libero_object_first"  # the alphabet soup task alone
+    argv = [
+        "capfloor",
+        "demos",
+        one_task,
+        "--episodes-per-task",
+        "1",
+        "--resolution",
+        "32",
+        "--out",
+        str(out),
+    ]
+    monkeypatch.setattr(sys, "argv", argv)
+    cli.main()
+    info = json.loads((out / "meta" / "info.json").read_text())
+    assert info["fps"] == 20 and info["total_episodes"] == 1
+    assert info["features"]["observation.state"]["names"]["motors"][:3] == ["x", "y", "z"]
+    assert info["features"]["action"]["shape"] == [7]
+    summary = json.loads((out / "meta" / "capfloor_demos.json").read_text())
+    assert summary["episodes"] == 1 and summary["attempts"] >= 1
+    ts = get_taskset("libero")  # the pooled set: the instruction resolves to the object suite's first task
+    data = load_demos(out, ts, image_size=32, progress=False)
+    assert data.tasks_present == [10] and data.frames.shape[1:] == (2, 3, 32, 32)
+    assert data.frames.std() > 0 and np.abs(data.action).max() <= 1.0
+    assert data.state.shape[1] == 8 and set(np.unique(data.action[:, 6])) <= {-1.0, 0.0, 1.0}
