@@ -67,7 +67,7 @@ def _demo_cost(ts, task, kept_wanted: int, resolution: int, noise: float) -> dic
 
     t = time.perf_counter()
     source = ts.make_demo_source(task, resolution=resolution, noise=noise, seed=task.task_id)
-    features = demo_features(ts.views, resolution, ts.state_dim, ts.action_dim)
+    features = demo_features(ts.views, resolution, ts.state_dim, ts.action_dim, ts.feature_names)
     rollout_s = render_s = write_s = 0.0
     kept = attempts = frames = 0
     with tempfile.TemporaryDirectory() as tmp:

@@ -13,8 +13,9 @@ feature                         dtype      shape / meaning
 ==============================  =========  ==========================================================
 
 This is also the ``lerobot/libero`` schema (same keys, shapes and meanings; its frames are 256 px), so
-LIBERO demos written here load wherever that dataset does. ``observation.state`` and ``action`` carry
-that dataset's per-dimension names.
+LIBERO demos written here load wherever that dataset does. A task set's optional ``feature_names``
+(``{"observation.state": names, "action": names}``) labels the dimensions; LIBERO's carry that
+dataset's names.
 
 Frame ``t`` holds the observation before action ``t``; an episode ends at the step its success
 predicate first holds, and only successful episodes are kept. The expert's executed actions are
@@ -55,13 +56,11 @@ DEFAULT_VCODEC = "libsvtav1"
 _UNBOUNDED_QUEUE = 10**9  # queue.Queue allocates per item, so this only removes the bound
 
 
-# The per-dimension names lerobot/libero gives its 8-D state and 7-D action (meta/info.json).
-STATE_NAMES = {"motors": ["x", "y", "z", "rx", "ry", "rz", "rw", "gripper"]}
-ACTION_NAMES = {"motors": ["x", "y", "z", "roll", "pitch", "yaw", "gripper"]}
-
-
-def demo_features(views: tuple[str, ...], resolution: int, state_dim: int, action_dim: int) -> dict:
-    """The LeRobot ``features`` dict for the schema above (one video stream per view)."""
+def demo_features(
+    views: tuple[str, ...], resolution: int, state_dim: int, action_dim: int, names: dict | None = None
+) -> dict:
+    """The LeRobot ``features`` dict for the schema above (one video stream per view); ``names``: the
+    task set's ``feature_names``, if any."""
     features: dict[str, dict] = {}
     for view in views:
         features[image_key(view)] = {
@@ -69,10 +68,9 @@ def demo_features(views: tuple[str, ...], resolution: int, state_dim: int, actio
             "shape": (resolution, resolution, 3),
             "names": ["height", "width", "channels"],
         }
-    state_names = STATE_NAMES if state_dim == len(STATE_NAMES["motors"]) else None
-    action_names = ACTION_NAMES if action_dim == len(ACTION_NAMES["motors"]) else None
-    features[OBS_STATE] = {"dtype": "float32", "shape": (state_dim,), "names": state_names}
-    features[ACTION] = {"dtype": "float32", "shape": (action_dim,), "names": action_names}
+    names = names or {}
+    features[OBS_STATE] = {"dtype": "float32", "shape": (state_dim,), "names": names.get(OBS_STATE)}
+    features[ACTION] = {"dtype": "float32", "shape": (action_dim,), "names": names.get(ACTION)}
     return features
 
 
@@ -278,7 +276,13 @@ def record_demos(
     if episodes_per_task < 1:
         raise CapfloorError(f"--episodes-per-task must be at least 1, got {episodes_per_task}")
     resolution = resolution or taskset.resolution
-    features = demo_features(taskset.views, resolution, taskset.state_dim, taskset.action_dim)
+    features = demo_features(
+        taskset.views,
+        resolution,
+        taskset.state_dim,
+        taskset.action_dim,
+        getattr(taskset, "feature_names", None),
+    )
     started = time.perf_counter()
     summary = DemoSummary(root=str(out), taskset=taskset.name, episodes=0, frames=0, attempts=0)
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn

@@ -45,7 +45,7 @@ import numpy as np
 
 from capfloor.errors import CapfloorError
 from capfloor.tasksets import register_taskset
-from capfloor.tasksets.base import OBS_STATE, Task, image_key
+from capfloor.tasksets.base import ACTION, OBS_STATE, Task, image_key
 
 __all__ = [
     "STANDARD_SUITES",
@@ -577,6 +577,11 @@ class LiberoTaskSet:
     views = tuple(CAMERAS)
     state_dim = 8
     action_dim = 7
+    # The per-dimension names lerobot/libero gives its state and action (meta/info.json).
+    feature_names = {
+        OBS_STATE: {"motors": ["x", "y", "z", "rx", "ry", "rz", "rw", "gripper"]},
+        ACTION: {"motors": ["x", "y", "z", "roll", "pitch", "yaw", "gripper"]},
+    }
     resolution = DEFAULT_RESOLUTION
     fps = CONTROL_HZ
     n_init_states = N_INIT_STATES

@@ -141,3 +141,12 @@ def test_writer_refuses_to_overwrite_unless_asked(tmp_path):
 def test_writer_rejects_frames_too_small_for_the_av1_encoder(tmp_path):
     with pytest.raises(CapfloorError, match="at least 32 px"):
         LeRobotWriter(tmp_path / "small", 10, demo_features(("image",), 16, 8, 7))
+
+
+def test_dimension_names_come_from_the_task_set_only():
+    from capfloor.tasksets import ACTION, OBS_STATE
+
+    plain = demo_features(("image",), 16, 8, 7)
+    assert plain[OBS_STATE]["names"] is None and plain[ACTION]["names"] is None
+    named = demo_features(("image",), 16, 8, 7, {OBS_STATE: {"motors": list("abcdefgh")}})
+    assert named[OBS_STATE]["names"] == {"motors": list("abcdefgh")} and named[ACTION]["names"] is None
