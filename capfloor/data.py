@@ -270,7 +270,9 @@ def _resize_frames(frames: np.ndarray, size: int) -> np.ndarray:
 
 
 def _progress(enabled: bool):
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+    from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeRemainingColumn
+
+    from capfloor.progress import Progress
 
     return Progress(
         TextColumn("[bold]{task.description}"),

@@ -285,7 +285,9 @@ def record_demos(
     )
     started = time.perf_counter()
     summary = DemoSummary(root=str(out), taskset=taskset.name, episodes=0, frames=0, attempts=0)
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+    from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeRemainingColumn
+
+    from capfloor.progress import Progress
 
     columns = (
         TextColumn("[bold]demos[/] {task.fields[name]}"),

@@ -432,7 +432,9 @@ class Evaluator:
         )
         start = time.perf_counter()
         episodes: list[Episode] = []
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+        from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeRemainingColumn
+
+        from capfloor.progress import Progress
 
         with Progress(
             TextColumn("[bold]eval"),

@@ -1172,7 +1172,9 @@ def _progress(cfg: StudyConfig, enabled: bool) -> Iterator[_Bar]:
     if not enabled:
         yield _Bar(cfg, None)
         return
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
+
+    from capfloor.progress import Progress
 
     with Progress(
         TextColumn("{task.description}"),

@@ -410,11 +410,12 @@ def _progress_bar(enabled: bool):
     from rich.progress import (
         BarColumn,
         MofNCompleteColumn,
-        Progress,
         TextColumn,
         TimeElapsedColumn,
         TimeRemainingColumn,
     )
+
+    from capfloor.progress import Progress
 
     return Progress(
         TextColumn("[bold]train"),
