@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -28,6 +29,7 @@ import numpy as np
 
 
 def _success_rates(ts, tasks, episodes: int, init: str, noise: float) -> dict:
+    from capfloor.errors import CapfloorError
     from capfloor.tasksets.libero_expert import LiberoExpert
 
     out = {}
@@ -39,7 +41,11 @@ def _success_rates(ts, tasks, episodes: int, init: str, noise: float) -> dict:
             for i in range(episodes):
                 t = time.perf_counter()
                 env.reset(i) if init == "eval" else env.reset_demo(i)
-                expert.reset()
+                try:
+                    expert.reset()
+                except CapfloorError as err:  # a goal the expert does not handle (a drawer, a knob)
+                    out[task.name] = {"unsupported": str(err)}
+                    break
                 success, done, steps = False, False, 0
                 while not done:
                     _, success, done = env.step(expert.act())
@@ -51,6 +57,10 @@ def _success_rates(ts, tasks, episodes: int, init: str, noise: float) -> dict:
                     failed.append(i)
         finally:
             env.close()
+        if task.name in out:
+            print(task.name, "unsupported", file=sys.stderr, flush=True)
+            continue
+        print(task.name, f"{successes}/{episodes}", "failed inits", failed, file=sys.stderr, flush=True)
         out[task.name] = {
             "episodes": episodes,
             "successes": successes,
@@ -112,7 +122,11 @@ def _demo_cost(ts, task, kept_wanted: int, resolution: int, noise: float) -> dic
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--tasks", default="libero_object", help="libero_object or libero_spatial")
+    parser.add_argument(
+        "--tasks",
+        default="libero_object",
+        help="a LIBERO suite (libero_object, libero_spatial, libero_goal, libero_10)",
+    )
     parser.add_argument("--task", type=int, nargs="*", default=None, help="task indices (default: all)")
     parser.add_argument("--episodes", type=int, default=5, help="episodes per task for the success rate")
     parser.add_argument("--init", choices=("eval", "demo"), default="eval")
@@ -131,8 +145,10 @@ def main() -> None:
     result: dict = {"tasks": args.tasks, "init": args.init, "noise": args.noise}
     if args.episodes > 0:
         result["per_task"] = _success_rates(ts, tasks, args.episodes, args.init, args.noise)
-        total = sum(r["successes"] for r in result["per_task"].values())
-        result["successes"] = f"{total}/{args.episodes * len(tasks)}"
+        solved = [r for r in result["per_task"].values() if "successes" in r]
+        total = sum(r["successes"] for r in solved)
+        result["successes"] = f"{total}/{args.episodes * len(solved)}"
+        result["unsupported_tasks"] = len(tasks) - len(solved)
     if args.demos > 0:
         result["demo"] = _demo_cost(ts, tasks[0], args.demos, args.resolution, args.demo_noise)
     result["cpus"] = os.cpu_count()

@@ -1,9 +1,13 @@
 """A scripted LIBERO expert on privileged simulator state, and the demo source built on it.
 
-The expert solves the pick-and-place goals of LIBERO-Object (``(In obj basket_1_contain_region)``) and
-LIBERO-Spatial (``(On bowl plate)``), read from the task's parsed bddl problem. It sees what the
-simulator knows: body poses, contact pairs, and every object's collision geoms (MuJoCo's ``geom_aabb``
-boxes), from which it derives object extents, grasps and safe heights. Per attempt it runs
+The expert solves pick-and-place goals read from the task's parsed bddl problem: an ``In`` (an object
+into a region: LIBERO-Object's ``(In obj basket_1_contain_region)``) or an ``On`` (onto an object:
+LIBERO-Spatial's ``(On bowl plate)``; or onto a region: a stove's cook plate, a spot on the table), or a
+conjunction of them (LIBERO-10's "put both ... in the basket"), which it works through in order, each
+time on the first predicate that does not hold. Goals with a drawer, a door or a knob (``Open``,
+``Close``, ``Turnon``) raise a one-line error. It sees what the simulator knows: body poses, contact
+pairs, and every object's collision geoms (MuJoCo's ``geom_aabb`` boxes), from which it derives object
+extents, grasps and safe heights. Per attempt it runs
 
     rise -> over -> descend -> close -> lift -> carry -> lower -> open -> retreat
 
@@ -219,21 +223,30 @@ class _Scene:
 
     # --- the task ---
 
-    def goal(self) -> _Goal:
+    def goals(self) -> list[_Goal]:
+        """The bddl goal's predicates, in order; every one must be an ``In`` or an ``On``."""
         states = self.problem.parsed_problem["goal_state"]
-        if len(states) != 1 or len(states[0]) != 3 or states[0][0].lower() not in SUPPORTED_GOALS:
+        unsupported = [st for st in states if len(st) != 3 or st[0].lower() not in SUPPORTED_GOALS]
+        if not states or unsupported:
             raise CapfloorError(
-                f"the LIBERO expert solves one (In obj region) or (On obj other) goal, not {states} "
-                "(record demos for this task another way)"
+                f"the LIBERO expert solves goals made of (In obj region) and (On obj other) predicates, "
+                f"not {unsupported or states} (record demos for this task another way)"
             )
-        relation, obj, target = states[0]
-        if obj not in self.geoms:
-            raise CapfloorError(f"goal object {obj!r} has no collision geoms in the scene")
-        return _Goal(relation.lower(), obj, target)
+        goals = []
+        for relation, obj, target in states:
+            if obj not in self.geoms:
+                raise CapfloorError(f"goal object {obj!r} has no collision geoms in the scene")
+            goals.append(_Goal(relation.lower(), obj, target))
+        return goals
+
+    def holds(self, goal: _Goal) -> bool:
+        """Whether LIBERO's own check of this one predicate passes now."""
+        return bool(self.problem._eval_predicate([goal.relation, goal.obj, goal.target]))
 
     def goal_point(self, goal: _Goal) -> tuple[np.ndarray, float]:
         """Where the held object's body centre goes (xy) and the height its underside is released at."""
-        if goal.relation == "in":
+        if goal.relation == "in" or goal.target in self.problem.object_sites_dict:
+            # a region (a basket's inside, a stove's cook plate, a spot on the table)
             lo, hi = self.site_region(goal.target)
             return (lo + hi) / 2, lo[2] + 0.01 + RELEASE_GAP
         if goal.target not in self.geoms:
@@ -361,12 +374,17 @@ class LiberoExpert:
     def reset(self) -> None:
         """Read the new episode's scene and goal; start the first attempt."""
         self.scene = _Scene(_problem(self.env))
-        self.goal = self.scene.goal()
+        self.goals = self.scene.goals()
+        self.goal = self._next_goal() or self.goals[0]
         self.attempt = 0
         self.steps = 0
         self.history = []
         self._start_attempt()
         self.hold_axis = self._grasp_axis()
+
+    def _next_goal(self) -> _Goal | None:
+        """The first predicate of the goal that does not hold (None: all hold)."""
+        return next((g for g in self.goals if not self.scene.holds(g)), None)
 
     # --- attempts ---
 
@@ -543,8 +561,14 @@ class LiberoExpert:
             if self.phase == "retreat":
                 up = self.release_eef[2] + 0.08
                 if (eef[2] >= up - 0.015 and c > SETTLE_STEPS) or c > 50:
-                    # Still here: the goal check did not hold (the object bounced off); pick it up again.
-                    self.attempt += 1
+                    # Still here: either this predicate holds and another does not (a two-object goal:
+                    # go on to the first that does not), or it did not hold (the object bounced off):
+                    # pick the same object up again.
+                    following = self._next_goal() if s.holds(self.goal) else None
+                    if following is not None:
+                        self.goal, self.attempt = following, 0
+                    else:
+                        self.attempt += 1
                     self._start_attempt()
                     continue
                 return np.array([self.release_eef[0], self.release_eef[1], up]), None, -1.0

@@ -63,6 +63,35 @@ def test_expert_solves_a_task_from_an_eval_and_a_demo_init_state(suite, task_ind
 
 
 @libero
+def test_expert_works_through_a_two_object_goal_and_refuses_a_knob():
+    from capfloor.errors import CapfloorError
+
+    ts = get_taskset("libero_10")
+    task = ts.tasks[0]  # put both the alphabet soup and the tomato sauce in the basket
+    env = ts.make_env(task, cameras=False)
+    expert = ts.make_expert(env)
+    try:
+        env.reset(0)
+        problem = env.raw_env.env
+        success, _ = _run(env, expert, task)
+        assert success, f"eval init 0 of {task.name}: phases {expert.history}"
+        assert [g.obj for g in expert.goals] == ["alphabet_soup_1", "tomato_sauce_1"]
+        # it picked both up, one after the other (success can fire before the second release)
+        assert expert.goal.obj == "tomato_sauce_1" and expert.history.count("close") >= 2
+        assert all(problem._eval_predicate(s) for s in problem.parsed_problem["goal_state"])
+    finally:
+        env.close()
+    stove = ts.tasks[2]  # turn on the stove and put the moka pot on it
+    env = ts.make_env(stove, cameras=False)
+    try:
+        env.reset(0)
+        with pytest.raises(CapfloorError, match="(?i)turnon"):
+            ts.make_expert(env).reset()
+    finally:
+        env.close()
+
+
+@libero
 def test_demo_init_states_are_fresh_reproducible_placements():
     ts = get_taskset("libero_object")
     env = ts.make_env(ts.tasks[0], cameras=False)
