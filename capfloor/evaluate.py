@@ -208,6 +208,17 @@ class EvalResult:
 
 # --- worker side ---------------------------------------------------------------------------------
 
+
+def max_live_envs(taskset) -> int | None:
+    """How many envs one eval worker keeps alive (None: one per task, never closed).
+
+    A task set whose envs are heavy says so with a ``max_live_envs`` attribute: a worker that kept all
+    ten LIBERO-Object camera envs peaked at 9.4 GB, so all 40 of ``libero`` would not fit in 24 GB.
+    """
+    limit = getattr(taskset, "max_live_envs", None)
+    return None if limit is None else max(int(limit), 1)
+
+
 _WORKER: dict[str, Any] = {}
 
 
@@ -269,13 +280,17 @@ def _run_episode(job: tuple[int, int]) -> Episode:
     w = _WORKER
     taskset = w["taskset"]
     task = taskset.tasks[task_id]
-    env = w["envs"].get(task_id)
+    envs = w["envs"]
+    env = envs.pop(task_id, None)
     if env is None:
         resolution = w["data_resolution"] or taskset.resolution
         env = (
             taskset.make_env(task) if resolution == taskset.resolution else taskset.make_env(task, resolution)
         )
-        w["envs"][task_id] = env
+    envs[task_id] = env  # most recently used last
+    limit = max_live_envs(taskset)
+    while limit is not None and len(envs) > limit:
+        envs.pop(next(iter(envs))).close()
     obs = env.reset(init_index)
     if w["policy"] is None:
         actor = taskset.make_expert(env)
@@ -425,10 +440,12 @@ class Evaluator:
             raise CapfloorError(
                 f"init states must lie in 0..{limit - 1} ({self.taskset.name!r} has {limit} per task)"
             )
-        # Longest tasks first, so the pool does not end waiting on one long rollout.
+        # Longest tasks first, so the pool does not end waiting on one long rollout; where a worker may
+        # keep only a few envs alive, one task's rollouts run back to back.
+        by_task = max_live_envs(self.taskset) is not None
         jobs = sorted(
             ((t, i) for i in inits for t in task_ids),
-            key=lambda j: (-self.taskset.tasks[j[0]].max_steps, j[1], j[0]),
+            key=lambda j: (-self.taskset.tasks[j[0]].max_steps, *((j[0], j[1]) if by_task else (j[1], j[0]))),
         )
         start = time.perf_counter()
         episodes: list[Episode] = []

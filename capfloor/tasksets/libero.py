@@ -582,6 +582,9 @@ class LiberoTaskSet:
         OBS_STATE: {"motors": ["x", "y", "z", "rx", "ry", "rz", "rw", "gripper"]},
         ACTION: {"motors": ["x", "y", "z", "roll", "pitch", "yaw", "gripper"]},
     }
+    # An eval worker keeps this many envs alive: one that kept all ten camera envs of LIBERO-Object
+    # peaked at 9.4 GB; rollouts run task by task (capfloor.evaluate), so two suffice.
+    max_live_envs = 2
     resolution = DEFAULT_RESOLUTION
     fps = CONTROL_HZ
     n_init_states = N_INIT_STATES

@@ -121,3 +121,27 @@ def test_evaluation_errors_are_one_line(tmp_path):
             ev.run([50])
         with pytest.raises(CapfloorError, match="task ids"):
             ev.run([0], tasks=[99])
+
+
+def test_a_worker_keeps_no_more_envs_alive_than_the_task_set_allows():
+    from capfloor import evaluate as ev
+
+    ev._worker_init(ev.EXPERT, "_capped:tabletop_one_live_env", "temporal_ensembling", None)
+    try:
+        first = ev._run_episode((0, 3))
+        ev._run_episode((1, 3))
+        assert list(ev._WORKER["envs"]) == [1]  # task 0's env was closed to make room
+        again = ev._run_episode((0, 3))  # rebuilt, and the rollout is the same
+        assert list(ev._WORKER["envs"]) == [0]
+        assert again == first
+    finally:
+        for env in ev._WORKER["envs"].values():
+            env.close()
+        ev._WORKER.clear()
+
+
+def test_with_few_live_envs_rollouts_run_task_by_task():
+    with Evaluator("expert", "_capped:tabletop_one_live_env", workers=1, progress=False) as evaluator:
+        result = evaluator.run([0, 1, 2], tasks=[0, 1])
+    assert [(e.task_id, e.init_index) for e in result.episodes] == [(t, i) for t in (0, 1) for i in (0, 1, 2)]
+    assert all(e.success for e in result.episodes)
