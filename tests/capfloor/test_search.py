@@ -243,7 +243,15 @@ def test_ctrl_c_on_the_cli_exits_130_with_the_resume_hint_and_resumes(tmp_path):
         "--backend",
         json.dumps({"kind": "oracle", "train_seconds": 2}),
     ]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # A shell that starts jobs in the background (nohup ... &, some CI runners) leaves SIGINT ignored,
+    # and Python then installs no KeyboardInterrupt handler: give the child a terminal's default.
+    proc = subprocess.Popen(
+        cmd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     progress = run_dir / "trials" / "0000" / "oracle_train.json"
     deadline = time.time() + 120
     while time.time() < deadline and not (progress.exists() and proc.poll() is None):
