@@ -443,10 +443,13 @@ class Evaluator:
         # Longest tasks first, so the pool does not end waiting on one long rollout; where a worker may
         # keep only a few envs alive, one task's rollouts run back to back.
         by_task = max_live_envs(self.taskset) is not None
-        jobs = sorted(
-            ((t, i) for i in inits for t in task_ids),
-            key=lambda j: (-self.taskset.tasks[j[0]].max_steps, *((j[0], j[1]) if by_task else (j[1], j[0]))),
-        )
+
+        def order(job: tuple[int, int]) -> tuple[int, int, int]:
+            task, init = job
+            first, second = (task, init) if by_task else (init, task)
+            return -self.taskset.tasks[task].max_steps, first, second
+
+        jobs = sorted(((t, i) for i in inits for t in task_ids), key=order)
         start = time.perf_counter()
         episodes: list[Episode] = []
         from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeRemainingColumn
