@@ -185,13 +185,13 @@ def _tasks() -> list[TabletopTask]:
             "put the green cube on the yellow pad and then stack the red cube on it",
             (Subgoal("green_cube", "yellow_pad"), Subgoal("red_cube", "green_cube", stack=True)),
         ),
+        # Each second stage goes somewhere the first did not. A former "both cubes onto the yellow pad"
+        # task (side by side, 2.8 cm off its centre) left a scene after its first stage that looked
+        # done: the 0.54M policy placed red and then hovered over it (5/50 with 50 demos per task).
         (
-            "both_to_yellow",
-            "put the red cube and then the green cube on the yellow pad",
-            (
-                Subgoal("red_cube", "yellow_pad", offset=(0.028, 0.0)),
-                Subgoal("green_cube", "yellow_pad", offset=(-0.028, 0.0)),
-            ),
+            "red_yellow_then_green_blue",
+            "put the red cube on the yellow pad and then the green cube on the blue pad",
+            (Subgoal("red_cube", "yellow_pad"), Subgoal("green_cube", "blue_pad")),
         ),
     ]
     for name, text, subgoals in long:

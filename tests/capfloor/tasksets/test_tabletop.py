@@ -3,6 +3,7 @@ predicates, the scripted expert, and one-line errors for bad names."""
 
 from __future__ import annotations
 
+import dataclasses
 import subprocess
 import sys
 
@@ -11,7 +12,15 @@ import pytest
 
 from capfloor.errors import CapfloorError
 from capfloor.tasksets import OBS_STATE, get_taskset, image_key, taskset_names
-from capfloor.tasksets.tabletop import INIT_JITTER, SUITES, TabletopTaskSet, init_state, nominal_layout
+from capfloor.tasksets.tabletop import (
+    INIT_JITTER,
+    SUITES,
+    Subgoal,
+    TabletopEnv,
+    TabletopTaskSet,
+    init_state,
+    nominal_layout,
+)
 
 IMAGE = image_key("image")
 WRIST = image_key("wrist_image")
@@ -192,10 +201,19 @@ def test_expert_success_on_a_sample_of_eval_init_states(tabletop):
 
 
 def test_expert_turns_the_gripper_when_a_placed_cube_is_in_the_fingers_sweep(tabletop):
-    """both_to_yellow leaves the red cube where open fingers would strike it while grasping the green
-    one (init states 14, 25 and 26 failed before the expert learnt to grasp turned)."""
-    task = next(t for t in tabletop.tasks if t.name == "both_to_yellow")
-    env = tabletop.make_env(task, render=False)
+    """Both cubes side by side on the yellow pad (a task the default set had until the policies could
+    not tell its stages apart) leaves the red cube where open fingers would strike it while grasping
+    the green one: init states 14, 25 and 26 failed before the expert learnt to grasp turned."""
+    base = tabletop.tasks[19]  # the goal scene; init states are keyed by the task id, as they were
+    task = dataclasses.replace(
+        base,
+        name="both_to_yellow",
+        subgoals=(
+            Subgoal("red_cube", "yellow_pad", offset=(0.028, 0.0)),
+            Subgoal("green_cube", "yellow_pad", offset=(-0.028, 0.0)),
+        ),
+    )
+    env = TabletopEnv(task, render=False)
     expert = tabletop.make_expert(env)
     yaws = []
     for i in (14, 25, 26):
@@ -257,7 +275,7 @@ def test_cli_tasks_lists_task_sets_and_tasks():
     cmd = [sys.executable, "-c", "from capfloor.cli import main; main()", "tasks", "tabletop_long"]
     out = subprocess.run(cmd, capture_output=True, text=True, env={"COLUMNS": "200", "PATH": ""})
     assert out.returncode == 0, out.stderr
-    assert "tabletop_long" in out.stdout and "both_to_yellow" in out.stdout
+    assert "tabletop_long" in out.stdout and "red_yellow_then_green_blue" in out.stdout
 
 
 def test_missing_gl_libraries_give_a_one_line_error(monkeypatch):
