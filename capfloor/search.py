@@ -71,6 +71,7 @@ __all__ = [
 _MAX_RETRY = 3
 _ATTR_CONFIG = "capfloor_study"
 _ATTR_BACKEND = "capfloor_backend"
+_ATTR_TASKS = "capfloor_tasks"
 
 
 def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
@@ -950,8 +951,9 @@ class Search:
             verdict = self.test.final(total.successes, total.rollouts)
         return total, verdict[0], verdict[1]
 
-    def save_config(self, backend_spec: dict[str, Any]) -> None:
-        """Store the study config and backend in the study so ``capfloor worker`` needs only the URL."""
+    def save_config(self, backend_spec: dict[str, Any], task_names: list[str] | None = None) -> None:
+        """Store the study config and backend in the study so ``capfloor worker`` needs only the URL,
+        and the task set's task names, so that a study is not resumed on a task set that changed."""
         stored = self.study.user_attrs.get(_ATTR_CONFIG)
         if stored is not None and stored.get("target") != self.cfg.target:
             raise CapfloorError(
@@ -961,6 +963,28 @@ class Search:
         if stored is None:
             self.study.set_user_attr(_ATTR_CONFIG, self.cfg.to_dict())
             self.study.set_user_attr(_ATTR_BACKEND, backend_spec)
+        if task_names is not None and _ATTR_TASKS not in self.study.user_attrs:
+            self.study.set_user_attr(_ATTR_TASKS, task_names)
+
+
+def check_task_list(storage: Any, cfg: StudyConfig, task_names: list[str], run_dir: Path) -> None:
+    """Refuse to resume a study that was run on another task list of its task set (a task set that
+    changed between versions): its trials' successes would not mean the same. Studies from before the
+    task names were stored are not checked."""
+    import optuna
+
+    try:
+        known = optuna.load_study(study_name=cfg.name, storage=storage).user_attrs.get(_ATTR_TASKS)
+    except KeyError:
+        return
+    if known is not None and known != task_names:
+        gone = [n for n in known if n not in task_names]
+        why = f"{', '.join(gone[:3])} no longer in it" if gone else "its tasks or their order differ"
+        raise CapfloorError(
+            f"study {cfg.name!r} was run on another {cfg.tasks} task list ({why}), "
+            f"so its floor does not carry over "
+            f"(use another --study name, or delete {run_dir} to start it again)"
+        )
 
 
 def make_backend(cfg: StudyConfig, spec: dict[str, Any]) -> Backend:
@@ -980,19 +1004,32 @@ def make_backend(cfg: StudyConfig, spec: dict[str, Any]) -> Backend:
 
 def ensure_demos(cfg: StudyConfig) -> None:
     """Record the study's demos (``cfg.demos``) when its ``train.dataset`` path does not hold a finished
-    recording yet: a recording cut off by Ctrl-C or a crash (``record_demos`` leaves its
-    ``meta/capfloor_demos.partial`` marker there) is recorded again from the start."""
+    recording of the task set's current tasks yet.
+
+    A recording cut off by Ctrl-C or a crash (``record_demos`` leaves its ``meta/capfloor_demos.partial``
+    marker there) is recorded again from the start; so is one that ``record_demos`` made for another
+    task list (its ``meta/capfloor_demos.json`` names the tasks), as after an upgrade that changed the
+    task set. A dataset capfloor did not record is left alone."""
     dataset = cfg.train.get("dataset")
     if cfg.demos is None or dataset is None:
-        return
-    path = Path(dataset)
-    if path.exists() and not (path / "meta" / "capfloor_demos.partial").exists():
         return
     from capfloor.demos import record_demos
     from capfloor.tasksets import get_taskset
 
+    path = Path(dataset)
+    taskset = get_taskset(cfg.tasks)
+    if path.exists() and not (path / "meta" / "capfloor_demos.partial").exists():
+        summary = path / "meta" / "capfloor_demos.json"
+        if not summary.exists():
+            return
+        recorded = list(json.loads(summary.read_text()).get("per_task", {}))
+        if recorded == [t.name for t in taskset.tasks]:
+            return
+        gone = [n for n in recorded if n not in {t.name for t in taskset.tasks}]
+        why = f"{', '.join(gone[:3])} no longer in it" if gone else "its tasks or their order differ"
+        print(f"{dataset} holds demos of an older {taskset.name} task list ({why}): recording them again")
     try:
-        record_demos(get_taskset(cfg.tasks), dataset, overwrite=path.exists(), **cfg.demos)
+        record_demos(taskset, dataset, overwrite=path.exists(), **cfg.demos)
     except TypeError as exc:
         raise CapfloorError(f"study demos section: {exc} (use record_demos arguments)") from exc
 
@@ -1075,10 +1112,12 @@ def run_search(
     _quiet_optuna()
     run_dir = Path(run_dir) if run_dir is not None else Path("runs") / cfg.name
     backend_spec = backend_spec or {"kind": "train_eval"}
+    task_names = None
     if backend_spec.get("kind") == "train_eval":
         from capfloor.tasksets import get_taskset
 
-        get_taskset(cfg.tasks)  # an unknown task set fails before anything is written
+        # An unknown task set fails before anything is written.
+        task_names = [t.name for t in get_taskset(cfg.tasks).tasks]
     run_dir.mkdir(parents=True, exist_ok=True)
     if workers > 1 and storage == ":memory:":
         raise CapfloorError(
@@ -1086,6 +1125,7 @@ def run_search(
         )
     store = open_storage(storage, run_dir)
     if backend_spec.get("kind") == "train_eval":
+        check_task_list(store, cfg, task_names, run_dir)
         ensure_demos(cfg)
         if cfg.teacher == "auto":
             cfg = _train_teacher(cfg, run_dir)
@@ -1093,7 +1133,7 @@ def run_search(
     (run_dir / "study.json").write_text(json.dumps(cfg.to_dict(), indent=1))
     with _progress(cfg, progress) as bar:
         search = Search(cfg, backend, run_dir, store, on_event=bar.event)
-        search.save_config(backend_spec)
+        search.save_config(backend_spec, task_names)
         bar.attach(search)
         if workers <= 1:
             state = search.work()

@@ -104,6 +104,42 @@ def test_a_cut_off_recording_is_refused_and_recorded_again(tmp_path):
     assert json.loads((root / "meta" / "capfloor_demos.json").read_text())["episodes"] == 5
 
 
+def test_a_recording_of_an_older_task_list_is_recorded_again_and_a_users_dataset_is_left_alone(
+    tmp_path, capsys
+):
+    from capfloor.search import ensure_demos
+    from capfloor.study import study_from_dict
+
+    root = tmp_path / "demos"
+    record_demos(
+        TabletopTaskSet(suites=["tabletop_goal"], tasks=["red_to_blue"]),
+        root,
+        episodes_per_task=1,
+        progress=False,
+    )
+    summary = root / "meta" / "capfloor_demos.json"
+    saved = json.loads(summary.read_text())
+    saved["per_task"] = {"red_to_blue": 1, "a_task_since_removed": 1}  # as an older version wrote it
+    summary.write_text(json.dumps(saved))
+    cfg = study_from_dict(
+        {
+            "name": "t",
+            "tasks": "tabletop_goal",
+            "target": 0.5,
+            "train": {"dataset": str(root)},
+            "demos": {"episodes_per_task": 1, "progress": False},
+        }
+    )
+    ensure_demos(cfg)
+    assert "a_task_since_removed no longer in it" in capsys.readouterr().out
+    again = json.loads(summary.read_text())
+    assert list(again["per_task"]) == [t.name for t in TabletopTaskSet(suites=["tabletop_goal"]).tasks]
+    summary.unlink()  # no capfloor summary: somebody else's dataset, never overwritten
+    before = sorted(p.relative_to(root) for p in root.rglob("*"))
+    ensure_demos(cfg)
+    assert sorted(p.relative_to(root) for p in root.rglob("*")) == before
+
+
 class _IdleExpert:
     """Never moves: every episode fails, so nothing may be written."""
 

@@ -217,6 +217,20 @@ def test_unknown_task_set_fails_before_the_run_dir_is_written(tmp_path):
     assert not (tmp_path / "run").exists()
 
 
+def test_a_study_run_on_another_task_list_is_not_resumed(tmp_path):
+    from capfloor.search import check_task_list
+
+    cfg = _paper_study("tasks-changed", seed=2)
+    names = ["red_to_blue", "both_to_yellow"]
+    storage = open_storage(None, tmp_path)
+    check_task_list(storage, cfg, names, tmp_path)  # no study yet: nothing to compare
+    Search(cfg, OracleBackend(), tmp_path, storage).save_config({"kind": "oracle"}, names)
+    check_task_list(open_storage(None, tmp_path), cfg, names, tmp_path)  # same tasks: resumes
+    with pytest.raises(CapfloorError, match="both_to_yellow no longer in it") as info:
+        check_task_list(open_storage(None, tmp_path), cfg, ["red_to_blue", "green_to_blue"], tmp_path)
+    assert "use another --study name, or delete" in str(info.value) and "\n" not in str(info.value)
+
+
 def test_ctrl_c_on_the_cli_exits_130_with_the_resume_hint_and_resumes(tmp_path):
     import json
     import signal
