@@ -1,8 +1,8 @@
-# The embedded quick study: `capfloor search` with no arguments. Sized to finish in about 30 minutes
-# on a 2-core CPU: small trainings, small evaluation batches, a coarse bracket, one extra seed.
-# At this budget (1,500 steps of batch 32, 20 demos per task) the 0.54M preset reaches about 47% over
-# the 20 tasks and the 0.09M preset 0% (5 init states per task each, measured here), so the quick
-# target is 30%; the paper's 95% needs a GPU-scale budget (studies/libero.yaml).
+# The embedded quick study: `capfloor search` with no arguments. Sized for a 2-core CPU: small
+# trainings, small evaluation batches, a coarse bracket, one extra seed (a run took 51 minutes pinned
+# to one core, demos included). At this budget (1,500 steps of batch 32, 20 demos per task) the 0.54M
+# preset scored 55% over the 20 tasks and the 0.034M 0% (one init state per task each, measured
+# here), so the quick target is 30%; the paper's 95% needs a GPU-scale budget (studies/libero.yaml).
 name: tabletop
 tasks: tabletop
 target: 0.3
