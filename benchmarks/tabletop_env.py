@@ -25,6 +25,7 @@ import numpy as np
 
 from capfloor.demos import DEFAULT_EPISODES_PER_TASK, DEFAULT_NOISE, record_demos
 from capfloor.tasksets import get_taskset
+from capfloor.tasksets.tabletop_expert import run_expert_episode
 
 
 def _load() -> float:
@@ -83,12 +84,7 @@ def expert_table(taskset, noise: float, n_init: int) -> dict:
         expert = taskset.make_expert(env, noise=noise, seed=task.task_id)
         wins, lengths = 0, []
         for i in range(n_init):
-            obs = env.reset(i)
-            expert.reset()
-            done = success = False
-            while not done:
-                obs, success, done = env.step(expert.act(obs))
-            wins += success
+            wins += run_expert_episode(env, expert, i)
             lengths.append(env.steps)
         env.close()
         rows[task.name] = {"success": wins / n_init, "mean_steps": round(float(np.mean(lengths)), 1)}

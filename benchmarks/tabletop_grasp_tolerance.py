@@ -17,7 +17,9 @@ import time
 
 import numpy as np
 
-from capfloor.tasksets import get_taskset
+from capfloor.errors import CapfloorError
+from capfloor.tasksets.tabletop import make_tabletop
+from capfloor.tasksets.tabletop_expert import run_expert_episode
 
 
 def _success(taskset, task, dx: float, inits: int) -> int:
@@ -31,18 +33,10 @@ def _success(taskset, task, dx: float, inits: int) -> int:
 
     env.physics.object_pos = seen_pos  # the expert reads positions through the physics object
     expert = taskset.make_expert(env)
-    wins = 0
     try:
-        for i in range(inits):
-            obs = env.reset(i)
-            expert.reset()
-            done = success = False
-            while not done:
-                obs, success, done = env.step(expert.act(obs))
-            wins += bool(success)
+        return sum(run_expert_episode(env, expert, i) for i in range(inits))
     finally:
         env.close()
-    return wins
 
 
 def main() -> None:
@@ -56,19 +50,16 @@ def main() -> None:
     )
     parser.add_argument("--inits", type=int, default=10, help="evaluation init states per offset")
     args = parser.parse_args()
-    taskset = get_taskset(args.suite)
-    names = args.tasks.split(",") if args.tasks else [t.name for t in taskset.tasks]
+    try:  # the task set names the valid suites and tasks when one is wrong
+        taskset = make_tabletop(suites=[args.suite], tasks=args.tasks.split(",") if args.tasks else None)
+    except CapfloorError as exc:
+        raise SystemExit(f"error: {exc}") from None
     offsets = [float(x) for x in args.offsets.split(",")]
     t0 = time.perf_counter()
-    per_task = {}
-    for name in names:
-        task = next((t for t in taskset.tasks if t.name == name), None)
-        if task is None:
-            valid = ", ".join(t.name for t in taskset.tasks)
-            raise SystemExit(f"error: unknown task {name!r} in {args.suite} (valid: {valid})")
-        per_task[name] = {
-            f"{dx:+.3f}": _success(taskset, task, dx, args.inits) / args.inits for dx in offsets
-        }
+    per_task = {
+        task.name: {f"{dx:+.3f}": _success(taskset, task, dx, args.inits) / args.inits for dx in offsets}
+        for task in taskset.tasks
+    }
     out = {"suite": args.suite, "inits": args.inits, "axis": "x", "per_task": per_task}
     out["seconds"] = round(time.perf_counter() - t0, 1)
     print(json.dumps(out))

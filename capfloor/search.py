@@ -967,6 +967,12 @@ class Search:
             self.study.set_user_attr(_ATTR_TASKS, task_names)
 
 
+def _task_list_change(old: list[str], new: list[str]) -> str:
+    """How task list ``old`` differs from ``new``, for a one-line message."""
+    gone = [n for n in old if n not in new]
+    return f"{', '.join(gone[:3])} no longer in it" if gone else "its tasks or their order differ"
+
+
 def check_task_list(storage: Any, cfg: StudyConfig, task_names: list[str], run_dir: Path) -> None:
     """Refuse to resume a study that was run on another task list of its task set (a task set that
     changed between versions): its trials' successes would not mean the same. Studies from before the
@@ -978,10 +984,9 @@ def check_task_list(storage: Any, cfg: StudyConfig, task_names: list[str], run_d
     except KeyError:
         return
     if known is not None and known != task_names:
-        gone = [n for n in known if n not in task_names]
-        why = f"{', '.join(gone[:3])} no longer in it" if gone else "its tasks or their order differ"
         raise CapfloorError(
-            f"study {cfg.name!r} was run on another {cfg.tasks} task list ({why}), "
+            f"study {cfg.name!r} was run on another {cfg.tasks} task list "
+            f"({_task_list_change(known, task_names)}), "
             f"so its floor does not carry over "
             f"(use another --study name, or delete {run_dir} to start it again)"
         )
@@ -1002,14 +1007,15 @@ def make_backend(cfg: StudyConfig, spec: dict[str, Any]) -> Backend:
     raise CapfloorError(f"unknown backend {kind!r} (use train_eval or oracle)")
 
 
-def ensure_demos(cfg: StudyConfig) -> None:
+def ensure_demos(cfg: StudyConfig, taskset=None) -> None:
     """Record the study's demos (``cfg.demos``) when its ``train.dataset`` path does not hold a finished
     recording of the task set's current tasks yet.
 
     A recording cut off by Ctrl-C or a crash (``record_demos`` leaves its ``meta/capfloor_demos.partial``
     marker there) is recorded again from the start; so is one that ``record_demos`` made for another
     task list (its ``meta/capfloor_demos.json`` names the tasks), as after an upgrade that changed the
-    task set. A dataset capfloor did not record is left alone."""
+    task set. A dataset capfloor did not record is left alone. ``taskset``: ``cfg.tasks`` already
+    built, if the caller has it."""
     dataset = cfg.train.get("dataset")
     if cfg.demos is None or dataset is None:
         return
@@ -1017,16 +1023,16 @@ def ensure_demos(cfg: StudyConfig) -> None:
     from capfloor.tasksets import get_taskset
 
     path = Path(dataset)
-    taskset = get_taskset(cfg.tasks)
+    taskset = taskset if taskset is not None else get_taskset(cfg.tasks)
     if path.exists() and not (path / "meta" / "capfloor_demos.partial").exists():
         summary = path / "meta" / "capfloor_demos.json"
         if not summary.exists():
             return
         recorded = list(json.loads(summary.read_text()).get("per_task", {}))
-        if recorded == [t.name for t in taskset.tasks]:
+        names = [t.name for t in taskset.tasks]
+        if recorded == names:
             return
-        gone = [n for n in recorded if n not in {t.name for t in taskset.tasks}]
-        why = f"{', '.join(gone[:3])} no longer in it" if gone else "its tasks or their order differ"
+        why = _task_list_change(recorded, names)
         print(f"{dataset} holds demos of an older {taskset.name} task list ({why}): recording them again")
     try:
         record_demos(taskset, dataset, overwrite=path.exists(), **cfg.demos)
@@ -1112,12 +1118,12 @@ def run_search(
     _quiet_optuna()
     run_dir = Path(run_dir) if run_dir is not None else Path("runs") / cfg.name
     backend_spec = backend_spec or {"kind": "train_eval"}
-    task_names = None
+    taskset = task_names = None
     if backend_spec.get("kind") == "train_eval":
         from capfloor.tasksets import get_taskset
 
-        # An unknown task set fails before anything is written.
-        task_names = [t.name for t in get_taskset(cfg.tasks).tasks]
+        taskset = get_taskset(cfg.tasks)  # an unknown task set fails before anything is written
+        task_names = [t.name for t in taskset.tasks]
     run_dir.mkdir(parents=True, exist_ok=True)
     if workers > 1 and storage == ":memory:":
         raise CapfloorError(
@@ -1126,7 +1132,7 @@ def run_search(
     store = open_storage(storage, run_dir)
     if backend_spec.get("kind") == "train_eval":
         check_task_list(store, cfg, task_names, run_dir)
-        ensure_demos(cfg)
+        ensure_demos(cfg, taskset)
         if cfg.teacher == "auto":
             cfg = _train_teacher(cfg, run_dir)
     backend = make_backend(cfg, backend_spec)

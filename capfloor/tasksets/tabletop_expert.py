@@ -13,7 +13,7 @@ import numpy as np
 
 from capfloor.tasksets.tabletop_scene import MAX_DELTA_POS, MAX_DELTA_YAW
 
-__all__ = ["TabletopExpert"]
+__all__ = ["TabletopExpert", "run_expert_episode"]
 
 CARRY_Z = 0.10  # gripper height while moving between objects
 SPEED = 0.8  # fraction of the maximum step the expert uses
@@ -168,3 +168,14 @@ class TabletopExpert:
             action[:3] += self.rng.normal(0.0, self.noise, size=3)
             action[5] += self.rng.normal(0.0, self.noise)
         return np.clip(action, -1.0, 1.0).astype(np.float32)
+
+
+def run_expert_episode(env, expert: TabletopExpert, init_index: int) -> bool:
+    """Reset ``env`` to evaluation init state ``init_index`` and let ``expert`` act until the episode
+    ends; whether it succeeded (``env.steps`` then holds its length)."""
+    obs = env.reset(init_index)
+    expert.reset()
+    done = success = False
+    while not done:
+        obs, success, done = env.step(expert.act(obs))
+    return bool(success)

@@ -78,19 +78,11 @@ def test_summary_is_saved_and_counts_only_successes(written):
     assert not (root / "meta" / "capfloor_demos.partial").exists()
 
 
-def test_a_cut_off_recording_is_refused_and_recorded_again(tmp_path):
-    from capfloor.data import resolve_dataset_root
-    from capfloor.search import ensure_demos
+def _goal_study(root):
+    """A study on ``tabletop_goal`` whose demos (one per task) are recorded into ``root``."""
     from capfloor.study import study_from_dict
 
-    root = tmp_path / "demos"
-    taskset = TabletopTaskSet(suites=["tabletop_goal"], tasks=["red_to_blue"])
-    taskset.make_expert = lambda env, noise=0.0, seed=0: _IdleExpert()
-    with pytest.raises(CapfloorError):  # stands for a crash or Ctrl-C mid-recording
-        record_demos(taskset, root, episodes_per_task=1, max_attempts_per_episode=1, progress=False)
-    with pytest.raises(CapfloorError, match="cut off"):
-        resolve_dataset_root(root)
-    cfg = study_from_dict(
+    return study_from_dict(
         {
             "name": "t",
             "tasks": "tabletop_goal",
@@ -99,6 +91,20 @@ def test_a_cut_off_recording_is_refused_and_recorded_again(tmp_path):
             "demos": {"episodes_per_task": 1, "progress": False},
         }
     )
+
+
+def test_a_cut_off_recording_is_refused_and_recorded_again(tmp_path):
+    from capfloor.data import resolve_dataset_root
+    from capfloor.search import ensure_demos
+
+    root = tmp_path / "demos"
+    taskset = TabletopTaskSet(suites=["tabletop_goal"], tasks=["red_to_blue"])
+    taskset.make_expert = lambda env, noise=0.0, seed=0: _IdleExpert()
+    with pytest.raises(CapfloorError):  # stands for a crash or Ctrl-C mid-recording
+        record_demos(taskset, root, episodes_per_task=1, max_attempts_per_episode=1, progress=False)
+    with pytest.raises(CapfloorError, match="cut off"):
+        resolve_dataset_root(root)
+    cfg = _goal_study(root)
     ensure_demos(cfg)
     assert resolve_dataset_root(root) == root
     assert json.loads((root / "meta" / "capfloor_demos.json").read_text())["episodes"] == 5
@@ -108,7 +114,6 @@ def test_a_recording_of_an_older_task_list_is_recorded_again_and_a_users_dataset
     tmp_path, capsys
 ):
     from capfloor.search import ensure_demos
-    from capfloor.study import study_from_dict
 
     root = tmp_path / "demos"
     record_demos(
@@ -121,15 +126,7 @@ def test_a_recording_of_an_older_task_list_is_recorded_again_and_a_users_dataset
     saved = json.loads(summary.read_text())
     saved["per_task"] = {"red_to_blue": 1, "a_task_since_removed": 1}  # as an older version wrote it
     summary.write_text(json.dumps(saved))
-    cfg = study_from_dict(
-        {
-            "name": "t",
-            "tasks": "tabletop_goal",
-            "target": 0.5,
-            "train": {"dataset": str(root)},
-            "demos": {"episodes_per_task": 1, "progress": False},
-        }
-    )
+    cfg = _goal_study(root)
     ensure_demos(cfg)
     assert "a_task_since_removed no longer in it" in capsys.readouterr().out
     again = json.loads(summary.read_text())

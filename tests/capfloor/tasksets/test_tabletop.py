@@ -21,6 +21,7 @@ from capfloor.tasksets.tabletop import (
     init_state,
     nominal_layout,
 )
+from capfloor.tasksets.tabletop_expert import run_expert_episode
 
 IMAGE = image_key("image")
 WRIST = image_key("wrist_image")
@@ -148,12 +149,7 @@ def test_success_fires_on_the_expert_rollout_and_not_on_a_noop(tabletop):
     for task in tabletop.tasks:
         env = tabletop.make_env(task, render=False)
         expert = tabletop.make_expert(env)
-        obs = env.reset(0)
-        expert.reset()
-        done = success = False
-        while not done:
-            obs, success, done = env.step(expert.act(obs))
-        assert success, task.name
+        assert run_expert_episode(env, expert, 0), task.name
         assert env.steps < task.max_steps
         env.reset(0)
         for _ in range(task.max_steps):
@@ -190,12 +186,7 @@ def test_expert_success_on_a_sample_of_eval_init_states(tabletop):
         env = tabletop.make_env(task, render=False)
         expert = tabletop.make_expert(env)
         for i in range(0, 50, 13):
-            obs = env.reset(i)
-            expert.reset()
-            done = success = False
-            while not done:
-                obs, success, done = env.step(expert.act(obs))
-            if not success:
+            if not run_expert_episode(env, expert, i):
                 failures.append((task.name, i))
     assert len(failures) <= 1, failures
 
