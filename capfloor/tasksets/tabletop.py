@@ -41,6 +41,7 @@ __all__ = [
     "DEMO_STREAM",
     "LAYOUT_STREAM",
     "INIT_JITTER",
+    "init_jitter",
     "nominal_layout",
     "jitter_init",
     "init_state",
@@ -58,6 +59,9 @@ EVAL_STREAM, DEMO_STREAM, LAYOUT_STREAM = 0, 1, 2
 # Like LIBERO, every task has a nominal layout and its init states vary objects and pads around it
 # within a few centimetres; a task's scene is learnt from its demos, not inferred from scratch.
 INIT_JITTER = 0.015  # metres, in x and in y
+# The object suite asks which object to move, not how precisely: its cylinders, squeezed out along x
+# by an off-centre grasp, would otherwise make the jitter's edge the test.
+SUITE_JITTER = {"tabletop_object": 0.01}
 HAND_JITTER = np.array([0.02, 0.02, 0.01])  # gripper start, metres in x, y, z
 _SHARED_LAYOUT_KEY = 1000
 DEFAULT_SEED = 0
@@ -68,6 +72,10 @@ PAD_LOW, PAD_HIGH = (-0.06, -0.17), (0.16, 0.17)
 OBJECT_GAP = 0.09
 PAD_OBJECT_GAP = 0.085  # objects start off the pads
 PAD_GAP = 0.14
+# Fingers closing along y squeeze a round object out along x when they grip it off centre: a 2 cm
+# cylinder is lost beyond 1 cm of grasp error, where a 2 cm cube holds at 2 cm. At 2.5 cm the
+# cylinders forgive a 1.5-2 cm error (benchmarks/tabletop_grasp_tolerance.py).
+CYLINDER_HALF = 0.025
 MAX_STEPS = {"tabletop_spatial": 80, "tabletop_object": 80, "tabletop_goal": 80, "tabletop_long": 150}
 
 RED = (0.9, 0.12, 0.1, 1.0)
@@ -86,9 +94,9 @@ _SCENES = {
         objects=(
             ObjectSpec("red_cube", "box", RED),
             ObjectSpec("green_cube", "box", GREEN),
-            ObjectSpec("blue_cylinder", "cylinder", BLUE),
+            ObjectSpec("blue_cylinder", "cylinder", BLUE, half=CYLINDER_HALF),
             ObjectSpec("yellow_cube", "box", YELLOW),
-            ObjectSpec("magenta_cylinder", "cylinder", MAGENTA),
+            ObjectSpec("magenta_cylinder", "cylinder", MAGENTA, half=CYLINDER_HALF),
         ),
         pads=(PadSpec("plate", WHITE),),
     ),
@@ -306,16 +314,22 @@ def _relations_hold(task: TabletopTask, objects: dict[str, np.ndarray]) -> bool:
     }[task.layout]
 
 
+def init_jitter(task: TabletopTask) -> float:
+    """How far (metres, in x and in y) the task's init states move objects and pads off its nominal layout."""
+    return SUITE_JITTER.get(task.suite, INIT_JITTER)
+
+
 def jitter_init(task: TabletopTask, nominal: TabletopInit, rng: np.random.Generator) -> TabletopInit:
-    """``nominal`` with every object and pad moved by up to :data:`INIT_JITTER` in x and y.
+    """``nominal`` with every object and pad moved by up to :func:`init_jitter` in x and y.
 
     Rejection-sampled so that objects stay clear of each other and of the pads (gaps 1 cm looser than
     the nominal layout's) and a spatial task's target cube keeps the relation its instruction names.
     """
     hand = HOME + rng.uniform(-HAND_JITTER, HAND_JITTER)
+    jitter = init_jitter(task)
     for _attempt in range(200):
-        objects = {k: v + rng.uniform(-INIT_JITTER, INIT_JITTER, 2) for k, v in nominal.objects.items()}
-        pads = {k: v + rng.uniform(-INIT_JITTER, INIT_JITTER, 2) for k, v in nominal.pads.items()}
+        objects = {k: v + rng.uniform(-jitter, jitter, 2) for k, v in nominal.objects.items()}
+        pads = {k: v + rng.uniform(-jitter, jitter, 2) for k, v in nominal.pads.items()}
         obj, pad = list(objects.values()), list(pads.values())
         ok = all(_far_enough(o, obj[:i], OBJECT_GAP - 0.01) for i, o in enumerate(obj))
         ok = ok and all(_far_enough(p, pad[:i], PAD_GAP - 0.01) for i, p in enumerate(pad))
@@ -329,7 +343,7 @@ def init_state(
     task: TabletopTask, index: int, stream: int = EVAL_STREAM, seed: int = DEFAULT_SEED
 ) -> TabletopInit:
     """Init state ``index`` of ``task`` in ``stream`` (0 evaluation, 1 demos), the same on every machine:
-    the task's nominal layout with objects and pads jittered by up to :data:`INIT_JITTER`."""
+    the task's nominal layout with objects and pads jittered by up to :func:`init_jitter`."""
     rng = np.random.default_rng([seed, task.task_id, stream, index])
     return jitter_init(task, nominal_layout(task, seed), rng)
 
@@ -379,17 +393,19 @@ class TabletopEnv:
         """Whether ``goal`` holds now: the object rests at its target and the gripper has let go."""
         p = self.physics
         obj = p.object_pos(goal.obj)
+        half = {o.name: o.half for o in p.spec.objects}
         if goal.stack:
             below = p.object_pos(goal.onto)
             centred = np.linalg.norm(obj[:2] - below[:2]) < 0.025
-            resting = 0.035 < obj[2] - below[2] < 0.05
+            resting = -0.005 < obj[2] - below[2] - half[goal.onto] - half[goal.obj] < 0.01
         else:
             target = p.pad_pos(goal.onto)[:2] + np.asarray(goal.offset)
             radius = next(pad.radius for pad in p.spec.pads if pad.name == goal.onto)
             centred = np.linalg.norm(obj[:2] - p.pad_pos(goal.onto)[:2]) < radius - 0.01
             centred = centred and np.linalg.norm(obj[:2] - target) < radius
-            resting = obj[2] < 0.03
-        released = bool(np.all(p.fingers() > 0.03))  # holding a cube leaves each finger at ~0.018
+            resting = obj[2] < half[goal.obj] + 0.01
+        # holding a 2 cm cube leaves each finger at ~0.018, a 2.5 cm cylinder at ~0.023
+        released = bool(np.all(p.fingers() > 0.03))
         return bool(centred and resting and released and p.object_speed(goal.obj) < 0.05)
 
     def success(self) -> bool:

@@ -20,9 +20,9 @@ SPEED = 0.8  # fraction of the maximum step the expert uses
 GRASP_STEPS = 3
 RELEASE_STEPS = 2
 # The open fingers reach 5.9 cm either side of the object along the gripper's opening axis (y at yaw
-# 0), so a neighbouring object whose centre lies within this box (its half-size and a margin added)
+# 0), so a neighbouring object whose centre lies within this box (plus the neighbour's half-size)
 # is struck on the way down: the expert then grasps with the gripper turned 90 degrees.
-SWEEP_REACH, SWEEP_HALF_WIDTH = 0.09, 0.04
+SWEEP_REACH, SWEEP_HALF_WIDTH = 0.07, 0.02
 YAW_TOL = 0.05
 
 
@@ -52,12 +52,14 @@ class TabletopExpert:
         return bool(np.linalg.norm(obj_pos[:2] - eef[:2]) < 0.025 and abs(obj_pos[2] - eef[2]) < 0.02)
 
     def _goal_xyz(self, goal) -> np.ndarray:
+        """Where the held object's centre is released: 3 mm above its resting height."""
         p = self.env.physics
+        half = {o.name: o.half for o in p.spec.objects}
         if goal.stack:
             below = p.object_pos(goal.onto)
-            return np.array([below[0], below[1], below[2] + 0.043])
+            return np.array([below[0], below[1], below[2] + half[goal.onto] + half[goal.obj] + 0.003])
         xy = p.pad_pos(goal.onto)[:2] + np.asarray(goal.offset)
-        return np.array([xy[0], xy[1], 0.023])
+        return np.array([xy[0], xy[1], half[goal.obj] + 0.003])
 
     def _grasp_yaw(self, name: str) -> float:
         """0, or 90 degrees when a neighbour sits where the open fingers would sweep at yaw 0."""
@@ -68,7 +70,8 @@ class TabletopExpert:
             for other in p.spec.objects:
                 if other.name != name:
                     d = np.abs(p.object_pos(other.name)[:2] - obj)
-                    if d[axis] < SWEEP_REACH and d[1 - axis] < SWEEP_HALF_WIDTH:
+                    reach, width = SWEEP_REACH + other.half, SWEEP_HALF_WIDTH + other.half
+                    if d[axis] < reach and d[1 - axis] < width:
                         return True
             return False
 

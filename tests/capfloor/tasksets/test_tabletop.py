@@ -13,11 +13,11 @@ import pytest
 from capfloor.errors import CapfloorError
 from capfloor.tasksets import OBS_STATE, get_taskset, image_key, taskset_names
 from capfloor.tasksets.tabletop import (
-    INIT_JITTER,
     SUITES,
     Subgoal,
     TabletopEnv,
     TabletopTaskSet,
+    init_jitter,
     init_state,
     nominal_layout,
 )
@@ -119,9 +119,9 @@ def test_init_states_vary_around_each_tasks_nominal_layout(tabletop):
             state = init_state(task, i, stream=i % 2)
             for name, xy in state.objects.items():
                 offset = np.abs(xy - nominal.objects[name])
-                assert offset.max() <= INIT_JITTER + 1e-12, (task.name, i, name)
+                assert offset.max() <= init_jitter(task) + 1e-12, (task.name, i, name)
                 moved.append(offset.max())
-        assert np.mean(moved) > INIT_JITTER / 4, task.name  # the states really vary
+        assert np.mean(moved) > init_jitter(task) / 4, task.name  # the states really vary
     goal = by_suite["tabletop_goal"]
     assert all(np.array_equal(g.objects["red_cube"], goal[0].objects["red_cube"]) for g in goal)
     spatial = [n.objects["cube_0"] for n in by_suite["tabletop_spatial"]]
