@@ -46,7 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from capfloor.errors import CapfloorError
-from capfloor.tasksets.base import ACTION, OBS_STATE, TaskSet, image_key
+from capfloor.tasksets.base import ACTION, OBS_STATE, TaskSet, image_key, taskset_version
 
 __all__ = ["DemoSummary", "LeRobotWriter", "check_video_frames", "demo_features", "record_demos"]
 
@@ -227,6 +227,7 @@ class DemoSummary:
     attempts: int
     per_task: dict[str, int] = field(default_factory=dict)
     seconds: float = 0.0
+    taskset_version: int = 1
 
 
 def _reset_demo(env, index: int):
@@ -284,7 +285,14 @@ def record_demos(
         getattr(taskset, "feature_names", None),
     )
     started = time.perf_counter()
-    summary = DemoSummary(root=str(out), taskset=taskset.name, episodes=0, frames=0, attempts=0)
+    summary = DemoSummary(
+        root=str(out),
+        taskset=taskset.name,
+        episodes=0,
+        frames=0,
+        attempts=0,
+        taskset_version=taskset_version(taskset),
+    )
     from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeRemainingColumn
 
     from capfloor.progress import Progress

@@ -72,6 +72,7 @@ _MAX_RETRY = 3
 _ATTR_CONFIG = "capfloor_study"
 _ATTR_BACKEND = "capfloor_backend"
 _ATTR_TASKS = "capfloor_tasks"
+_ATTR_TASKSET_VERSION = "capfloor_taskset_version"
 
 
 def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
@@ -951,9 +952,12 @@ class Search:
             verdict = self.test.final(total.successes, total.rollouts)
         return total, verdict[0], verdict[1]
 
-    def save_config(self, backend_spec: dict[str, Any], task_names: list[str] | None = None) -> None:
+    def save_config(
+        self, backend_spec: dict[str, Any], task_names: list[str] | None = None, version: int = 1
+    ) -> None:
         """Store the study config and backend in the study so ``capfloor worker`` needs only the URL,
-        and the task set's task names, so that a study is not resumed on a task set that changed."""
+        and the task set's task names and version, so that a study is not resumed on a task set that
+        changed."""
         stored = self.study.user_attrs.get(_ATTR_CONFIG)
         if stored is not None and stored.get("target") != self.cfg.target:
             raise CapfloorError(
@@ -965,28 +969,42 @@ class Search:
             self.study.set_user_attr(_ATTR_BACKEND, backend_spec)
         if task_names is not None and _ATTR_TASKS not in self.study.user_attrs:
             self.study.set_user_attr(_ATTR_TASKS, task_names)
+            self.study.set_user_attr(_ATTR_TASKSET_VERSION, version)
 
 
-def _task_list_change(old: list[str], new: list[str]) -> str:
-    """How task list ``old`` differs from ``new``, for a one-line message."""
+def _task_list_change(old: list[str], new: list[str], old_version: int = 1, new_version: int = 1) -> str:
+    """How task list ``old`` (of task-set version ``old_version``) differs from ``new``, for a one-line
+    message; empty when they are the same."""
     gone = [n for n in old if n not in new]
-    return f"{', '.join(gone[:3])} no longer in it" if gone else "its tasks or their order differ"
+    if gone:
+        return f"{', '.join(gone[:3])} no longer in it"
+    if old != new:
+        return "its tasks or their order differ"
+    if old_version != new_version:
+        return f"version {old_version} of its scenes, now {new_version}"
+    return ""
 
 
-def check_task_list(storage: Any, cfg: StudyConfig, task_names: list[str], run_dir: Path) -> None:
-    """Refuse to resume a study that was run on another task list of its task set (a task set that
-    changed between versions): its trials' successes would not mean the same. Studies from before the
-    task names were stored are not checked."""
+def check_task_list(
+    storage: Any, cfg: StudyConfig, task_names: list[str], run_dir: Path, version: int = 1
+) -> None:
+    """Refuse to resume a study that was run on another task list or version of its task set (a task
+    set that changed between releases): its trials' successes would not mean the same. Studies from
+    before the task names were stored are not checked; those that stored names but no version ran on
+    version 1."""
     import optuna
 
     try:
-        known = optuna.load_study(study_name=cfg.name, storage=storage).user_attrs.get(_ATTR_TASKS)
+        attrs = optuna.load_study(study_name=cfg.name, storage=storage).user_attrs
     except KeyError:
         return
-    if known is not None and known != task_names:
+    known = attrs.get(_ATTR_TASKS)
+    if known is None:
+        return
+    change = _task_list_change(known, task_names, attrs.get(_ATTR_TASKSET_VERSION, 1), version)
+    if change:
         raise CapfloorError(
-            f"study {cfg.name!r} was run on another {cfg.tasks} task list "
-            f"({_task_list_change(known, task_names)}), "
+            f"study {cfg.name!r} was run on another {cfg.tasks} task list ({change}), "
             f"so its floor does not carry over "
             f"(use another --study name, or delete {run_dir} to start it again)"
         )
@@ -1021,6 +1039,7 @@ def ensure_demos(cfg: StudyConfig, taskset=None) -> None:
         return
     from capfloor.demos import record_demos
     from capfloor.tasksets import get_taskset
+    from capfloor.tasksets.base import taskset_version
 
     path = Path(dataset)
     taskset = taskset if taskset is not None else get_taskset(cfg.tasks)
@@ -1028,11 +1047,12 @@ def ensure_demos(cfg: StudyConfig, taskset=None) -> None:
         summary = path / "meta" / "capfloor_demos.json"
         if not summary.exists():
             return
-        recorded = list(json.loads(summary.read_text()).get("per_task", {}))
+        saved = json.loads(summary.read_text())
+        recorded = list(saved.get("per_task", {}))
         names = [t.name for t in taskset.tasks]
-        if recorded == names:
+        why = _task_list_change(recorded, names, saved.get("taskset_version", 1), taskset_version(taskset))
+        if not why:
             return
-        why = _task_list_change(recorded, names)
         print(f"{dataset} holds demos of an older {taskset.name} task list ({why}): recording them again")
     try:
         record_demos(taskset, dataset, overwrite=path.exists(), **cfg.demos)
@@ -1119,11 +1139,14 @@ def run_search(
     run_dir = Path(run_dir) if run_dir is not None else Path("runs") / cfg.name
     backend_spec = backend_spec or {"kind": "train_eval"}
     taskset = task_names = None
+    version = 1
     if backend_spec.get("kind") == "train_eval":
         from capfloor.tasksets import get_taskset
+        from capfloor.tasksets.base import taskset_version
 
         taskset = get_taskset(cfg.tasks)  # an unknown task set fails before anything is written
         task_names = [t.name for t in taskset.tasks]
+        version = taskset_version(taskset)
     run_dir.mkdir(parents=True, exist_ok=True)
     if workers > 1 and storage == ":memory:":
         raise CapfloorError(
@@ -1131,7 +1154,7 @@ def run_search(
         )
     store = open_storage(storage, run_dir)
     if backend_spec.get("kind") == "train_eval":
-        check_task_list(store, cfg, task_names, run_dir)
+        check_task_list(store, cfg, task_names, run_dir, version)
         ensure_demos(cfg, taskset)
         if cfg.teacher == "auto":
             cfg = _train_teacher(cfg, run_dir)
@@ -1139,7 +1162,7 @@ def run_search(
     (run_dir / "study.json").write_text(json.dumps(cfg.to_dict(), indent=1))
     with _progress(cfg, progress) as bar:
         search = Search(cfg, backend, run_dir, store, on_event=bar.event)
-        search.save_config(backend_spec, task_names)
+        search.save_config(backend_spec, task_names, version)
         bar.attach(search)
         if workers <= 1:
             state = search.work()

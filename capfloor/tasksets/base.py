@@ -72,6 +72,9 @@ class TaskSet(Protocol):
         fps: control frequency in Hz (the dataset's fps).
         n_init_states: number of fixed evaluation init states per task.
         dataset: default demo location (a local LeRobot dataset root or a hub repo id), or None.
+
+    Optional: ``version`` (int, 1 when absent), raised when a task's scene or init states change
+    under the same task names, so that demos and studies of the older version are not reused.
     """
 
     name: str
@@ -89,3 +92,8 @@ class TaskSet(Protocol):
     def available(self) -> tuple[bool, str]:
         """Whether the simulator can run here; the reason (or install hint) when it cannot."""
         ...
+
+
+def taskset_version(taskset: TaskSet) -> int:
+    """The task set's ``version``: 1 unless it says otherwise (see :class:`TaskSet`)."""
+    return int(getattr(taskset, "version", 1))

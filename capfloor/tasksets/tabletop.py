@@ -433,6 +433,8 @@ class TabletopTaskSet:
     fps = CONTROL_HZ
     n_init_states = 50
     dataset = None
+    # 2: 2.5 cm cylinders and a 1 cm init jitter in the object suite (1: 2 cm, 1.5 cm).
+    version = 2
 
     def __init__(
         self, suites: tuple[str, ...] | list[str] | None = None, tasks=None, seed: int = DEFAULT_SEED

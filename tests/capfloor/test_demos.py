@@ -131,6 +131,14 @@ def test_a_recording_of_an_older_task_list_is_recorded_again_and_a_users_dataset
     assert "a_task_since_removed no longer in it" in capsys.readouterr().out
     again = json.loads(summary.read_text())
     assert list(again["per_task"]) == [t.name for t in TabletopTaskSet(suites=["tabletop_goal"]).tasks]
+    assert again["taskset_version"] == TabletopTaskSet.version
+    ensure_demos(cfg)  # the current tasks and version: kept
+    assert capsys.readouterr().out == ""
+    del again["taskset_version"]  # the same names, recorded before the scenes changed (version 1)
+    summary.write_text(json.dumps(again))
+    ensure_demos(cfg)
+    assert f"version 1 of its scenes, now {TabletopTaskSet.version}" in capsys.readouterr().out
+    assert json.loads(summary.read_text())["taskset_version"] == TabletopTaskSet.version
     summary.unlink()  # no capfloor summary: somebody else's dataset, never overwritten
     before = sorted(p.relative_to(root) for p in root.rglob("*"))
     ensure_demos(cfg)

@@ -229,6 +229,15 @@ def test_a_study_run_on_another_task_list_is_not_resumed(tmp_path):
     with pytest.raises(CapfloorError, match="both_to_yellow no longer in it") as info:
         check_task_list(open_storage(None, tmp_path), cfg, ["red_to_blue", "green_to_blue"], tmp_path)
     assert "use another --study name, or delete" in str(info.value) and "\n" not in str(info.value)
+    # The same names, but the task set's scenes changed (it stored no version: it ran on version 1).
+    check_task_list(open_storage(None, tmp_path), cfg, names, tmp_path, version=1)
+    with pytest.raises(CapfloorError, match="version 1 of its scenes, now 2"):
+        check_task_list(open_storage(None, tmp_path), cfg, names, tmp_path, version=2)
+    versioned = _paper_study("tasks-versioned", seed=2)
+    Search(versioned, OracleBackend(), tmp_path, storage).save_config({"kind": "oracle"}, names, 2)
+    check_task_list(open_storage(None, tmp_path), versioned, names, tmp_path, version=2)
+    with pytest.raises(CapfloorError, match="version 2 of its scenes, now 3"):
+        check_task_list(open_storage(None, tmp_path), versioned, names, tmp_path, version=3)
 
 
 def test_ctrl_c_on_the_cli_exits_130_with_the_resume_hint_and_resumes(tmp_path):
