@@ -2,7 +2,8 @@
 # trainings, small evaluation batches, a coarse bracket, one extra seed (a run took 51 minutes pinned
 # to one core, demos included). At this budget (1,500 steps of batch 32, 20 demos per task) the 0.54M
 # preset scored 55% over the 20 tasks and the 0.034M 0% (one init state per task each, measured
-# here), so the quick target is 30%; the paper's 95% needs a GPU-scale budget (studies/libero.yaml).
+# here, task-set version 1), so the quick target is 30%; the paper's 95% needs a GPU-scale budget
+# (studies/libero.yaml).
 name: tabletop
 tasks: tabletop
 target: 0.3
