@@ -393,7 +393,7 @@ class TabletopEnv:
         """Whether ``goal`` holds now: the object rests at its target and the gripper has let go."""
         p = self.physics
         obj = p.object_pos(goal.obj)
-        half = {o.name: o.half for o in p.spec.objects}
+        half = p.half
         if goal.stack:
             below = p.object_pos(goal.onto)
             centred = np.linalg.norm(obj[:2] - below[:2]) < 0.025

@@ -54,7 +54,7 @@ class TabletopExpert:
     def _goal_xyz(self, goal) -> np.ndarray:
         """Where the held object's centre is released: 3 mm above its resting height."""
         p = self.env.physics
-        half = {o.name: o.half for o in p.spec.objects}
+        half = p.half
         if goal.stack:
             below = p.object_pos(goal.onto)
             return np.array([below[0], below[1], below[2] + half[goal.onto] + half[goal.obj] + 0.003])

@@ -244,6 +244,7 @@ class TabletopPhysics:
 
         self._mj = mujoco
         self.spec = spec
+        self.half = {o.name: o.half for o in spec.objects}  # half-size of each object, metres
         self.resolution = resolution
         self.model = mujoco.MjModel.from_xml_string(_scene_xml(spec, resolution))
         self.data = mujoco.MjData(self.model)
