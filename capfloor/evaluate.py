@@ -23,7 +23,6 @@ measures the simulator and the demos' ceiling.
 from __future__ import annotations
 
 import json
-import math
 import os
 import time
 from collections.abc import Sequence
@@ -32,28 +31,12 @@ from pathlib import Path
 from typing import Any
 
 from capfloor.errors import CapfloorError
+from capfloor.search.statistics import wilson_interval
 
 __all__ = ["Episode", "EvalResult", "Evaluator", "evaluate", "wilson_interval", "EXPERT", "DEFAULT_EPISODES"]
 
 EXPERT = "expert"
 DEFAULT_EPISODES = 50  # the paper: 50 episodes per task
-
-
-def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """Wilson score interval for ``k`` successes in ``n`` trials (95% for ``z=1.96``).
-
-    Unlike the normal approximation it stays inside [0, 1] and is sensible at ``k = 0`` or ``k = n``.
-    ``n = 0`` gives the uninformative ``(0, 1)``.
-    """
-    if n <= 0:
-        return 0.0, 1.0
-    if not 0 <= k <= n:
-        raise ValueError(f"wilson_interval needs 0 <= k <= n, got k={k}, n={n}")
-    p = k / n
-    denom = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / denom
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return max(0.0, centre - half), min(1.0, centre + half)
 
 
 @dataclass(frozen=True)

@@ -6,18 +6,29 @@ bars once, when they stop, so a 30-minute demo recording or training looks hung 
 (default 60, or ``$CAPFLOOR_LOG_EVERY``; 0 turns the lines off) when its console is not a terminal::
 
     train 4100/12000 loss 0.142 98 samples/s 0:22:07 0:42:31
+
+:func:`search_bar` is the capacity-floor search's bar: trainings used of the budget, the bracket so
+far and what the current trial is doing, plus a line per finished trial.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import threading
+from collections.abc import Iterator
+from typing import TYPE_CHECKING, Any
 
 from rich.progress import BarColumn
 from rich.progress import Progress as _RichProgress
 from rich.text import Text
 
-__all__ = ["Progress", "DEFAULT_LOG_EVERY"]
+if TYPE_CHECKING:
+    from capfloor.search.decision import TrialRecord
+    from capfloor.search.runner import Search
+    from capfloor.study import StudyConfig
+
+__all__ = ["Progress", "DEFAULT_LOG_EVERY", "SearchBar", "search_bar"]
 
 DEFAULT_LOG_EVERY = 60.0  # seconds between plain progress lines off a terminal
 
@@ -75,3 +86,63 @@ class Progress(_RichProgress):
                 tasks = [t for t in self._tasks.values() if t.visible and not t.finished]
             for task in tasks:
                 self.console.print(self.plain_line(task), markup=False, highlight=False, soft_wrap=True)
+
+
+class SearchBar:
+    """Search progress: trainings used of the budget, plus what the current trial is doing."""
+
+    def __init__(self, cfg: StudyConfig, progress: Any | None):
+        self.cfg = cfg
+        self.progress = progress
+        self.task = progress.add_task("search", total=cfg.decision.max_trainings) if progress else None
+        self.search: Search | None = None
+
+    def attach(self, search: Search) -> None:
+        self.search = search
+        self.refresh()
+
+    def refresh(self, doing: str | None = None) -> None:
+        if self.progress is None or self.search is None:
+            return
+        from capfloor.search.decision import decide_floor
+
+        recs = self.search.records()
+        done = sum(1 for r in recs if r.state == "complete")
+        state = decide_floor(recs, self.cfg)
+        bracket = ""
+        if state.hi is not None:
+            bracket = f" floor<={state.hi.params / 1e6:.3g}M"
+        if state.lo is not None:
+            bracket += f" fail>={state.lo.params / 1e6:.3g}M"
+        desc = f"search {self.cfg.name}{bracket}" + (f" | {doing}" if doing else "")
+        self.progress.update(self.task, completed=done, description=desc)
+
+    def event(self, kind: str, rec: TrialRecord | None) -> None:
+        if self.progress is None:
+            return
+        if rec is not None:
+            self.progress.console.print(
+                f"trial {rec.number:>3} {rec.role:<7} params={rec.params / 1e6:7.3f}M seed={rec.seed} "
+                f"success={rec.success:.3f} [{rec.low:.3f}, {rec.high:.3f}] n={rec.rollouts} "
+                f"{rec.verdict} ({rec.rule})"
+            )
+            self.refresh()
+        else:
+            self.refresh(kind)
+
+
+@contextlib.contextmanager
+def search_bar(cfg: StudyConfig, enabled: bool) -> Iterator[SearchBar]:
+    if not enabled:
+        yield SearchBar(cfg, None)
+        return
+    from rich.progress import MofNCompleteColumn, TextColumn, TimeElapsedColumn
+
+    with Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        transient=False,
+    ) as progress:
+        yield SearchBar(cfg, progress)

@@ -128,9 +128,9 @@ def _group_row(g: Group, state: FloorState) -> dict[str, Any]:
     }
 
 
-def build_report(cfg: StudyConfig, records: list[TrialRecord], params_of: Any = None) -> FloorReport:
+def build_report(cfg: StudyConfig, records: list[TrialRecord]) -> FloorReport:
     """Assemble the report from a study's trial records."""
-    state = decide_floor(records, cfg, params_of or (lambda w: 0))
+    state = decide_floor(records, cfg)
     rows = [_group_row(g, state) for g in state.groups]
     finished = [r for r in records if r.state == "complete" and r.rollouts]
     fit = fit_curve([(r.params, r.successes, r.rollouts) for r in finished], cfg.target)

@@ -13,7 +13,17 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["OBS_IMAGES", "OBS_STATE", "ACTION", "Task", "Env", "TaskSet", "image_key"]
+__all__ = [
+    "OBS_IMAGES",
+    "OBS_STATE",
+    "ACTION",
+    "Task",
+    "Env",
+    "TaskSet",
+    "image_key",
+    "task_list_change",
+    "taskset_version",
+]
 
 OBS_IMAGES = "observation.images"
 OBS_STATE = "observation.state"
@@ -97,3 +107,16 @@ class TaskSet(Protocol):
 def taskset_version(taskset: TaskSet) -> int:
     """The task set's ``version``: 1 unless it says otherwise (see :class:`TaskSet`)."""
     return int(getattr(taskset, "version", 1))
+
+
+def task_list_change(old: list[str], new: list[str], old_version: int = 1, new_version: int = 1) -> str:
+    """How task list ``old`` (of task-set version ``old_version``) differs from ``new``, for a one-line
+    message; empty when they are the same."""
+    gone = [n for n in old if n not in new]
+    if gone:
+        return f"{', '.join(gone[:3])} no longer in it"
+    if old != new:
+        return "its tasks or their order differ"
+    if old_version != new_version:
+        return f"version {old_version} of its scenes, now {new_version}"
+    return ""

@@ -95,7 +95,7 @@ def _goal_study(root):
 
 def test_a_cut_off_recording_is_refused_and_recorded_again(tmp_path):
     from capfloor.data import resolve_dataset_root
-    from capfloor.search import ensure_demos
+    from capfloor.demos import ensure_demos
 
     root = tmp_path / "demos"
     taskset = TabletopTaskSet(suites=["tabletop_goal"], tasks=["red_to_blue"])
@@ -113,7 +113,7 @@ def test_a_cut_off_recording_is_refused_and_recorded_again(tmp_path):
 def test_a_recording_of_an_older_task_list_is_recorded_again_and_a_users_dataset_is_left_alone(
     tmp_path, capsys
 ):
-    from capfloor.search import ensure_demos
+    from capfloor.demos import ensure_demos
 
     root = tmp_path / "demos"
     record_demos(

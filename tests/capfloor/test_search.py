@@ -196,18 +196,18 @@ def test_two_local_workers_share_one_journal_study(tmp_path):
 
 
 def test_cpu_training_threads_split_the_cores_among_local_workers(monkeypatch):
-    from capfloor.search import _train_threads
+    from capfloor.search import train_threads
 
     cores = len(os.sched_getaffinity(0))
     monkeypatch.delenv("CAPFLOOR_TORCH_THREADS", raising=False)
     monkeypatch.delenv("CAPFLOOR_LOCAL_WORKERS", raising=False)
-    assert _train_threads() == cores
+    assert train_threads() == cores
     monkeypatch.setenv("CAPFLOOR_LOCAL_WORKERS", str(cores))
-    assert _train_threads() == 1
+    assert train_threads() == 1
     monkeypatch.setenv("CAPFLOOR_LOCAL_WORKERS", str(4 * cores))
-    assert _train_threads() == 1  # never zero
+    assert train_threads() == 1  # never zero
     monkeypatch.setenv("CAPFLOOR_TORCH_THREADS", "3")
-    assert _train_threads() == 3
+    assert train_threads() == 3
 
 
 def test_unknown_task_set_fails_before_the_run_dir_is_written(tmp_path):

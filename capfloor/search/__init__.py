@@ -1,0 +1,47 @@
+"""The capacity-floor search: the smallest candidate of the MINERVA family that still meets a target.
+
+One Optuna study per search, one objective: minimise ``log10(params)``; success enters as the
+constraint ``target - success`` (feasible when <= 0). Where each job lives:
+
+- :mod:`~capfloor.search.statistics`: the Wilson interval, per-suite :class:`Counts`, the
+  sequential test (:class:`SequentialTest`, an SPRT with an indifference zone);
+- :mod:`~capfloor.search.decision`: the floor decision and the planner, pure functions of the trials;
+- :mod:`~capfloor.search.backends` and :mod:`~capfloor.search.oracle`: what trains and evaluates a
+  candidate (the real pipeline, or a simulated scaling curve);
+- :mod:`~capfloor.search.storage`: Optuna storages, the planning lock, the study's stored attributes;
+- :mod:`~capfloor.search.runner`: :class:`Search`, one study run trial by trial;
+- :mod:`~capfloor.search.entry`: ``capfloor search`` / ``capfloor worker``.
+"""
+
+from capfloor.search.backends import Backend, Candidate, TrainEvalBackend, make_backend, train_threads
+from capfloor.search.decision import FloorState, Group, Proposal, TrialRecord, decide_floor, plan
+from capfloor.search.entry import run_search, run_worker
+from capfloor.search.oracle import PAPER_CURVE, OracleBackend
+from capfloor.search.runner import Search
+from capfloor.search.statistics import Counts, SequentialTest, wilson_interval
+from capfloor.search.storage import check_task_list, open_storage, records_from_study
+
+__all__ = [
+    "PAPER_CURVE",
+    "Backend",
+    "Candidate",
+    "Counts",
+    "FloorState",
+    "Group",
+    "OracleBackend",
+    "Proposal",
+    "Search",
+    "SequentialTest",
+    "TrainEvalBackend",
+    "TrialRecord",
+    "check_task_list",
+    "decide_floor",
+    "make_backend",
+    "open_storage",
+    "plan",
+    "records_from_study",
+    "run_search",
+    "run_worker",
+    "train_threads",
+    "wilson_interval",
+]

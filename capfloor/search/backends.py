@@ -1,0 +1,158 @@
+"""Backends run a trial's two expensive parts: training one seed of a candidate, and its rollouts.
+
+:class:`TrainEvalBackend` is the real pipeline (``capfloor.train`` then ``capfloor.evaluate``);
+:class:`~capfloor.search.oracle.OracleBackend` simulates it. :func:`make_backend` builds either from
+the spec a study stores, so ``capfloor worker`` can rebuild the backend from the storage alone.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+from capfloor.errors import CapfloorError
+from capfloor.search.statistics import Counts
+from capfloor.study import StudyConfig
+
+__all__ = ["Backend", "Candidate", "TrainEvalBackend", "make_backend", "train_threads"]
+
+
+@dataclass
+class Candidate:
+    """One resolved point of the search space."""
+
+    knobs: dict[str, float]
+    params: int
+    vision_params: int | None = None
+    head_params: int | None = None
+    config: dict[str, Any] = field(default_factory=dict)
+
+
+class Backend(Protocol):
+    """What a trial needs: resolve knobs, train one seed, evaluate batches of init states.
+
+    ``train`` must resume from whatever it left in ``trial_dir`` (a retried trial calls it again with
+    the same directory); ``evaluator`` yields a callable mapping a range of init indices to the
+    per-suite counts over all tasks on those init states.
+    """
+
+    n_init_states: int
+
+    def describe(self, knobs: dict[str, float]) -> Candidate: ...
+
+    def train(self, candidate: Candidate, seed: int, trial_dir: Path) -> Any: ...
+
+    def evaluator(self, model: Any) -> contextlib.AbstractContextManager[Callable[[range], Counts]]: ...
+
+
+class TrainEvalBackend:
+    """The real pipeline: ``capfloor.train.train`` then ``capfloor.evaluate.Evaluator`` rollouts.
+
+    Knobs map onto ``minerva_models.scale_config``: ``width`` scales the CNN, keypoints and head;
+    ``head_width`` multiplies the head's scale on top (the vision/head split); ``keypoints``
+    multiplies the keypoint count.
+    """
+
+    def __init__(self, cfg: StudyConfig):
+        from capfloor.tasksets import get_taskset
+
+        self.cfg = cfg
+        self.taskset = get_taskset(cfg.tasks)
+        self.n_init_states = min(cfg.eval.max_inits, self.taskset.n_init_states)
+
+    def _model_config(self, knobs: dict[str, float]) -> Any:
+        from capfloor.train import build_model_config
+        from minerva_models import scale_config
+
+        space = self.cfg.space
+        overrides = dict(space.overrides)
+        base = build_model_config(space.base, self.taskset, head=overrides.pop("head", None))
+        if overrides:
+            base = base.replace(**overrides)
+        width = float(knobs["width"])
+        cfg = scale_config(
+            base,
+            width=width,
+            head=width * float(knobs.get("head_width", 1.0)),
+            channel_multiple=space.channel_multiple,
+        )
+        if "keypoints" in knobs:
+            cfg = cfg.replace(n_keypoints=max(4, int(round(cfg.n_keypoints * knobs["keypoints"]))))
+        return cfg
+
+    def describe(self, knobs: dict[str, float]) -> Candidate:
+        from minerva_models import count_parameters
+
+        mcfg = self._model_config(knobs)
+        counted = count_parameters(mcfg)
+        return Candidate(
+            dict(knobs), int(counted["total"]), counted.get("vision"), counted.get("head"), mcfg.to_dict()
+        )
+
+    def train(self, candidate: Candidate, seed: int, trial_dir: Path) -> Path:
+        from capfloor.train import TrainConfig, train
+
+        kwargs = {"tasks": self.cfg.tasks, "dataset": None, **self.cfg.train}
+        kwargs.update(model=self._model_config(candidate.knobs), seed=seed)
+        if self.cfg.teacher not in (None, "auto"):
+            kwargs["teacher"] = self.cfg.teacher
+        try:
+            tcfg = TrainConfig(**kwargs)
+        except TypeError as exc:
+            raise CapfloorError(f"study train section: {exc} (use TrainConfig fields)") from exc
+        import torch
+
+        threads = torch.get_num_threads()
+        if not torch.cuda.is_available():
+            torch.set_num_threads(train_threads())
+        try:
+            return Path(train(tcfg, trial_dir / "train", progress=False))
+        finally:
+            torch.set_num_threads(threads)
+
+    @contextlib.contextmanager
+    def evaluator(self, model: Path) -> Iterator[Callable[[range], Counts]]:
+        from capfloor.evaluate import Evaluator
+
+        with Evaluator(model, self.cfg.tasks, workers=self.cfg.eval.workers, progress=False) as ev:
+
+            def run(inits: range) -> Counts:
+                res = ev.run(init_indices=list(inits))
+                return Counts({s: [int(v["successes"]), int(v["n"])] for s, v in res.per_suite().items()})
+
+            yield run
+
+
+def make_backend(cfg: StudyConfig, spec: dict[str, Any]) -> Backend:
+    """``{"kind": "train_eval"}`` or ``{"kind": "oracle", ...OracleBackend fields}``."""
+    kind = spec.get("kind", "train_eval")
+    if kind == "oracle":
+        from capfloor.search.oracle import OracleBackend
+
+        kwargs = {k: v for k, v in spec.items() if k != "kind"}
+        if "curve" in kwargs:
+            kwargs["curve"] = tuple(tuple(p) for p in kwargs["curve"])
+        if "suites" in kwargs:
+            kwargs["suites"] = tuple(kwargs["suites"])
+        return OracleBackend(**kwargs)
+    if kind == "train_eval":
+        return TrainEvalBackend(cfg)
+    raise CapfloorError(f"unknown backend {kind!r} (use train_eval or oracle)")
+
+
+def train_threads() -> int:
+    """Torch threads for one CPU training: ``CAPFLOOR_TORCH_THREADS``, else the cores this process may
+    use divided among the local search workers (``CAPFLOOR_LOCAL_WORKERS``, set by ``--workers``).
+
+    Oversubscribing is what hurts: with other processes busy on the same two cores, a step took 3.2 s
+    at two threads against 166 ms at one (measured here); one worker alone on an idle 2-core machine
+    trains the 0.54M preset 1.7x faster with both cores (139 vs 81 samples/s at batch 32,
+    ``benchmarks/train_throughput.py --threads 1,2 --batch-size 32``)."""
+    if "CAPFLOOR_TORCH_THREADS" in os.environ:
+        return max(1, int(os.environ["CAPFLOOR_TORCH_THREADS"]))
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, cores // max(1, int(os.environ.get("CAPFLOOR_LOCAL_WORKERS", "1"))))

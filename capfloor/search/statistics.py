@@ -1,0 +1,122 @@
+"""The search's statistics: one Wilson interval, per-suite rollout counts and the sequential test.
+
+:func:`wilson_interval` is the one interval capfloor reports (evaluation, search and report alike);
+:class:`SequentialTest` decides a candidate against the target from batches of rollouts.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy.stats import binomtest
+
+from capfloor.study import StudyConfig
+
+__all__ = ["Counts", "SequentialTest", "stable_seed", "wilson_interval"]
+
+
+def wilson_interval(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval of ``k`` successes in ``n`` rollouts (scipy's ``binomtest``).
+
+    Unlike the normal approximation it stays inside [0, 1] and is sensible at ``k = 0`` or ``k = n``;
+    ``n = 0`` gives the uninformative ``(0, 1)``.
+    """
+    if n <= 0:
+        return 0.0, 1.0
+    if not 0 <= k <= n:
+        raise ValueError(f"wilson_interval needs 0 <= k <= n, got k={k}, n={n}")
+    ci = binomtest(int(k), int(n)).proportion_ci(confidence_level=confidence, method="wilson")
+    return max(0.0, float(ci.low)), min(1.0, float(ci.high))
+
+
+@dataclass
+class Counts:
+    """Rollout successes per suite: ``{suite: [successes, rollouts]}``."""
+
+    per_suite: dict[str, list[int]] = field(default_factory=dict)
+
+    def merge(self, other: Counts) -> Counts:
+        out = {s: list(v) for s, v in self.per_suite.items()}
+        for suite, (k, n) in other.per_suite.items():
+            prev = out.setdefault(suite, [0, 0])
+            prev[0] += int(k)
+            prev[1] += int(n)
+        return Counts(out)
+
+    @property
+    def successes(self) -> int:
+        return sum(k for k, _ in self.per_suite.values())
+
+    @property
+    def rollouts(self) -> int:
+        return sum(n for _, n in self.per_suite.values())
+
+    @property
+    def overall(self) -> float:
+        """Mean of the suite means (the paper's "average"); 0 without rollouts."""
+        rates = [k / n for k, n in self.per_suite.values() if n]
+        return float(np.mean(rates)) if rates else 0.0
+
+
+@dataclass(frozen=True)
+class SequentialTest:
+    """SPRT of ``H0: p = target - d`` against ``H1: p = target + d`` over pooled rollouts.
+
+    ``check`` after each batch returns ``"pass"``, ``"fail"`` or None (keep sampling); ``final`` decides
+    when the rollout budget is spent (pass when the likelihood ratio favours H1).
+    """
+
+    target: float
+    indifference: float = 0.01
+    alpha: float = 0.05
+    beta: float = 0.05
+    ucb_confidence: float = 0.99
+
+    @property
+    def p0(self) -> float:
+        return min(max(self.target - self.indifference, 1e-4), 1 - 1e-4)
+
+    @property
+    def p1(self) -> float:
+        return min(self.target + self.indifference, 1.0)
+
+    def llr(self, k: int, n: int) -> float:
+        """Log-likelihood ratio of H1 over H0 after ``k`` successes in ``n`` rollouts."""
+        p0, p1 = self.p0, self.p1
+        out = k * math.log(p1 / p0)
+        if n > k:
+            out += -math.inf if p1 >= 1 else (n - k) * math.log((1 - p1) / (1 - p0))
+        return out
+
+    def hopeless(self, k: int, n: int) -> bool:
+        """The Wilson upper bound is below the indifference zone: no more rollouts can save it."""
+        return n > 0 and wilson_interval(k, n, 2 * self.ucb_confidence - 1)[1] < self.p0
+
+    def check(self, k: int, n: int) -> tuple[str, str] | None:
+        """``(verdict, rule)`` once the evidence is conclusive, else None."""
+        if self.hopeless(k, n):
+            return "fail", "ucb"
+        llr = self.llr(k, n)
+        if llr >= math.log((1 - self.beta) / self.alpha):
+            return "pass", "sprt"
+        if llr <= math.log(self.beta / (1 - self.alpha)):
+            return "fail", "sprt"
+        return None
+
+    def final(self, k: int, n: int) -> tuple[str, str]:
+        return ("pass" if self.llr(k, n) >= 0 else "fail"), "budget"
+
+    @classmethod
+    def from_study(cls, cfg: StudyConfig) -> SequentialTest:
+        d = cfg.decision
+        return cls(cfg.target, d.indifference, d.alpha, d.beta, d.ucb_confidence)
+
+
+def stable_seed(*parts: Any) -> int:
+    """A 64-bit seed that is a pure function of ``parts`` (the same on every machine and run)."""
+    digest = hashlib.sha256(repr(parts).encode()).digest()
+    return int.from_bytes(digest[:8], "little")

@@ -1,0 +1,228 @@
+"""Where a study lives: Optuna storages, the planning lock, the study's stored attributes.
+
+:func:`open_storage` opens a journal file in the run directory (the default; several local processes
+can share it), an RDB URL (``postgresql+psycopg2://...`` for several machines, with a heartbeat and
+``RetryHeartbeatStaleTrialCallback``) or an in-memory storage. :class:`PlanLock` serialises planning
+across workers. :func:`records_from_study` reads a study's trials into
+:class:`~capfloor.search.decision.TrialRecord` rows, and :func:`check_task_list` refuses to resume a
+study on a task set that changed.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import threading
+from pathlib import Path
+from typing import Any
+
+from capfloor.errors import CapfloorError
+from capfloor.search.decision import TrialRecord
+from capfloor.search.statistics import stable_seed
+from capfloor.study import StudyConfig
+from capfloor.tasksets.base import task_list_change
+
+__all__ = [
+    "ATTR_BACKEND",
+    "ATTR_CONFIG",
+    "ATTR_TASKS",
+    "ATTR_TASKSET_VERSION",
+    "MAX_RETRY",
+    "PlanLock",
+    "check_task_list",
+    "has_heartbeat",
+    "open_storage",
+    "pid_alive",
+    "quiet_optuna",
+    "records_from_study",
+]
+
+MAX_RETRY = 3
+ATTR_CONFIG = "capfloor_study"
+ATTR_BACKEND = "capfloor_backend"
+ATTR_TASKS = "capfloor_tasks"
+ATTR_TASKSET_VERSION = "capfloor_taskset_version"
+
+
+def open_storage(spec: str | None, run_dir: Path, heartbeat_s: int | None = None) -> Any:
+    """An Optuna storage: ``None`` -> a journal in ``run_dir``; an RDB URL; ``:memory:``; a .journal path."""
+    import optuna
+    from optuna.storages import JournalStorage, RDBStorage, RetryHeartbeatStaleTrialCallback
+    from optuna.storages.journal import JournalFileBackend
+
+    quiet_optuna()
+    if spec == ":memory:":
+        return optuna.storages.InMemoryStorage()
+    if spec is None or spec.endswith(".journal") or spec.startswith("journal:"):
+        path = Path(spec.removeprefix("journal:")) if spec else run_dir / "study.journal"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        return JournalStorage(JournalFileBackend(str(path)))
+    if "://" in spec:
+        # A worker that stops beating for 3 intervals is dead; its trial is retried (Optuna's callback).
+        heartbeat_s = heartbeat_s or int(os.environ.get("CAPFLOOR_HEARTBEAT_S", "10"))
+        try:
+            return RDBStorage(
+                spec,
+                heartbeat_interval=heartbeat_s,
+                grace_period=3 * heartbeat_s,
+                heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(max_retry=MAX_RETRY),
+            )
+        except ModuleNotFoundError as exc:
+            raise CapfloorError(
+                f"storage {spec.split('://')[0]} needs {exc.name} (pip install 'capfloor[distributed]')"
+            ) from exc
+        except Exception as exc:  # noqa: BLE001 - SQLAlchemy raises many connection error types
+            raise CapfloorError(
+                f"cannot open storage {_redact(spec)}: {type(exc).__name__} (check the URL and server)"
+            ) from exc
+    raise CapfloorError(
+        f"unknown storage {spec!r} (use postgresql+psycopg2://..., sqlite:///..., or a .journal path)"
+    )
+
+
+def _redact(url: str) -> str:
+    if "@" in url and "://" in url:
+        scheme, rest = url.split("://", 1)
+        return f"{scheme}://***@{rest.split('@', 1)[1]}"
+    return url
+
+
+class PlanLock:
+    """Serialises planning across workers: an advisory lock on PostgreSQL, else a file lock in the run dir."""
+
+    def __init__(self, storage: Any, run_dir: Path, study_name: str):
+        self._engine = None
+        self._conn = None
+        self._fh = None
+        self._thread_lock = threading.Lock()
+        url = getattr(storage, "url", None)
+        self._key = stable_seed("capfloor-plan", study_name) % (2**62)
+        if isinstance(url, str) and url.startswith("postgresql"):
+            import sqlalchemy
+
+            self._engine = sqlalchemy.create_engine(url, poolclass=sqlalchemy.pool.NullPool)
+        elif url is not None or not _is_memory(storage):
+            run_dir.mkdir(parents=True, exist_ok=True)
+            self._path = run_dir / ".plan.lock"
+        else:
+            self._path = None
+        self.held = False
+
+    def acquire(self) -> None:
+        self._thread_lock.acquire()
+        if self._engine is not None:
+            import sqlalchemy
+
+            self._conn = self._engine.connect()
+            self._conn.execute(sqlalchemy.text("SELECT pg_advisory_lock(:k)"), {"k": self._key})
+        elif self._path is not None:
+            self._fh = open(self._path, "a")  # noqa: SIM115 - held across calls
+            fcntl.flock(self._fh, fcntl.LOCK_EX)
+        self.held = True
+
+    def release(self) -> None:
+        if not self.held:
+            return
+        self.held = False
+        if self._conn is not None:
+            import sqlalchemy
+
+            self._conn.execute(sqlalchemy.text("SELECT pg_advisory_unlock(:k)"), {"k": self._key})
+            self._conn.close()
+            self._conn = None
+        if self._fh is not None:
+            fcntl.flock(self._fh, fcntl.LOCK_UN)
+            self._fh.close()
+            self._fh = None
+        self._thread_lock.release()
+
+
+def has_heartbeat(storage: Any) -> bool:
+    """Whether the storage beats for its running trials (an RDB storage opened with an interval)."""
+    interval = getattr(storage, "get_heartbeat_interval", None)
+    return callable(interval) and interval() is not None
+
+
+def _is_memory(storage: Any) -> bool:
+    import optuna
+
+    return isinstance(storage, optuna.storages.InMemoryStorage)
+
+
+def pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def records_from_study(study: Any) -> list[TrialRecord]:
+    """One :class:`TrialRecord` per trial, in trial-number order."""
+    out = []
+    for t in study.get_trials(deepcopy=False):
+        fixed = t.system_attrs.get("fixed_params", {}) if hasattr(t, "system_attrs") else {}
+        knobs = {k: float(v) for k, v in {**fixed, **t.params}.items()}
+        a = t.user_attrs
+        out.append(
+            TrialRecord(
+                number=t.number,
+                state=t.state.name.lower(),
+                key=a.get("resume_key"),
+                knobs=knobs,
+                seed=int(a.get("seed", 0)),
+                role=a.get("role", "search"),
+                params=a.get("params"),
+                vision_params=a.get("vision_params"),
+                head_params=a.get("head_params"),
+                successes=int(a.get("successes", 0)),
+                rollouts=int(a.get("rollouts", 0)),
+                success=a.get("success"),
+                low=a.get("success_low"),
+                high=a.get("success_high"),
+                per_suite=a.get("per_suite", {}),
+                verdict=a.get("verdict"),
+                rule=a.get("rule"),
+                worker=a.get("worker"),
+            )
+        )
+    return out
+
+
+def check_task_list(
+    storage: Any, cfg: StudyConfig, task_names: list[str], run_dir: Path, version: int = 1
+) -> None:
+    """Refuse to resume a study that was run on another task list or version of its task set (a task
+    set that changed between releases): its trials' successes would not mean the same. Studies from
+    before the task names were stored are not checked; those that stored names but no version ran on
+    version 1."""
+    import optuna
+
+    try:
+        attrs = optuna.load_study(study_name=cfg.name, storage=storage).user_attrs
+    except KeyError:
+        return
+    known = attrs.get(ATTR_TASKS)
+    if known is None:
+        return
+    change = task_list_change(known, task_names, attrs.get(ATTR_TASKSET_VERSION, 1), version)
+    if change:
+        raise CapfloorError(
+            f"study {cfg.name!r} was run on another {cfg.tasks} task list ({change}), "
+            f"so its floor does not carry over "
+            f"(use another --study name, or delete {run_dir} to start it again)"
+        )
+
+
+def quiet_optuna() -> None:
+    """Optuna logs every trial (and, at WARNING, a traceback for a trial stopped by Ctrl-C) and warns
+    that fail_stale_trials is experimental; our bar and the CLI's one-line errors say it all."""
+    import warnings
+
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.ERROR)
+    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
+    warnings.filterwarnings("ignore", message=".*heartbeat_interval.*")
