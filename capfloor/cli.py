@@ -279,8 +279,10 @@ def eval_command(
     from rich.table import Table
 
     from capfloor.evaluate import EXPERT, evaluate
+    from capfloor.export_lerobot import capfloor_checkpoint
 
-    result = evaluate(checkpoint, tasks, episodes, workers, strategy, video_dir=video, progress=not quiet)
+    with capfloor_checkpoint(checkpoint) as ckpt:  # a lerobot pretrained_model dir is converted first
+        result = evaluate(ckpt, tasks, episodes, workers, strategy, video_dir=video, progress=not quiet)
     name = f"eval_{tasks.replace(':', '_')}.json"
     default = Path(f"expert_{name}") if checkpoint == EXPERT else Path(checkpoint).parent / name
     path = result.save(Path(out) if out else default)
@@ -402,3 +404,29 @@ def bench_command(
         policy, head, threads, device, steps, image_size=image_size, crop_size=crop_size, tune=tune
     )
     typer.echo(json.dumps(result) if as_json else format_result(result))
+
+
+# --- export / import (deployment) ---
+
+
+@app.command("export")
+def export_command(
+    checkpoint: str = typer.Argument(..., help="Checkpoint dir written by `capfloor train`."),
+    fmt: str = typer.Option(..., "--format", help="Target format: lerobot (a pretrained_model dir)."),
+    out: str = typer.Option(..., "--out", help="Output directory."),
+):
+    """Write a checkpoint in another runtime's format."""
+    from capfloor.export import export_checkpoint
+
+    typer.echo(f"wrote {export_checkpoint(checkpoint, fmt, out)}")
+
+
+@app.command("import")
+def import_command(
+    pretrained: str = typer.Argument(..., help="A lerobot-trained MINERVA's pretrained_model dir."),
+    out: str = typer.Option(..., "--out", help="Output checkpoint directory."),
+):
+    """Convert a lerobot-trained MINERVA (lerobot-train --policy.type=minerva) into a capfloor checkpoint."""
+    from capfloor.export_lerobot import import_lerobot
+
+    typer.echo(f"wrote {import_lerobot(pretrained, out)}")

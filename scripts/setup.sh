@@ -42,3 +42,10 @@ if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
   .venv/bin/pip install -q -e ".${extras}"
   touch "$stamp"
 fi
+# The lerobot policy plugin (lerobot-train --policy.type=minerva; capfloor export --format lerobot).
+plugin=plugins/lerobot_policy_minerva
+plugin_stamp=".venv/.capfloor-installed-plugin"
+if [ ! -f "$plugin_stamp" ] || [ "$plugin/pyproject.toml" -nt "$plugin_stamp" ]; then
+  .venv/bin/pip install -q --no-deps -e "$plugin"
+  touch "$plugin_stamp"
+fi
