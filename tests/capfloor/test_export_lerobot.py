@@ -73,10 +73,11 @@ def _checkpoint(path: Path, head: str) -> Path:
     return save_checkpoint(path, policy, task_map=task_map, extra={"data_resolution": 64})
 
 
-def _lerobot_observation(obs: dict, instruction: str) -> dict:
-    """An env observation as lerobot's env wrappers give it: (3, H, W) frames in [0, 1], the task string."""
+def _lerobot_observation(obs: dict, instruction: str, cameras: dict[str, str]) -> dict:
+    """An env observation as lerobot's env wrappers give it: (3, H, W) frames in [0, 1], the task string;
+    camera keys renamed by ``cameras``."""
     out = {
-        k: torch.from_numpy(np.ascontiguousarray(v)).permute(2, 0, 1).float() / 255.0
+        cameras.get(k, k): torch.from_numpy(np.ascontiguousarray(v)).permute(2, 0, 1).float() / 255.0
         for k, v in obs.items()
         if k.startswith("observation.images.")
     }
@@ -103,8 +104,11 @@ def _rollout(act, task, steps: int = STEPS, actions: list | None = None) -> list
         env.close()
 
 
-def _lerobot_actor(pretrained: Path, instruction: str, make_policy_kwargs: dict | None = None):
-    """lerobot's loading path: config, policy class by type, the saved pre/post processors."""
+def _lerobot_actor(
+    pretrained: Path, instruction: str, make_policy_kwargs: dict | None = None, cameras: dict | None = None
+):
+    """lerobot's loading path: config, policy class by type, the saved pre/post processors with the
+    overrides ``lerobot-eval`` passes (device, and a rename map: here ``cameras`` renamed back)."""
     from lerobot.configs.policies import PreTrainedConfig
     from lerobot.policies.factory import get_policy_class, make_policy, make_pre_post_processors
 
@@ -114,12 +118,19 @@ def _lerobot_actor(pretrained: Path, instruction: str, make_policy_kwargs: dict 
         policy = get_policy_class(cfg.type).from_pretrained(pretrained, config=cfg)
     else:
         policy = make_policy(cfg, **make_policy_kwargs)
-    pre, post = make_pre_post_processors(cfg, pretrained_path=str(pretrained))
+    cameras = cameras or {}
+    overrides = {
+        "device_processor": {"device": str(policy.config.device)},
+        "rename_observations_processor": {"rename_map": {v: k for k, v in cameras.items()}},
+    }
+    pre, post = make_pre_post_processors(
+        cfg, pretrained_path=str(pretrained), preprocessor_overrides=overrides
+    )
     policy.reset()
 
     def act(obs):
         with torch.inference_mode():
-            return post(policy.select_action(pre(_lerobot_observation(obs, instruction)))).numpy()
+            return post(policy.select_action(pre(_lerobot_observation(obs, instruction, cameras)))).numpy()
 
     return policy, act
 
@@ -144,7 +155,9 @@ def test_exported_policy_acts_as_the_checkpoint_does(tmp_path, head):
     executor.reset(task.task_id)
     torch.manual_seed(0)  # the flow head draws its initial noise from the global generator
     reference = _rollout(executor.act, task)
-    _, act = _lerobot_actor(out, task.instruction)
+    # the env names its cameras differently; the rename step that lerobot-eval configures maps them back
+    cameras = {"observation.images.image": "observation.images.front"}
+    _, act = _lerobot_actor(out, task.instruction, cameras=cameras)
     torch.manual_seed(0)
     ours = _rollout(act, task, actions=reference)
     assert len(ours) == len(reference) == STEPS

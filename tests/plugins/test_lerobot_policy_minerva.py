@@ -168,9 +168,11 @@ def test_select_action_looks_tasks_up_by_name_and_starts_from_the_first_chunk():
 
 
 def test_save_pretrained_round_trip(tmp_path):
-    policy = _policy(head="flow", execution="chunking", n_action_steps=4)
+    policy = _policy(head="flow", execution="chunking", n_action_steps=4, preset="minerva-0.09m")
     policy.save_pretrained(tmp_path)
     loaded = MinervaPolicy.from_pretrained(tmp_path, strict=True)
+    assert loaded.config == policy.config  # the preset, applied again on load, changes nothing
+    assert loaded.config.noise_temperature == mm.PRESETS["minerva-0.09m"].noise_temperature
     assert loaded.config.task_instructions == TASKS and loaded.config.execution == "chunking"
     assert loaded.config.cnn_widths == TINY["cnn_widths"] and loaded.config.n_action_steps == 4
     ours, theirs = policy.state_dict(), loaded.state_dict()
