@@ -281,7 +281,8 @@ def eval_command(
     from capfloor.evaluate import EXPERT, evaluate
     from capfloor.export_lerobot import capfloor_checkpoint
 
-    with capfloor_checkpoint(checkpoint) as ckpt:  # a lerobot pretrained_model dir is converted first
+    # a lerobot pretrained_model dir is converted first, its task ids matched to the task set's
+    with capfloor_checkpoint(checkpoint, tasks) as ckpt:
         result = evaluate(ckpt, tasks, episodes, workers, strategy, video_dir=video, progress=not quiet)
     name = f"eval_{tasks.replace(':', '_')}.json"
     default = Path(f"expert_{name}") if checkpoint == EXPERT else Path(checkpoint).parent / name
@@ -425,8 +426,13 @@ def export_command(
 def import_command(
     pretrained: str = typer.Argument(..., help="A lerobot-trained MINERVA's pretrained_model dir."),
     out: str = typer.Option(..., "--out", help="Output checkpoint directory."),
+    tasks: str = typer.Option(
+        None, "--tasks", help="Number the tasks as this task set does (default: the dataset's task_index)."
+    ),
 ):
     """Convert a lerobot-trained MINERVA (lerobot-train --policy.type=minerva) into a capfloor checkpoint."""
     from capfloor.export_lerobot import import_lerobot
+    from capfloor.tasksets import get_taskset
 
-    typer.echo(f"wrote {import_lerobot(pretrained, out)}")
+    taskset = get_taskset(tasks) if tasks else None
+    typer.echo(f"wrote {import_lerobot(pretrained, out, taskset=taskset)}")

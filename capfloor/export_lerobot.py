@@ -111,8 +111,13 @@ def export_lerobot(checkpoint_dir: str | Path, out_dir: str | Path) -> Path:
     return out
 
 
-def import_lerobot(pretrained_dir: str | Path, out_dir: str | Path) -> Path:
-    """Write the lerobot-trained MINERVA in ``pretrained_dir`` as a capfloor checkpoint dir ``out_dir``."""
+def import_lerobot(pretrained_dir: str | Path, out_dir: str | Path, taskset: Any = None) -> Path:
+    """Write the lerobot-trained MINERVA in ``pretrained_dir`` as a capfloor checkpoint dir ``out_dir``.
+
+    Its task ids are the training dataset's ``task_index``. With a ``taskset``, the task-embedding rows
+    are reordered (and restricted) to that task set's ids, matched by instruction, so that a policy
+    trained on a dataset that orders its tasks otherwise (or holds more of them) evaluates on it.
+    """
     import numpy as np
     from lerobot.processor import NormalizerProcessorStep, PolicyProcessorPipeline
 
@@ -163,15 +168,46 @@ def import_lerobot(pretrained_dir: str | Path, out_dir: str | Path) -> Path:
     if len(shapes) == 1 and (shape := shapes.pop())[1] == shape[2]:
         extra["data_resolution"] = int(shape[1])
     task_map = dict(enumerate(config.task_instructions))
+    if taskset is not None:
+        model, task_map = _reorder_tasks(model, task_map, taskset, path)
     return save_checkpoint(out_dir, model, task_map=task_map, extra=extra)
 
 
+def _reorder_tasks(
+    model: Any, task_map: dict[int, str], taskset: Any, path: Path
+) -> tuple[Any, dict[int, str]]:
+    """``model`` with task-embedding row i for ``taskset.tasks[i]`` (found by instruction in ``task_map``)."""
+    import torch
+
+    from capfloor.data import normalize_instruction
+    from minerva_models import MinervaPolicy
+
+    rows = {normalize_instruction(text): i for i, text in task_map.items()}
+    missing = [t.instruction for t in taskset.tasks if normalize_instruction(t.instruction) not in rows]
+    if missing:
+        raise CapfloorError(
+            f"{str(path)!r} was not trained on {len(missing)} task(s) of {taskset.name!r}, e.g. "
+            f"{missing[0]!r} (evaluate on the task set it was trained for)"
+        )
+    order = [rows[normalize_instruction(t.instruction)] for t in taskset.tasks]
+    if order == list(range(len(task_map))):
+        return model, task_map
+    reordered = MinervaPolicy(model.config.replace(n_tasks=len(order)))
+    state = model.state_dict()
+    state["task_embed.weight"] = state["task_embed.weight"][torch.tensor(order)]
+    reordered.load_state_dict(state)
+    return reordered, {t.task_id: task_map[j] for t, j in zip(taskset.tasks, order, strict=True)}
+
+
 @contextlib.contextmanager
-def capfloor_checkpoint(path: str | Path) -> Iterator[str]:
+def capfloor_checkpoint(path: str | Path, tasks: str | None = None) -> Iterator[str]:
     """``path`` itself for a capfloor checkpoint; a lerobot ``pretrained_model`` dir converted into a
-    temporary capfloor checkpoint (removed on exit) otherwise."""
+    temporary capfloor checkpoint (removed on exit) otherwise, its task ids those of task set ``tasks``."""
     if not is_lerobot_pretrained(path):
         yield str(path)
         return
+    from capfloor.tasksets import get_taskset
+
+    taskset = get_taskset(tasks) if tasks else None
     with tempfile.TemporaryDirectory(prefix="capfloor-lerobot-") as tmp:
-        yield str(import_lerobot(path, Path(tmp) / "checkpoint"))
+        yield str(import_lerobot(path, Path(tmp) / "checkpoint", taskset=taskset))

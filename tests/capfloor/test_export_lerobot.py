@@ -178,6 +178,37 @@ def test_import_gives_back_the_checkpoint(tmp_path):
         torch.testing.assert_close(theirs[key], ours[key], atol=1e-7, rtol=1e-6, msg=key)
 
 
+def test_import_numbers_tasks_as_the_task_set_does(tmp_path):
+    from types import SimpleNamespace
+
+    from capfloor.errors import CapfloorError
+    from capfloor.tasksets.base import Task
+
+    checkpoint = _checkpoint(tmp_path / "ckpt", "l1")
+    pretrained = export_lerobot(checkpoint, tmp_path / "pretrained_model")
+    original, info = load_checkpoint(checkpoint)
+    # a task set listing the same two tasks the other way round (and spelled a little differently)
+    swapped = SimpleNamespace(
+        name="swapped",
+        tasks=[
+            Task(0, "goal", "b", info.task_map[1].upper() + ".", 10),
+            Task(1, "goal", "a", info.task_map[0], 10),
+        ],
+    )
+    restored, back = load_checkpoint(import_lerobot(pretrained, tmp_path / "back", taskset=swapped))
+    assert back.task_map == {0: info.task_map[1], 1: info.task_map[0]}
+    weights = original.task_embed.weight
+    torch.testing.assert_close(restored.task_embed.weight, weights[[1, 0]])
+    frames = torch.randint(0, 256, (1, 2, 2, 3, 64, 64), dtype=torch.uint8)
+    state = torch.randn(1, 2, 8)
+    ours = original.predict_chunk(frames, state, torch.tensor([1]))
+    assert not torch.allclose(ours, original.predict_chunk(frames, state, torch.tensor([0])))
+    torch.testing.assert_close(restored.predict_chunk(frames, state, torch.tensor([0])), ours)
+    other = SimpleNamespace(name="other", tasks=[Task(0, "goal", "x", "juggle three cubes", 10)])
+    with pytest.raises(CapfloorError, match="juggle three cubes"):
+        import_lerobot(pretrained, tmp_path / "bad", taskset=other)
+
+
 def _cli(monkeypatch, capsys, *args) -> tuple[int, str]:
     from capfloor import cli
 
@@ -208,7 +239,8 @@ def test_cli_errors_are_one_line(tmp_path, monkeypatch, capsys):
     assert not (tmp_path / "out").exists()
 
 
-# --- lerobot-train on capfloor demos (~50 s on 2 shared cores, most of it lerobot's start-up) ---
+# --- lerobot-train on capfloor demos (slow: 85-120 s on 2 shared cores for the demos and the training
+# subprocess, most of it the interpreter importing lerobot and torch) ---
 
 
 @pytest.fixture(scope="module")
@@ -252,6 +284,7 @@ def lerobot_run(tmp_path_factory):
     return demos, base / "train" / "checkpoints" / "000020" / "pretrained_model", done.stderr + done.stdout
 
 
+@pytest.mark.slow
 def test_lerobot_train_runs_minerva_on_capfloor_demos(lerobot_run):
     _, pretrained, log = lerobot_run
     assert "step:20" in log and "num_learnable_params" in log
@@ -261,6 +294,7 @@ def test_lerobot_train_runs_minerva_on_capfloor_demos(lerobot_run):
     assert is_lerobot_pretrained(pretrained)
 
 
+@pytest.mark.slow
 def test_make_policy_loads_the_lerobot_run_and_acts_on_the_tabletop(lerobot_run, tmp_path):
     from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
 
@@ -280,7 +314,7 @@ def test_make_policy_loads_the_lerobot_run_and_acts_on_the_tabletop(lerobot_run,
     np.testing.assert_allclose(reference, ours, atol=1e-5, rtol=0)
 
 
-@pytest.mark.slow  # a spawned eval worker and two full-length rollouts: ~45 s more
+@pytest.mark.slow  # a spawned eval worker and two full-length rollouts: 45-60 s more
 def test_capfloor_eval_reads_the_lerobot_run(lerobot_run, tmp_path, monkeypatch):
     _, pretrained, _ = lerobot_run
     out = tmp_path / "eval.json"

@@ -29,8 +29,8 @@ __all__ = ["MinervaPolicy", "normalize_instruction", "dataset_task_instructions"
 
 
 def normalize_instruction(text: str) -> str:
-    """Task strings match when they differ only in case and surrounding or repeated whitespace."""
-    return " ".join(str(text).split()).lower()
+    """Task strings match when they differ only in case, whitespace and trailing full stops (as capfloor)."""
+    return " ".join(str(text).split()).rstrip(".").lower()
 
 
 def dataset_task_instructions(dataset_meta: Any) -> list[str]:
