@@ -307,7 +307,9 @@ def eval_command(
 def search_command(
     tasks: str = typer.Option(None, "--tasks", help="Task set; uses studies/<tasks>.yaml (tabletop)."),
     study: str = typer.Option(None, "--study", help="Study name in studies/ or a YAML file path."),
-    target: float = typer.Option(None, "--target", help="Success rate the floor must reach, in (0, 1]."),
+    target: float = typer.Option(
+        None, "--target", help="Success rate the floor must reach, in (0, 1) (1 cannot be shown by rollouts)."
+    ),
     seeds: int = typer.Option(None, "--seeds", help="Training seeds that confirm the finalist (default 3)."),
     resolution: float = typer.Option(None, "--resolution", help="Stop at floor/largest fail <= this (1.25)."),
     trials: int = typer.Option(None, "--trials", help="Training budget, confirmation seeds included."),

@@ -36,6 +36,7 @@ __all__ = [
     "study_from_dict",
     "resolve_study",
     "check_target",
+    "indifference_for_target",
     "STUDIES_DIR",
 ]
 
@@ -188,7 +189,7 @@ class StudyConfig:
     Attributes:
         name: study name; the run directory is ``runs/<name>/`` and the Optuna study has this name.
         tasks: task set (``capfloor.tasksets.get_taskset`` name or ``module:factory``).
-        target: success rate the floor must reach, in (0, 1].
+        target: success rate the floor must reach, in (0, 1) (:func:`check_target`).
         space: the search space.
         train: fields of ``capfloor.train.TrainConfig`` for one trial's training (steps, batch size, ...).
         eval: evaluation budget of one trial.
@@ -232,10 +233,23 @@ class StudyConfig:
         return dataclasses.asdict(self)
 
     def with_overrides(self, **changes: Any) -> StudyConfig:
-        """A copy with top-level fields or ``decision`` fields (``seeds``, ``resolution``, ...) replaced."""
+        """A copy with top-level fields or ``decision`` fields (``seeds``, ``resolution``, ...) replaced.
+
+        A new ``target`` without a new ``indifference`` carries the study's zone over to it
+        (:func:`indifference_for_target`): the file's zone was chosen for the file's target.
+        """
         decision_fields = {f.name for f in dataclasses.fields(DecisionConfig)}
         top = {k: v for k, v in changes.items() if v is not None and k not in decision_fields}
         dec = {k: v for k, v in changes.items() if v is not None and k in decision_fields}
+        if "target" in top and "indifference" not in dec:
+            try:
+                new_target = check_target(top["target"])
+            except ValueError as exc:
+                raise CapfloorError(str(exc)) from exc
+            if new_target != self.target:
+                dec["indifference"] = indifference_for_target(
+                    self.decision.indifference, self.target, new_target
+                )
         try:
             decision = dataclasses.replace(self.decision, **dec)
             return dataclasses.replace(self, decision=decision, **top)
@@ -244,10 +258,32 @@ class StudyConfig:
 
 
 def check_target(target: Any) -> float:
-    """``target`` as a float in (0, 1], or a ``ValueError`` saying why not."""
+    """``target`` as a float in (0, 1), or a ``ValueError`` saying why not.
+
+    1 is refused: no finite number of rollouts shows a success rate of 1 (n successes in n rollouts
+    show only ``p >= 1 - 3/n`` at 95% confidence), and the sequential test needs room above the target
+    for its zone (:class:`capfloor.search.statistics.SequentialTest`).
+    """
     if isinstance(target, bool) or not isinstance(target, (int, float)) or not (0 < target <= 1):
-        raise ValueError(f"target={target!r} (--target is a success rate in (0, 1], e.g. 0.95)")
+        raise ValueError(f"target={target!r} (--target is a success rate in (0, 1), e.g. 0.95)")
+    if target == 1:
+        raise ValueError(
+            "target=1.0 cannot be shown by any finite number of rollouts (--target is a success rate "
+            "in (0, 1): give e.g. 0.99)"
+        )
     return float(target)
+
+
+def indifference_for_target(indifference: float, target: float, new_target: float) -> float:
+    """The zone half-width for ``new_target`` that a study chose as ``indifference`` at ``target``.
+
+    The zone keeps its width in binomial standard deviations, ``sqrt(p (1 - p))`` at the target, so
+    the study's rollout budget tells the zone's ends apart as well at the new target as at its own:
+    the tabletop study's 0.1 at 0.3 becomes 0.048 at 0.95 (a zone of 0.1 there would put H1 at 1).
+    Capped at ``max(t, 1 - t) / 2``, the most either side of the sequential test can use.
+    """
+    scale = math.sqrt(new_target * (1 - new_target) / (target * (1 - target)))
+    return min(indifference * scale, max(new_target, 1 - new_target) / 2)
 
 
 _SECTIONS = {"space": SpaceConfig, "eval": EvalBudget, "decision": DecisionConfig}

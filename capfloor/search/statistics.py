@@ -64,7 +64,13 @@ class Counts:
 
 @dataclass(frozen=True)
 class SequentialTest:
-    """SPRT of ``H0: p = target - d`` against ``H1: p = target + d`` over pooled rollouts.
+    """SPRT of ``H0: p = p0`` against ``H1: p = p1`` over pooled rollouts, ``p0 < target < p1``.
+
+    The zone is ``indifference`` either side of the target, but never more than half the distance
+    to 0 or to 1: ``p1 = target + min(d, (1 - target) / 2)``. H1 must stay strictly below 1, since
+    under ``p1 = 1`` a single failed rollout makes the likelihood ratio minus infinity and fails any
+    candidate, however good (at target 0.95 and d = 0.1, a 39/40 candidate failed). A target of 1
+    has no such zone and is refused: no finite number of rollouts shows ``p = 1``.
 
     ``check`` after each batch returns ``"pass"``, ``"fail"`` or None (keep sampling); ``final`` decides
     when the rollout budget is spent (pass when the likelihood ratio favours H1).
@@ -76,21 +82,24 @@ class SequentialTest:
     beta: float = 0.05
     ucb_confidence: float = 0.99
 
+    def __post_init__(self) -> None:
+        if not 0 < self.target < 1:
+            raise ValueError(f"SequentialTest.target={self.target!r} (must be in (0, 1))")
+        if not self.indifference > 0:
+            raise ValueError(f"SequentialTest.indifference={self.indifference!r} (must be > 0)")
+
     @property
     def p0(self) -> float:
-        return min(max(self.target - self.indifference, 1e-4), 1 - 1e-4)
+        return self.target - min(self.indifference, self.target / 2)
 
     @property
     def p1(self) -> float:
-        return min(self.target + self.indifference, 1.0)
+        return self.target + min(self.indifference, (1 - self.target) / 2)
 
     def llr(self, k: int, n: int) -> float:
         """Log-likelihood ratio of H1 over H0 after ``k`` successes in ``n`` rollouts."""
         p0, p1 = self.p0, self.p1
-        out = k * math.log(p1 / p0)
-        if n > k:
-            out += -math.inf if p1 >= 1 else (n - k) * math.log((1 - p1) / (1 - p0))
-        return out
+        return k * math.log(p1 / p0) + (n - k) * math.log((1 - p1) / (1 - p0))
 
     def hopeless(self, k: int, n: int) -> bool:
         """The Wilson upper bound is below the indifference zone: no more rollouts can save it."""

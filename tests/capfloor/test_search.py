@@ -59,8 +59,38 @@ def test_sequential_test_stops_early_on_clear_cases():
     assert t.check(5, 20) == ("fail", "ucb")  # Wilson upper bound far below the zone
     assert t.check(17, 20) is None  # inside the zone: keep sampling
     assert t.final(185, 200)[0] == "pass" and t.final(170, 200)[0] == "fail"
-    # target 1.0: any failure fails
-    assert SequentialTest(target=1.0).check(99, 100) == ("fail", "sprt")
+
+
+@pytest.mark.parametrize("target", [0.95, 0.99, 0.999])
+def test_sequential_test_keeps_h1_below_one_near_the_top(target):
+    # The quick study's zone is 0.1; at 0.95 it used to put H1 at 1, where one failure fails anyone.
+    t = SequentialTest(target=target, indifference=0.1)
+    assert t.p0 < target < t.p1 < 1
+    assert t.p1 - target == pytest.approx((1 - target) / 2)
+    assert t.check(39, 40) != ("fail", "sprt")
+    with pytest.raises(ValueError, match="must be in"):
+        SequentialTest(target=1.0)
+
+
+@pytest.mark.parametrize("target", [0.95, 0.99])
+@pytest.mark.parametrize("oracle_seed", [0, 1, 2])
+def test_a_candidate_clearly_above_a_high_target_passes(tmp_path, target, oracle_seed):
+    # `capfloor search --target 0.95` on the quick study: its zone (0.1 at 0.3) is carried to the target.
+    from capfloor.study import resolve_study
+
+    cfg = resolve_study(None, "tabletop").with_overrides(target=target, name=f"high-{oracle_seed}")
+    above = 1 - (1 - target) / 3  # 0.983 for 0.95, 0.997 for 0.99: a third of the target's failures
+    spec = {"kind": "oracle", "curve": [[1e3, above], [1e8, above]], "oracle_seed": oracle_seed}
+    state = run_search(cfg, run_dir=tmp_path / "run", backend_spec=spec, progress=False)
+    assert state.done and state.floor is not None, state.reason
+    assert state.floor.status == "pass" and all(r.verdict == "pass" for r in state.floor.records)
+
+
+def test_target_one_is_refused_before_a_search_starts(tmp_path):
+    from capfloor.study import resolve_study
+
+    with pytest.raises(CapfloorError, match="cannot be shown by any finite number of rollouts"):
+        resolve_study(None, "tabletop").with_overrides(target=1.0)
 
 
 def test_counts_overall_is_the_mean_of_suite_means():

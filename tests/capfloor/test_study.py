@@ -26,7 +26,7 @@ def _one_line_error(tmp_path, text: str) -> str:
 def test_shipped_studies_load(name):
     cfg = load_study(name)
     assert cfg.name == name
-    assert 0 < cfg.target <= 1
+    assert 0 < cfg.target < 1
     low, high = cfg.space.width
     assert all(low <= a <= high for a in cfg.space.first_anchors())
 
@@ -65,8 +65,27 @@ def test_bad_study_files_give_one_line_errors(tmp_path, text, expected):
     assert expected in _one_line_error(tmp_path, text)
 
 
-def test_target_one_is_allowed():
-    assert study_from_dict({"name": "x", "tasks": "tabletop", "target": 1}).target == 1.0
+def test_target_one_is_refused_with_a_one_line_error():
+    # No finite number of rollouts shows p = 1, and the sequential test needs room above the target.
+    with pytest.raises(CapfloorError, match="target=1.0 cannot be shown by any finite number") as err:
+        study_from_dict({"name": "x", "tasks": "tabletop", "target": 1})
+    assert "\n" not in str(err.value)
+    with pytest.raises(CapfloorError, match="target=1.0 cannot be shown"):
+        resolve_study(None, "tabletop").with_overrides(target=1.0)
+
+
+def test_a_new_target_carries_the_studys_zone_over_in_standard_deviations():
+    cfg = resolve_study(None, "tabletop")  # indifference 0.1 at target 0.3
+    assert cfg.target == 0.3 and cfg.decision.indifference == 0.1
+    high = cfg.with_overrides(target=0.95)
+    assert high.decision.indifference == pytest.approx(0.1 * (0.95 * 0.05 / (0.3 * 0.7)) ** 0.5)
+    assert cfg.with_overrides(target=0.95, indifference=0.02).decision.indifference == 0.02
+    assert cfg.with_overrides(target=0.3).decision.indifference == 0.1
+    # Capped where the sequential test could not use it: 0.3 * sqrt(0.25 / 0.09) = 0.5 > 0.25.
+    wide = study_from_dict(
+        {"name": "x", "tasks": "tabletop", "target": 0.1, "decision": {"indifference": 0.3}}
+    )
+    assert wide.with_overrides(target=0.5).decision.indifference == 0.25
 
 
 def test_unknown_study_names_the_shipped_ones():
@@ -80,8 +99,8 @@ def test_task_sets_without_a_file_borrow_their_family_protocol():
     assert resolve_study(None, None).name == "tabletop"
 
 
-def test_cli_rejects_targets_outside_0_1():
-    target = "1.01"
+@pytest.mark.parametrize("target", ["1.01", "1.0"])
+def test_cli_rejects_targets_outside_0_1(target):
     proc = subprocess.run(
         [sys.executable, "-c", "from capfloor.cli import main; main()", "search", "--target", target],
         capture_output=True,
@@ -90,4 +109,4 @@ def test_cli_rejects_targets_outside_0_1():
     )
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: target=") and "(0, 1]" in lines[0]
+    assert len(lines) == 1 and lines[0].startswith("error: target=") and "(0, 1)" in lines[0]
