@@ -134,7 +134,7 @@ def tasks_command(
     summary = Table("task set", "tasks", "simulator", "data", title="task sets")
     for info in infos:
         sim = "[red]error[/]" if info.error else ("[green]yes[/]" if info.simulator else "[yellow]no[/]")
-        data = "-" if info.data is None else f"{info.data} ({'present' if info.data_present else 'absent'})"
+        data = "-" if info.data is None else f"{info.data} ({info.data_note})"
         note = info.error or info.simulator_note
         summary.add_row(info.name, str(len(info.tasks)) if info.tasks else "?", f"{sim} {note}", data)
     console.print(summary)
@@ -179,7 +179,12 @@ def train_command(
     teacher: str = typer.Option(None, "--teacher", help="Checkpoint to distil from (frozen)."),
     distill_weight: float = typer.Option(1.0, "--distill-weight", help="Weight of the distillation term."),
     seed: int = typer.Option(0, "--seed", help="Seed of initialisation, sampling and noise."),
-    dataset: str = typer.Option(None, "--dataset", help="LeRobot v3 dataset root or cached repo id."),
+    dataset: str = typer.Option(
+        None,
+        "--dataset",
+        help="LeRobot v3 dataset root or cached repo id (default: the task set's, see `capfloor tasks`; "
+        "tabletop's data/tabletop is recorded on first use).",
+    ),
     view_map: str = typer.Option(None, "--view-map", help="Dataset views to ours: 'image2=wrist_image,...'."),
     device: str = typer.Option("auto", "--device", help="auto, cpu, cuda or cuda:N."),
     checkpoint_every: int = typer.Option(1000, "--checkpoint-every", help="Steps between checkpoints."),
@@ -216,14 +221,22 @@ def distill_command(
     ),
     tasks: str = typer.Option("tabletop", "--tasks", help="Task set name (or module:factory)."),
     head: str = typer.Option(
-        None, "--head", help="Student head: l1 or flow (default: the preset's/teacher's)."
+        None,
+        "--head",
+        help="Student head: l1 or flow (default: the teacher's; a YAML STUDENT keeps its own). A flow "
+        "student needs a flow teacher; an l1 student learns any teacher's chunks.",
     ),
     steps: int = typer.Option(2000, "--steps", help="Optimiser steps."),
     batch_size: int = typer.Option(128, "--batch-size", help="Windows per step."),
     lr: float = typer.Option(1e-4, "--lr", help="Peak AdamW learning rate."),
     distill_weight: float = typer.Option(1.0, "--distill-weight", help="Weight of the distillation term."),
     seed: int = typer.Option(0, "--seed", help="Seed of initialisation, sampling and noise."),
-    dataset: str = typer.Option(None, "--dataset", help="LeRobot v3 dataset root or cached repo id."),
+    dataset: str = typer.Option(
+        None,
+        "--dataset",
+        help="LeRobot v3 dataset root or cached repo id (default: the task set's, see `capfloor tasks`; "
+        "tabletop's data/tabletop is recorded on first use).",
+    ),
     view_map: str = typer.Option(None, "--view-map", help="Dataset views to ours: 'image2=wrist_image,...'."),
     device: str = typer.Option("auto", "--device", help="auto, cpu, cuda or cuda:N."),
     out: str = typer.Option(..., "--out", help="Run directory (rerun the same command to resume)."),
@@ -242,6 +255,10 @@ def distill_command(
         )
     ts = get_taskset(tasks)
     teacher_policy, _ = load_checkpoint(teacher)
+    # The teacher's head, not the preset's: a flow student needs a flow teacher, and the search
+    # trains l1 teachers, so a flow preset could not distil from the checkpoints it writes.
+    if head is None and not student.endswith((".yaml", ".yml", ".json")):
+        head = teacher_policy.config.head
     model = build_model_config(student, ts, head=head, base=teacher_policy.config)
     cfg = TrainConfig(
         tasks=tasks,

@@ -56,6 +56,7 @@ __all__ = [
     "DemoSummary",
     "LeRobotWriter",
     "check_video_frames",
+    "default_demos_study",
     "demo_features",
     "ensure_demos",
     "record_demos",
@@ -369,6 +370,24 @@ def _rollout(env, expert, max_steps: int, obs: dict) -> list[dict] | None:
         if done:
             return None
     return None
+
+
+def default_demos_study(tasks: str, taskset: TaskSet) -> StudyConfig | None:
+    """How the task set's default demos (``taskset.dataset``) are recorded on first use: the default
+    study of ``tasks`` (the one ``capfloor search --tasks TASKS`` runs) with its ``train.dataset`` set to
+    that location, for :func:`ensure_demos`; so ``capfloor train`` and ``capfloor search`` record the
+    same demos. None when they are not recorded: no default location, no scripted expert, or a study
+    without a ``demos`` section (LIBERO's, whose default is the ``lerobot/libero`` hub dataset)."""
+    import dataclasses
+
+    from capfloor.study import resolve_study
+
+    if taskset.dataset is None or not hasattr(taskset, "make_expert"):
+        return None
+    study = resolve_study(None, tasks)
+    if study.demos is None:
+        return None
+    return dataclasses.replace(study, train={**study.train, "dataset": taskset.dataset})
 
 
 def ensure_demos(cfg: StudyConfig, taskset: TaskSet | None = None) -> None:

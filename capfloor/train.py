@@ -61,7 +61,8 @@ class TrainConfig:
 
     Attributes:
         tasks: task set name (or ``module:factory``); fixes the task ids, views and sizes.
-        dataset: LeRobot v3 dataset root or cached repo id; ``None`` uses the task set's default.
+        dataset: LeRobot v3 dataset root or cached repo id; ``None`` uses the task set's default,
+            recorded on first use where the task set's default study records it (``data/tabletop``).
         model: the policy's config; its ``n_tasks``/``views``/``state_dim``/``action_dim`` must match
             the task set (:func:`model_config_for` fills them in).
         steps: optimiser steps (the budget).
@@ -254,6 +255,20 @@ def _check_model_matches(model: MinervaConfig, taskset) -> None:
             f"model config does not fit task set {taskset.name!r}: {', '.join(problems)} "
             "(build it with capfloor.train.model_config_for)"
         )
+
+
+def _default_dataset(tasks: str, taskset) -> str:
+    """The task set's default demos (``taskset.dataset``), recorded first where the default study
+    records them on first use (tabletop's ``data/tabletop``, with the quick study's demos section),
+    so that ``capfloor train`` needs no ``--dataset`` where ``capfloor search`` needs none."""
+    from capfloor.demos import default_demos_study, ensure_demos
+
+    if taskset.dataset is None:
+        raise CapfloorError(f"task set {taskset.name!r} has no default dataset (pass --dataset)")
+    study = default_demos_study(tasks, taskset)
+    if study is not None:
+        ensure_demos(study, taskset)
+    return taskset.dataset
 
 
 def _resolve_device(name: str):
@@ -458,9 +473,7 @@ def train(cfg: TrainConfig, out_dir: Path, progress: bool = True) -> Path:
 
     taskset = get_taskset(cfg.tasks)
     _check_model_matches(cfg.model, taskset)
-    dataset = cfg.dataset or taskset.dataset
-    if dataset is None:
-        raise CapfloorError(f"task set {taskset.name!r} has no default dataset (pass --dataset)")
+    dataset = cfg.dataset or _default_dataset(cfg.tasks, taskset)
     data = load_demos(
         dataset,
         taskset,

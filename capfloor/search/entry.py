@@ -10,7 +10,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from capfloor.demos import ensure_demos
+from capfloor.data import looks_like_repo_id, resolve_dataset_root
+from capfloor.demos import default_demos_study, ensure_demos
 from capfloor.errors import CapfloorError
 from capfloor.progress import search_bar
 from capfloor.search.backends import TrainEvalBackend, make_backend
@@ -46,6 +47,46 @@ def _train_teacher(cfg: StudyConfig, run_dir: Path) -> StudyConfig:
     cand = backend.describe({"width": cfg.space.width[1]})
     ckpt = backend.train(cand, cfg.seed, run_dir / "teacher")
     return cfg.with_overrides(teacher=str(ckpt))
+
+
+def _check_inputs(cfg: StudyConfig, taskset) -> None:
+    """Fail before anything is written: the simulator runs here, the demos are on this machine (or are
+    recorded on first use) and a teacher checkpoint exists. Without the check, a search without its
+    data wrote ``runs/<study>/`` and started trial 0000 before the training found no dataset."""
+    ok, why = taskset.available()
+    if not ok:
+        raise CapfloorError(f"task set {taskset.name!r} cannot run its simulator here ({why})")
+    if cfg.teacher not in (None, "auto") and not (Path(cfg.teacher) / "config.json").is_file():
+        raise CapfloorError(
+            f"teacher checkpoint {cfg.teacher!r} not found (pass a checkpoint dir from `capfloor train`, "
+            "or --teacher auto)"
+        )
+    dataset = cfg.train.get("dataset")
+    if dataset is None and default_demos_study(cfg.tasks, taskset) is not None:
+        return  # recorded on first use, as the study's own demos section does
+    if dataset is not None and cfg.demos is not None:
+        return
+    dataset = dataset if dataset is not None else taskset.dataset
+    if dataset is None:
+        raise CapfloorError(
+            f"task set {taskset.name!r} names no default demos (set train.dataset to a LeRobot v3 root in "
+            "a study file and pass it with --study FILE)"
+        )
+    if Path(dataset).expanduser().exists():
+        resolve_dataset_root(dataset)  # a cut-off recording or a directory that is no dataset says so
+        return
+    try:
+        resolve_dataset_root(dataset)
+    except CapfloorError as exc:
+        if looks_like_repo_id(str(dataset)):
+            how = f"download them: `huggingface-cli download {dataset} --repo-type dataset`, or"
+        else:
+            how = f"record them: `capfloor demos {cfg.tasks} --out {dataset}`, or"
+        raise CapfloorError(
+            f"task set {taskset.name!r} has no demos here: {str(dataset)!r} is neither a local dataset nor "
+            f"in the Hugging Face cache ({how} set train.dataset to a LeRobot v3 root in a study file "
+            "and pass --study FILE)"
+        ) from exc
 
 
 def run_worker(storage_spec: str | None, study_name: str, run_dir: Path | None = None) -> FloorState:
@@ -91,6 +132,7 @@ def run_search(
         from capfloor.tasksets.base import taskset_version
 
         taskset = get_taskset(cfg.tasks)  # an unknown task set fails before anything is written
+        _check_inputs(cfg, taskset)
         task_names = [t.name for t in taskset.tasks]
         version = taskset_version(taskset)
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -102,6 +144,9 @@ def run_search(
     if backend_spec.get("kind") == "train_eval":
         check_task_list(store, cfg, task_names, run_dir, version)
         ensure_demos(cfg, taskset)
+        default = default_demos_study(cfg.tasks, taskset) if "dataset" not in cfg.train else None
+        if default is not None:  # the trials' default demos, recorded once here rather than by each trial
+            ensure_demos(default, taskset)
         if cfg.teacher == "auto":
             cfg = _train_teacher(cfg, run_dir)
     backend = make_backend(cfg, backend_spec)

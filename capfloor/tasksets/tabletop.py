@@ -424,6 +424,8 @@ class TabletopTaskSet:
             numbered from 0, as a LIBERO suite is.
         tasks: optional task names to keep (``--task``), validated against the suites' tasks.
         seed: init-state seed; evaluation and demo states are different streams of it.
+
+    ``dataset`` is ``data/<name>`` (``data/tabletop`` for the full set), recorded on first use.
     """
 
     views = ("image", "wrist_image")
@@ -432,7 +434,6 @@ class TabletopTaskSet:
     resolution = 64
     fps = CONTROL_HZ
     n_init_states = 50
-    dataset = None
     # 2: 2.5 cm cylinders and a 1 cm init jitter in the object suite (1: 2 cm, 1.5 cm).
     version = 2
 
@@ -446,6 +447,9 @@ class TabletopTaskSet:
         self.suites = suites
         self.seed = seed
         self.name = "tabletop" if suites == SUITES else "+".join(suites)
+        # Relative to the working directory, as the default study's train.dataset is: `capfloor search`
+        # and `capfloor train` record the demos there on first use (capfloor.demos.default_demos_study).
+        self.dataset = f"data/{self.name}"
         chosen = [t for t in _tasks() if t.suite in suites]
         if tasks:
             names = [t.name for t in chosen]

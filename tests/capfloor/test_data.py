@@ -126,3 +126,79 @@ def test_aliased_dataset_views_load(tmp_path):
     v = np.array([frame_value(0, f) for f in range(6)])
     assert np.abs(demos.frames[:, 1].reshape(6, -1).mean(1) - v).max() < 4
     assert np.abs(demos.frames[:, 0].reshape(6, -1).mean(1) - (255 - v)).max() < 4
+
+
+def _place_in_hub_cache(root, cache, repo_id: str, commit: str, ref: str) -> None:
+    """Lay ``root`` out as huggingface_hub's cache holds a downloaded dataset revision: content-named
+    blobs, a snapshot directory of relative symlinks to them, and ``refs/<ref>`` naming the commit."""
+    import hashlib
+    import os
+
+    repo = cache / f"datasets--{repo_id.replace('/', '--')}"
+    for path in sorted(p for p in root.rglob("*") if p.is_file()):
+        blob = repo / "blobs" / hashlib.sha256(path.read_bytes()).hexdigest()
+        blob.parent.mkdir(parents=True, exist_ok=True)
+        blob.write_bytes(path.read_bytes())
+        link = repo / "snapshots" / commit / path.relative_to(root)
+        link.parent.mkdir(parents=True, exist_ok=True)
+        link.symlink_to(os.path.relpath(blob, link.parent))
+    (repo / "refs").mkdir(parents=True, exist_ok=True)
+    (repo / "refs" / ref).write_text(commit)
+
+
+_RESOLVE = """
+import json, sys
+from capfloor.data import resolve_dataset_root
+out = {"root": str(resolve_dataset_root("lerobot/libero"))}
+if sys.argv[1:] == ["describe"]:  # what `capfloor tasks` shows for a task set with these demos
+    from capfloor.tasksets.catalog import describe
+    info = describe("_tasksets:tiny_from_hub")
+    out.update(present=info.data_present, note=info.data_note)
+print(json.dumps(out))
+"""
+
+
+def _resolve_in(env_changes: dict[str, str], *args: str) -> dict:
+    """Resolve ``lerobot/libero`` in a fresh process: huggingface_hub and lerobot read their cache
+    variables at import."""
+    import json
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    here = Path(__file__).resolve().parent
+    env = {k: v for k, v in os.environ.items() if k not in ("HF_HOME", "HF_HUB_CACHE", "HF_LEROBOT_HOME")}
+    env.update(env_changes, PYTHONPATH=os.pathsep.join([str(here.parent.parent), str(here)]))
+    proc = subprocess.run(
+        [sys.executable, "-c", _RESOLVE, *args], capture_output=True, text=True, env=env, timeout=120
+    )
+    assert proc.returncode == 0, proc.stderr
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def test_a_repo_id_resolves_through_the_hub_caches_own_lookup(tiny_root, tmp_path):
+    from huggingface_hub import scan_cache_dir
+
+    main_commit, branch_commit = "a" * 40, "b" * 40
+    hub = tmp_path / "hf" / "hub"
+    _place_in_hub_cache(tiny_root, hub, "lerobot/libero", main_commit, "main")
+    # A newer download of another revision (`--revision v2`) sits beside it; main is still main's.
+    other = write_tiny_dataset(tmp_path / "other", lengths=(5, 6))
+    _place_in_hub_cache(other, hub, "lerobot/libero", branch_commit, "v2")
+    repo = next(iter(scan_cache_dir(hub).repos))  # the layout is huggingface_hub's own
+    assert (repo.repo_id, repo.repo_type, len(repo.revisions)) == ("lerobot/libero", "dataset", 2)
+
+    found = _resolve_in({"HF_HOME": str(tmp_path / "hf")}, "describe")
+    assert found["root"] == str(hub / "datasets--lerobot--libero" / "snapshots" / main_commit)
+    assert found["present"] and found["note"].startswith(f"present: {len(LENGTHS)} episodes, in ")
+
+    # $HF_HUB_CACHE is honoured on its own, and lerobot's own cache ($HF_LEROBOT_HOME) comes first.
+    assert _resolve_in({"HF_HUB_CACHE": str(hub), "HF_HOME": str(tmp_path / "elsewhere")})["root"] == (
+        str(hub / "datasets--lerobot--libero" / "snapshots" / main_commit)
+    )
+    lerobot_home = tmp_path / "lerobot"
+    (lerobot_home / "lerobot").mkdir(parents=True)
+    (lerobot_home / "lerobot" / "libero").symlink_to(other)
+    found = _resolve_in({"HF_HUB_CACHE": str(hub), "HF_LEROBOT_HOME": str(lerobot_home)})
+    assert found["root"] == str(lerobot_home / "lerobot" / "libero")
