@@ -153,7 +153,7 @@ out = {"root": str(resolve_dataset_root("lerobot/libero"))}
 if sys.argv[1:] == ["describe"]:  # what `capfloor tasks` shows for a task set with these demos
     from capfloor.tasksets.catalog import describe
     info = describe("_tasksets:tiny_from_hub")
-    out.update(present=info.data_present, note=info.data_note)
+    out.update(present=info.data_present, note=getattr(info, "data_note", None))
 print(json.dumps(out))
 """
 

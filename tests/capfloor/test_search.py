@@ -328,3 +328,21 @@ def test_real_backend_rounds_cnn_widths_to_the_spaces_channel_multiple():
     assert all(c % 8 == 0 for c in widths), widths
     four = dataclasses.replace(cfg, space=dataclasses.replace(cfg.space, channel_multiple=4))
     assert list(TrainEvalBackend(four).describe({"width": 0.66}).config["cnn_widths"]) == [20, 44, 72, 104]
+
+
+@pytest.mark.libero
+def test_a_search_without_its_demos_fails_before_anything_is_written(tmp_path, monkeypatch):
+    # `capfloor search --tasks libero --target 0.95` with lerobot/libero in no cache: it used to write
+    # runs/libero/ and start trial 0000 before the training found no dataset.
+    import huggingface_hub.constants
+    import lerobot.utils.constants
+
+    from capfloor.study import resolve_study
+
+    monkeypatch.setattr(huggingface_hub.constants, "HF_HUB_CACHE", str(tmp_path / "hub"))
+    monkeypatch.setattr(lerobot.utils.constants, "HF_LEROBOT_HOME", tmp_path / "lerobot")
+    cfg = resolve_study(None, "libero").with_overrides(target=0.95)
+    with pytest.raises(CapfloorError, match="huggingface-cli download lerobot/libero") as err:
+        run_search(cfg, run_dir=tmp_path / "runs" / "libero", progress=False)
+    assert "\n" not in str(err.value) and "has no demos here" in str(err.value)
+    assert not (tmp_path / "runs").exists()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import sys
@@ -188,3 +189,24 @@ def test_cli_errors_are_one_line(tiny_root, tmp_path, monkeypatch, capsys):
         monkeypatch, capsys, "distill", str(tmp_path / "nope"), "0.5", "--tasks", TASKS, "--out", "x"
     )
     assert code == 2 and "teacher checkpoint" in err and err.count("\n") == 1
+
+
+@pytest.mark.slow
+def test_tabletop_demos_are_recorded_on_first_use_where_the_search_records_them(tmp_path, monkeypatch):
+    # `capfloor train --tasks tabletop` without --dataset: data/tabletop, with the quick study's demos
+    # section (as `capfloor search` records it), then reused.
+    from capfloor.study import resolve_study
+    from capfloor.tasksets import get_taskset
+
+    monkeypatch.chdir(tmp_path)
+    tasks = "_tasksets:tiny_tabletop"
+
+    model = build_model_config("minerva-0.09m", get_taskset(tasks), head="l1")
+    cfg = TrainConfig(tasks=tasks, dataset=None, model=model, steps=1, batch_size=2, device="cpu")
+    train(cfg, tmp_path / "run", progress=False)
+    summary = json.loads((tmp_path / "data" / "tabletop" / "meta" / "capfloor_demos.json").read_text())
+    per_task = resolve_study(None, tasks).demos["episodes_per_task"]
+    assert summary["per_task"] == {"left_cube_to_plate": per_task} and summary["taskset_version"] == 2
+    stamp = (tmp_path / "data" / "tabletop" / "meta" / "capfloor_demos.json").stat().st_mtime_ns
+    train(dataclasses.replace(cfg, steps=2), tmp_path / "run2", progress=False)
+    assert (tmp_path / "data" / "tabletop" / "meta" / "capfloor_demos.json").stat().st_mtime_ns == stamp
