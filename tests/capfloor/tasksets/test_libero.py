@@ -69,9 +69,12 @@ def test_quat_to_axis_angle_matches_scipy_rotvec():
 
 
 def test_missing_dataset_names_the_download_command_and_flag(tmp_path, monkeypatch):
-    monkeypatch.setenv("HF_HOME", str(tmp_path / "hf"))
-    monkeypatch.delenv("HF_LEROBOT_HOME", raising=False)
-    monkeypatch.delenv("HF_HUB_CACHE", raising=False)
+    # huggingface_hub and lerobot read their cache variables at import: an empty cache is set there.
+    import huggingface_hub.constants
+    import lerobot.utils.constants
+
+    monkeypatch.setattr(huggingface_hub.constants, "HF_HUB_CACHE", str(tmp_path / "hf" / "hub"))
+    monkeypatch.setattr(lerobot.utils.constants, "HF_LEROBOT_HOME", tmp_path / "hf" / "lerobot")
     for path in (None, tmp_path / "nowhere"):
         with pytest.raises(CapfloorError) as err:
             lib.find_libero_dataset(path)
