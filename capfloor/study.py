@@ -150,6 +150,9 @@ class DecisionConfig:
         resolution: stop when the floor and the largest failing candidate below it differ by at most
             this parameter ratio, ``--resolution``.
         max_trainings: the trial budget in trainings (confirmation seeds included), ``--trials``.
+        multiknob_patience: when the space has decoupled knobs (``keypoints``, ``head_width``), the
+            multi-knob phase after the uniform floor stops after this many proposals in a row
+            without a smaller passing config (``capfloor.search.multiknob``); 0 turns it off.
     """
 
     indifference: float = 0.01
@@ -160,6 +163,7 @@ class DecisionConfig:
     confirm_margin: float = 0.005
     resolution: float = 1.25
     max_trainings: int = 12
+    multiknob_patience: int = 2
 
     def __post_init__(self) -> None:
         if not (0 < self.indifference < 0.5):
@@ -179,6 +183,9 @@ class DecisionConfig:
             raise ValueError(
                 f"decision.max_trainings={self.max_trainings!r} (--trials must be an integer >= 1)"
             )
+        p = self.multiknob_patience
+        if isinstance(p, bool) or not isinstance(p, int) or p < 0:
+            raise ValueError(f"decision.multiknob_patience={p!r} (must be an integer >= 0; 0 turns it off)")
 
 
 @dataclass

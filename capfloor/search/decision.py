@@ -20,7 +20,9 @@ __all__ = [
     "Group",
     "Proposal",
     "TrialRecord",
+    "PHASE2_ROLES",
     "decide_floor",
+    "group_records",
     "knob_key",
     "plan",
     "trainings_used",
@@ -49,6 +51,11 @@ class TrialRecord:
     verdict: str | None = None
     rule: str | None = None
     worker: str | None = None
+
+
+# Roles of the multi-knob phase (``capfloor.search.multiknob``): its candidates leave the uniform-scaling
+# axis, so they never enter the bracket decided here.
+PHASE2_ROLES = ("multiknob-probe", "multiknob", "multiknob-confirm")
 
 
 def knob_key(knobs: dict[str, float]) -> tuple[tuple[str, float], ...]:
@@ -109,7 +116,8 @@ class Proposal:
     role: str
 
 
-def _group(records: Sequence[TrialRecord], cfg: StudyConfig) -> list[Group]:
+def group_records(records: Sequence[TrialRecord], cfg: StudyConfig) -> list[Group]:
+    """Finished trainings grouped by candidate, smallest first; a confirmed group's status is pooled."""
     by: dict[tuple, list[TrialRecord]] = {}
     for r in records:
         if r.state == "complete" and r.success is not None and r.params is not None:
@@ -138,7 +146,7 @@ def decide_floor(records: Sequence[TrialRecord], cfg: StudyConfig) -> FloorState
     ``hi / lo <= resolution`` (or ``hi`` is the smallest width of the space); ``done`` when ``hi`` is
     also confirmed by all its seeds, or when nothing in the space passes.
     """
-    groups = _group(records, cfg)
+    groups = group_records([r for r in records if r.role not in PHASE2_ROLES], cfg)
     d = cfg.decision
     low_w, high_w = cfg.space.width
     fails = [g for g in groups if g.status == "fail"]

@@ -8,8 +8,14 @@ their own ``resume_key`` in ``user_attrs`` and their files in ``runs/<study>/tri
 so a retried trial (after SIGKILL, Ctrl-C or a crash) resumes training from its last checkpoint and
 replays finished evaluation batches.
 
-Success enters the study as the constraint ``target - success`` (feasible when <= 0) on the single
-objective ``log10(params)``.
+Success enters the study as the constraint ``target - success`` (feasible when <= 0, with the sign
+of the sequential test's verdict) on the single objective ``log10(params)``. The constraint is written
+by the study sampler's ``constraints_func`` into the trial's ``constraints`` system attribute, the one
+place optuna-dashboard 0.21 reads feasibility from (``trial.set_constraint`` writes keys it ignores).
+The dashboard's best trial is the lowest value among complete trials, feasible or not, so an
+infeasible trial is told ``log10(params) + INFEASIBLE_PENALTY``: the smallest feasible trial is then
+the dashboard's best, the floor (its parameters stay in the trial's ``params`` user attribute, and the
+phase-2 sampler models the plain ``log10(params)``).
 """
 
 from __future__ import annotations
@@ -28,7 +34,23 @@ from typing import Any
 
 from capfloor.errors import CapfloorError
 from capfloor.search.backends import Backend
-from capfloor.search.decision import FloorState, Proposal, TrialRecord, decide_floor, plan, trainings_used
+from capfloor.search.decision import (
+    PHASE2_ROLES,
+    FloorState,
+    Proposal,
+    TrialRecord,
+    decide_floor,
+    knob_key,
+    plan,
+    trainings_used,
+)
+from capfloor.search.multiknob import (
+    MultiKnobState,
+    decoupled_knobs,
+    multiknob_state,
+    next_multiknob,
+    verdict_constraint,
+)
 from capfloor.search.statistics import Counts, SequentialTest, wilson_interval
 from capfloor.search.storage import (
     ATTR_BACKEND,
@@ -44,7 +66,16 @@ from capfloor.search.storage import (
 )
 from capfloor.study import StudyConfig
 
-__all__ = ["Search"]
+__all__ = ["INFEASIBLE_PENALTY", "Search"]
+
+# Added to an infeasible trial's told value (decades of parameters): larger than any space's span, so
+# every feasible trial ranks above every infeasible one in optuna-dashboard's best trial.
+INFEASIBLE_PENALTY = 10.0
+
+
+def _recorded_constraint(trial: Any) -> tuple[float]:
+    """The sampler's ``constraints_func``: the constraint the trial computed (see ``_run_trial``)."""
+    return (float(trial.user_attrs["constraint"]),)
 
 
 class Search:
@@ -67,8 +98,11 @@ class Search:
         self.storage = storage
         self.test = SequentialTest.from_study(cfg)
         self.on_event = on_event or (lambda kind, rec: None)
-        self._params_cache: dict[float, int] = {}
-        sampler = optuna.samplers.GPSampler(seed=cfg.seed, warn_independent_sampling=False)
+        self._params_cache: dict[tuple, int] = {}
+        # The study's sampler samples nothing: every trial is enqueued with fixed knobs (by the planner,
+        # or by phase 2, whose GPSampler runs on an in-memory copy; see ``multiknob.gp_suggest``). It is
+        # here for its ``constraints_func``, which writes the ``constraints`` list the dashboard reads.
+        sampler = optuna.samplers.TPESampler(seed=cfg.seed, constraints_func=_recorded_constraint)
         self.study = optuna.create_study(
             study_name=cfg.name, storage=storage, sampler=sampler, direction="minimize", load_if_exists=True
         )
@@ -76,19 +110,18 @@ class Search:
         self.worker_id = f"{socket.gethostname()}:{os.getpid()}"
 
     def params_of(self, width: float) -> int:
-        key = round(width, 9)
+        """Parameters of the uniform-scaling candidate at ``width`` (phase 1's axis)."""
+        return self.knob_params({"width": width})
+
+    def knob_params(self, knobs: dict[str, float]) -> int:
+        key = knob_key(knobs)
         if key not in self._params_cache:
-            self._params_cache[key] = self.backend.describe({"width": width, **self._default_knobs()}).params
+            self._params_cache[key] = self.backend.describe(dict(knobs)).params
         return self._params_cache[key]
 
-    def _default_knobs(self) -> dict[str, float]:
-        space = self.cfg.space
-        out = {}
-        for name in ("keypoints", "head_width"):
-            rng = getattr(space, name)
-            if rng is not None:
-                out[name] = math.sqrt(rng[0] * rng[1])
-        return out
+    def multiknob(self) -> MultiKnobState:
+        """The multi-knob phase so far: its floor (the search's), with the uniform-scaling floor beside it."""
+        return multiknob_state(self.records(), self.cfg)
 
     def records(self) -> list[TrialRecord]:
         return records_from_study(self.study)
@@ -152,7 +185,10 @@ class Search:
             records = self.records()
             waiting = [r for r in records if r.state == "waiting"]
             if not waiting:
-                action, proposal, _ = plan(records, self.cfg, self.params_of)
+                action, proposal, state = plan(records, self.cfg, self.params_of)
+                if action == "done" and state.done:
+                    # The uniform floor is decided: the multi-knob phase (if the space has one) goes on.
+                    action, proposal, _ = next_multiknob(records, self.cfg, self.knob_params)
                 if action != "run":
                     return action
                 self._enqueue(proposal)
@@ -195,12 +231,13 @@ class Search:
     def _run_trial(self, trial: Any) -> float:
         self._lock.release()
         space = self.cfg.space
-        knobs = {"width": trial.suggest_float("width", space.width[0], space.width[1], log=True)}
-        for name in ("keypoints", "head_width"):
-            rng = getattr(space, name)
-            if rng is not None:
-                knobs[name] = trial.suggest_float(name, rng[0], rng[1], log=True)
         attrs = trial.user_attrs
+        # Every knob is fixed by the enqueued proposal: a phase-1 trial scales uniformly (width alone),
+        # a phase-2 trial also sets the decoupled knobs.
+        knobs = {"width": trial.suggest_float("width", space.width[0], space.width[1], log=True)}
+        if attrs.get("role") in PHASE2_ROLES:
+            for name in decoupled_knobs(space):
+                knobs[name] = trial.suggest_float(name, *getattr(space, name), log=True)
         key = attrs.get("resume_key") or f"{trial.number:04d}"
         seed = int(attrs.get("seed", 0))
         trial.set_user_attr("resume_key", key)
@@ -215,13 +252,16 @@ class Search:
         trial_dir.mkdir(parents=True, exist_ok=True)
         (trial_dir / "candidate.json").write_text(json.dumps(dataclasses.asdict(cand), indent=1, default=str))
         self.on_event(
-            f"train {key} width={knobs['width']:.3g} params={cand.params / 1e6:.3g}M seed={seed}", None
+            f"train {key} {' '.join(f'{k}={v:.3g}' for k, v in knobs.items())} "
+            f"params={cand.params / 1e6:.3g}M seed={seed}",
+            None,
         )
         model = self.backend.train(cand, self.cfg.seed + seed, trial_dir)
         self.on_event(f"evaluate {key}", None)
         # Confirmation seeds feed a pooled estimate: stopping them early would bias it, so they run
         # the whole evaluation budget (only a hopeless candidate stops).
-        counts, verdict, rule = self._evaluate(model, trial_dir, sequential=attrs.get("role") != "confirm")
+        role = attrs.get("role", "search")
+        counts, verdict, rule = self._evaluate(model, trial_dir, sequential=not role.endswith("confirm"))
         low, high = wilson_interval(counts.successes, counts.rollouts)
         success = counts.overall
         trial.set_user_attr("success", success)
@@ -232,8 +272,9 @@ class Search:
         trial.set_user_attr("per_suite", counts.per_suite)
         trial.set_user_attr("verdict", verdict)
         trial.set_user_attr("rule", rule)
-        trial.set_constraint("success", self.cfg.target - success)
-        return math.log10(cand.params)
+        constraint = verdict_constraint(success, verdict, self.cfg.target)
+        trial.set_user_attr("constraint", constraint)  # written to ``constraints`` by the sampler
+        return math.log10(cand.params) + (INFEASIBLE_PENALTY if constraint > 0 else 0.0)
 
     def _evaluate(self, model: Any, trial_dir: Path, sequential: bool = True) -> tuple[Counts, str, str]:
         """Sequential test over batches of init states; finished batches replay from ``eval.jsonl``."""

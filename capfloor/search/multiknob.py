@@ -1,0 +1,314 @@
+"""The multi-knob phase: after the uniform-scaling floor, a smaller config with another split.
+
+Phase 1 (:mod:`~capfloor.search.decision`) scales the whole model with one width and brackets the
+uniform-scaling floor. Where the space has decoupled knobs (``head_width``, the head's width on top of
+the width; ``keypoints``, the keypoint count), a config with fewer parameters but another split (a
+lighter head, fewer keypoints) may pass where the uniform one at that size fails. Phase 2 looks for one:
+
+1. one probe per decoupled knob, in the order of :data:`DECOUPLED`: that knob at the low end of its
+   range, the others uniform (1.0), the width cut so that the probe is one ``resolution`` step below
+   the current floor;
+2. then Optuna's ``GPSampler`` proposes (constrained expected improvement over every finished trial of
+   both phases, refit on an in-memory copy so that a proposal is a deterministic function of the trials:
+   a resumed search or a second worker proposes the same config), its width cut in the same way.
+
+"Smaller" is one ``resolution`` step: the uniform floor is only known to within that ratio, so a config
+less than one step below it is not a finding. A proposal that passes its sequential test is confirmed
+with the study's training seeds like the uniform floor; a confirmed pass is the new floor. The phase stops
+after ``decision.multiknob_patience`` proposals in a row without one, or when the trial budget could not
+confirm another pass.
+
+Everything here is a pure function of the trial records except :func:`gp_suggest` (Optuna, in memory).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from capfloor.search.decision import (
+    PHASE2_ROLES,
+    Group,
+    Proposal,
+    TrialRecord,
+    decide_floor,
+    group_records,
+    knob_key,
+    trainings_used,
+)
+from capfloor.search.statistics import stable_seed
+from capfloor.study import SpaceConfig, StudyConfig
+
+__all__ = [
+    "DECOUPLED",
+    "MultiKnobState",
+    "decoupled_knobs",
+    "gp_suggest",
+    "multiknob_state",
+    "next_multiknob",
+    "verdict_constraint",
+]
+
+# The knobs that move the vision/head/keypoint split away from uniform scaling, in probe order: the
+# head first (the paper finds starved vision costs success at equal total, so a light head is the
+# likelier saving), then the keypoints.
+DECOUPLED = ("head_width", "keypoints")
+
+# A failing trial's constraint is at least this (infeasible), even where its point estimate reached
+# the target: the verdict, not the point estimate, decides feasibility.
+_FAIL_EPS = 1e-6
+
+# Roles of the uniform-scaling phase whose trials feed the sampler (other roles may train at another
+# budget, so their success is not comparable).
+_PHASE1_ROLES = ("anchor", "search", "confirm")
+
+Suggest = Callable[[Sequence[TrialRecord], StudyConfig], dict[str, float]]
+
+
+def verdict_constraint(success: float, verdict: str | None, target: float) -> float:
+    """The constraint a trial records: ``target - success``, with the sign of the sequential test's verdict.
+
+    A pass inside the indifference zone below the target is feasible (0.0); a fail is infeasible even
+    when its point estimate reached the target. Feasible when <= 0, as Optuna reads constraints.
+    """
+    gap = target - success
+    return min(gap, 0.0) if verdict == "pass" else max(gap, _FAIL_EPS)
+
+
+def decoupled_knobs(space: SpaceConfig) -> tuple[str, ...]:
+    """The decoupled knobs this space searches (an empty tuple: no multi-knob phase)."""
+    return tuple(name for name in DECOUPLED if getattr(space, name) is not None)
+
+
+def _uniform(space: SpaceConfig) -> dict[str, float]:
+    """The decoupled knobs at uniform scaling (1.0), clipped into their ranges."""
+    out = {}
+    for name in decoupled_knobs(space):
+        low, high = getattr(space, name)
+        out[name] = min(max(1.0, low), high)
+    return out
+
+
+def _accepted(group: Group, cfg: StudyConfig) -> bool:
+    return group.status == "pass" and (group.confirmed or cfg.decision.seeds <= 1)
+
+
+@dataclass
+class MultiKnobState:
+    """Phase 2 so far, beside the uniform-scaling floor of phase 1.
+
+    Attributes:
+        uniform: the uniform-scaling floor (phase 1), None until phase 1 found one.
+        groups: phase-2 candidates in the order they were proposed.
+        best: the smallest confirmed phase-2 pass below the uniform floor, if any.
+        pending: a phase-2 candidate that passed on its first seed and awaits its confirmation seeds.
+        since_improvement: proposals since the last new floor (pending ones not counted).
+        done: the phase has stopped (or never runs: no decoupled knobs, no uniform floor).
+        reason: why it stopped, or ``searching``.
+    """
+
+    uniform: Group | None
+    groups: list[Group]
+    best: Group | None
+    pending: Group | None
+    since_improvement: int
+    done: bool
+    reason: str
+
+    @property
+    def floor(self) -> Group | None:
+        """The floor the search reports: the smallest confirmed pass of either phase."""
+        return self.best if self.best is not None else self.uniform
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-able rows for the report: the floor with its split, and the uniform floor beside it."""
+        return {
+            "floor": _split(self.floor),
+            "uniform_floor": _split(self.uniform),
+            "floor_vs_uniform": (
+                self.floor.params / self.uniform.params
+                if self.floor is not None and self.uniform is not None
+                else None
+            ),
+            "proposals": len(self.groups),
+            "reason": self.reason,
+        }
+
+
+def _split(group: Group | None) -> dict[str, Any] | None:
+    if group is None:
+        return None
+    first = group.records[0]
+    rollouts = sum(r.rollouts for r in group.records)
+    return {
+        "knobs": dict(group.knobs),
+        "params": group.params,
+        "vision_params": first.vision_params,
+        "head_params": first.head_params,
+        "keypoints": group.knobs.get("keypoints", 1.0),
+        "success": sum(r.successes for r in group.records) / max(1, rollouts),
+        "seeds": group.seeds,
+    }
+
+
+def _phase2(records: Sequence[TrialRecord]) -> list[TrialRecord]:
+    return [r for r in records if r.role in PHASE2_ROLES]
+
+
+def multiknob_state(records: Sequence[TrialRecord], cfg: StudyConfig) -> MultiKnobState:
+    """Phase 2's candidates, its floor and whether it has stopped, from the trial records."""
+    uniform_state = decide_floor(records, cfg)
+    uniform = uniform_state.floor if uniform_state.done else None
+    phase2 = _phase2(records)
+    first_number: dict[tuple, int] = {}
+    for r in phase2:
+        first_number.setdefault(knob_key(r.knobs), r.number)
+    groups = sorted(group_records(phase2, cfg), key=lambda g: first_number[knob_key(g.knobs)])
+    off = not decoupled_knobs(cfg.space) or cfg.decision.multiknob_patience == 0
+    if off or uniform is None:
+        reason = "no decoupled knobs" if off else "no uniform floor"
+        return MultiKnobState(uniform, groups, None, None, 0, True, reason)
+    best, pending, since = None, None, 0
+    current = uniform.params
+    for g in groups:
+        if g.status == "pass" and not _accepted(g, cfg) and g.params < current:
+            pending = g
+            continue
+        if _accepted(g, cfg) and g.params < current:
+            best, current, since = g, g.params, 0
+        else:
+            since += 1
+    done = pending is None and since >= cfg.decision.multiknob_patience
+    reason = f"{since} proposals without a smaller floor" if done else "searching"
+    return MultiKnobState(uniform, groups, best, pending, since, done, reason)
+
+
+def _fit_width(
+    knobs: dict[str, float], cap: float, space: SpaceConfig, params_of: Callable[[dict[str, float]], int]
+) -> dict[str, float] | None:
+    """``knobs`` with the width cut (if needed) so that the candidate has at most ``cap`` parameters;
+    None when even the smallest width is above it."""
+    low, high = space.width
+    width = min(max(knobs.get("width", high), low), high)
+    if params_of({**knobs, "width": width}) <= cap:
+        return {**knobs, "width": width}
+    if params_of({**knobs, "width": low}) > cap:
+        return None
+    # Parameters grow with the width (in steps: CNN widths round to channel_multiple); bisect in log width.
+    a, b = math.log(low), math.log(width)
+    for _ in range(30):
+        mid = 0.5 * (a + b)
+        if params_of({**knobs, "width": math.exp(mid)}) <= cap:
+            a = mid
+        else:
+            b = mid
+    return {**knobs, "width": math.exp(a)}
+
+
+def next_multiknob(
+    records: Sequence[TrialRecord],
+    cfg: StudyConfig,
+    params_of: Callable[[dict[str, float]], int],
+    suggest: Suggest | None = None,
+) -> tuple[str, Proposal | None, MultiKnobState]:
+    """Phase 2's next step once phase 1 is done: ``("run", proposal)``, ``("wait", None)`` or ``"done"``.
+
+    ``params_of`` maps knobs to total parameters (the backend's ``describe``); ``suggest`` proposes knobs
+    from the records (default :func:`gp_suggest`).
+    """
+    state = multiknob_state(records, cfg)
+    if state.done:
+        return "done", None, state
+    d = cfg.decision
+    phase2 = _phase2(records)
+    active = [r for r in phase2 if r.state in ("running", "waiting")]
+    if state.pending is not None:
+        key = knob_key(state.pending.knobs)
+        busy = {r.seed for r in phase2 if knob_key(r.knobs) == key}
+        missing = [s for s in range(d.seeds) if s not in busy]
+        if missing:
+            return "run", Proposal(dict(state.pending.knobs), missing[0], "multiknob-confirm"), state
+        return ("wait" if active else "done"), None, state
+    if active:
+        # One phase-2 candidate at a time: the next proposal depends on this one's verdict.
+        return "wait", None, state
+    if d.max_trainings - trainings_used(records) < max(1, d.seeds):
+        state.done, state.reason = True, "trial budget spent"
+        return "done", None, state
+    space = cfg.space
+    cap = state.floor.params / d.resolution
+    tried = {knob_key(r.knobs) for r in phase2}
+    for name in decoupled_knobs(space):
+        low = getattr(space, name)[0]
+        probed = any(
+            r.role == "multiknob-probe" and abs(math.log(r.knobs.get(name, 1.0) / low)) < 1e-9 for r in phase2
+        )
+        if probed:
+            continue
+        knobs = _fit_width({**_uniform(space), name: low}, cap, space, params_of)
+        if knobs is not None and knob_key(knobs) not in tried:
+            return "run", Proposal(knobs, 0, "multiknob-probe"), state
+    knobs = (suggest or gp_suggest)(records, cfg)
+    knobs = _fit_width(knobs, cap, space, params_of)
+    if knobs is None:
+        state.done, state.reason = True, "no smaller config in the space"
+        return "done", None, state
+    if knob_key(knobs) in tried:
+        state.done, state.reason = True, "the sampler proposed a config already tried"
+        return "done", None, state
+    return "run", Proposal(knobs, 0, "multiknob"), state
+
+
+def _points(records: Sequence[TrialRecord], cfg: StudyConfig) -> list[tuple[dict[str, float], int, float]]:
+    """(knobs, params, constraint) of every finished trial of both phases; a group's trials share the
+    constraint of its (pooled) status."""
+    use = [r for r in records if r.role in _PHASE1_ROLES + PHASE2_ROLES]
+    out = []
+    for g in group_records(use, cfg):
+        rollouts = sum(r.rollouts for r in g.records)
+        success = sum(r.successes for r in g.records) / max(1, rollouts)
+        constraint = verdict_constraint(success, g.status, cfg.target)
+        for r in g.records:
+            out.append((dict(r.knobs), g.params, constraint))
+    return out
+
+
+def gp_suggest(records: Sequence[TrialRecord], cfg: StudyConfig) -> dict[str, float]:
+    """Knobs proposed by Optuna's ``GPSampler`` (constrained log expected improvement) from the records.
+
+    The sampler runs on an in-memory study that holds every finished trial (objective ``log10(params)``,
+    constraint :func:`verdict_constraint`), seeded by the study seed and the number of trials, so the
+    same records give the same proposal."""
+    import optuna
+    from optuna.distributions import FloatDistribution
+
+    from capfloor.search.storage import quiet_optuna
+
+    quiet_optuna()
+    space = cfg.space
+    dists = {"width": FloatDistribution(*space.width, log=True)}
+    for name in decoupled_knobs(space):
+        dists[name] = FloatDistribution(*getattr(space, name), log=True)
+    points = _points(records, cfg)
+    sampler = optuna.samplers.GPSampler(
+        seed=stable_seed(cfg.seed, "multiknob", len(points)),
+        n_startup_trials=1,
+        warn_independent_sampling=False,
+    )
+    study = optuna.create_study(direction="minimize", sampler=sampler)
+    uniform = _uniform(space)
+    for knobs, params, constraint in points:
+        values = {**uniform, **knobs}
+        clipped = {n: min(max(values[n], d.low), d.high) for n, d in dists.items()}
+        study.add_trial(
+            optuna.trial.create_trial(
+                params=clipped,
+                distributions=dists,
+                value=math.log10(params),
+                constraints={"success": constraint},
+            )
+        )
+    trial = study.ask(dists)
+    return {n: float(v) for n, v in trial.params.items()}
