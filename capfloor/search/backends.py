@@ -23,26 +23,28 @@ __all__ = ["Backend", "Candidate", "TrainEvalBackend", "make_backend", "train_th
 
 @dataclass
 class Candidate:
-    """One resolved point of the search space."""
+    """One resolved point of the search space, at one training budget (``steps``; None: the study's)."""
 
     knobs: dict[str, float]
     params: int
     vision_params: int | None = None
     head_params: int | None = None
     config: dict[str, Any] = field(default_factory=dict)
+    steps: int | None = None
 
 
 class Backend(Protocol):
     """What a trial needs: resolve knobs, train one seed, evaluate batches of init states.
 
-    ``train`` must resume from whatever it left in ``trial_dir`` (a retried trial calls it again with
-    the same directory); ``evaluator`` yields a callable mapping a range of init indices to the
-    per-suite counts over all tasks on those init states.
+    ``describe`` resolves knobs at a training budget (a multiple of the study's steps; the candidate
+    carries the steps it trains). ``train`` must resume from whatever it left in ``trial_dir`` (a
+    retried trial calls it again with the same directory); ``evaluator`` yields a callable mapping a
+    range of init indices to the per-suite counts over all tasks on those init states.
     """
 
     n_init_states: int
 
-    def describe(self, knobs: dict[str, float]) -> Candidate: ...
+    def describe(self, knobs: dict[str, float], budget: float = 1.0) -> Candidate: ...
 
     def train(self, candidate: Candidate, seed: int, trial_dir: Path) -> Any: ...
 
@@ -84,13 +86,29 @@ class TrainEvalBackend:
             cfg = cfg.replace(n_keypoints=max(4, int(round(cfg.n_keypoints * knobs["keypoints"]))))
         return cfg
 
-    def describe(self, knobs: dict[str, float]) -> Candidate:
+    @property
+    def base_steps(self) -> int:
+        """Training steps at budget 1: the study's ``train.steps``, else TrainConfig's default."""
+        import dataclasses
+
+        from capfloor.train import TrainConfig
+
+        default = next(f.default for f in dataclasses.fields(TrainConfig) if f.name == "steps")
+        return int(self.cfg.train.get("steps", default))
+
+    def describe(self, knobs: dict[str, float], budget: float = 1.0) -> Candidate:
         from minerva_models import count_parameters
 
         mcfg = self._model_config(knobs)
         counted = count_parameters(mcfg)
+        steps = max(1, int(round(self.base_steps * budget)))
         return Candidate(
-            dict(knobs), int(counted["total"]), counted.get("vision"), counted.get("head"), mcfg.to_dict()
+            dict(knobs),
+            int(counted["total"]),
+            counted.get("vision"),
+            counted.get("head"),
+            mcfg.to_dict(),
+            steps,
         )
 
     def train(self, candidate: Candidate, seed: int, trial_dir: Path) -> Path:
@@ -98,6 +116,8 @@ class TrainEvalBackend:
 
         kwargs = {"tasks": self.cfg.tasks, "dataset": None, **self.cfg.train}
         kwargs.update(model=self._model_config(candidate.knobs), seed=seed)
+        if candidate.steps is not None:
+            kwargs["steps"] = candidate.steps
         if self.cfg.teacher not in (None, "auto"):
             kwargs["teacher"] = self.cfg.teacher
         try:

@@ -1,9 +1,26 @@
 """A simulated MINERVA family for tests and the efficiency benchmark: no training, binomial rollouts.
 
-:class:`OracleBackend` maps a width to parameters and parameters to a true success rate on the
-paper's scaling curve (:data:`PAPER_CURVE`), with a training-seed offset; each rollout succeeds with
-that rate. It implements the same :class:`~capfloor.search.backends.Backend` protocol as the real
-pipeline, so the planner and the runner are tested and benchmarked on it.
+:class:`OracleBackend` maps knobs to a vision/head split, the split to effective parameters (the
+allocation term), effective parameters to a success rate on the paper's scaling curve
+(:data:`PAPER_CURVE`), and scales that by how far a training of ``steps`` got (the budget term);
+a training-seed offset is added and each rollout succeeds with the result. It implements the same
+:class:`~capfloor.search.backends.Backend` protocol as the real pipeline, so the planner and the
+runner are tested and benchmarked on it.
+
+Calibration (the constants are the defaults of :class:`OracleBackend`):
+
+- **Allocation**, on the paper's vision-allocation ablation: at an equal ~1M total, moving vision from
+  0.49M to 0.13M costs 1.41 points, and every split giving vision 50-80% lands in a flat 96.3-96.8
+  band. Effective params are ``total * (w * v / v0 + (1 - w) * (1 - v) / (1 - v0))`` for the vision
+  share ``v`` (``v0`` the uniform split's share, so the uniform family sits on the curve); ``w = 0.833``
+  gives -1.41 points at 0.99M (0.13M vision) and 96.46-96.79% for shares 0.5-0.8.
+- **Budget**, on the tabletop figures (task set version 1/2): at 1,500 steps the 0.09M scores 0% and
+  the 0.54M 47-60%, at 12,000 steps 84% and 88-96%. A training first spends ``learn_delay * (0.54M /
+  p) ** delay_exponent`` steps learning nothing, then closes the gap to its asymptote with time
+  constant ``learn_steps``; the factor is normalised to 1 at ``full_steps``, where the curve holds.
+  Fitted to the ratios success(1.5k) / success(12k): 0.54M 0.58, 0.24M 0.41, 0.09M 0 (delay 2.2k
+  steps). The absolute levels stay the paper curve's (68.3% at 0.09M, not tabletop's 84%): the
+  oracle is the paper's family trained at the paper's budget when ``steps == full_steps``.
 """
 
 from __future__ import annotations
@@ -37,13 +54,16 @@ PAPER_CURVE: tuple[tuple[float, float], ...] = (
 
 @dataclass
 class OracleBackend:
-    """A simulated family: params from the width, success from a scaling curve, binomial rollouts.
+    """A simulated family: success(vision params, head params, training steps), binomial rollouts.
 
-    ``params = base_params * width**2``; a trained seed's true success is the curve (piecewise linear
-    in log10 params) plus a training-seed offset ``N(0, seed_sd)``; each rollout succeeds with that
-    probability. Everything is a deterministic function of ``(oracle_seed, width, seed, init range)``,
-    so a retried trial sees the same model. ``train_seconds`` makes training take wall time, in
-    resumable one-second steps recorded in ``trial_dir/oracle_train.json`` (for kill/resume tests).
+    ``width`` scales both sides by ``width**2`` around ``base_params`` split ``vision_share`` /
+    ``1 - vision_share``; ``keypoints`` multiplies the vision side, ``head_width`` the head's width (so
+    its params by ``head_width**2``). A trained seed's true success is
+    ``curve(effective params) * budget factor + N(0, seed_sd)`` (see the module docstring), each
+    rollout succeeds with that probability. Everything is a deterministic function of ``(oracle_seed,
+    knobs, steps, seed, init range)``, so a retried trial sees the same model. A trial at budget ``b``
+    trains ``round(b * steps)`` steps. ``train_seconds`` makes training take wall time, in resumable
+    one-second steps recorded in ``trial_dir/oracle_train.json`` (for kill/resume tests).
     """
 
     curve: tuple[tuple[float, float], ...] = PAPER_CURVE
@@ -54,15 +74,44 @@ class OracleBackend:
     tasks_per_suite: int = 10
     n_init_states: int = 50
     train_seconds: float = 0.0
+    vision_share: float = 0.6
+    vision_weight: float = 0.833
+    steps: int = 12000
+    full_steps: int = 12000
+    learn_delay: float = 340.0
+    delay_exponent: float = 1.05
+    learn_steps: float = 1340.0
 
     def true_success(self, params: float) -> float:
-        """The curve at ``params`` (mean over training seeds)."""
+        """The curve at ``params`` (a uniform split trained ``full_steps``; mean over training seeds)."""
         xs = np.log10([p for p, _ in self.curve])
         ys = np.array([s for _, s in self.curve])
         return float(np.clip(np.interp(math.log10(params), xs, ys), 0.0, 1.0))
 
+    def effective_params(self, vision: float, head: float) -> float:
+        """The allocation term: the uniform-split size that scores like this split."""
+        total = vision + head
+        v, v0, w = vision / total, self.vision_share, self.vision_weight
+        return total * (w * v / v0 + (1 - w) * (1 - v) / (1 - v0))
+
+    def budget_factor(self, params: float, steps: float) -> float:
+        """The budget term: the share of its asymptote a model of ``params`` reaches in ``steps``."""
+
+        def reached(s: float) -> float:
+            delay = self.learn_delay * (0.54e6 / params) ** self.delay_exponent
+            return 1.0 - math.exp(-max(0.0, s - delay) / self.learn_steps)
+
+        full = reached(self.full_steps)
+        return min(1.0, reached(steps) / full) if full > 0 else 0.0
+
+    def success(self, vision: float, head: float, steps: float | None = None) -> float:
+        """Mean success over training seeds of this split trained ``steps`` (default ``self.steps``)."""
+        p = self.effective_params(vision, head)
+        steps = self.steps if steps is None else steps
+        return self.true_success(p) * self.budget_factor(p, steps)
+
     def crossing(self, target: float) -> float:
-        """Smallest params where the curve reaches ``target`` (the true floor)."""
+        """Smallest params where the curve reaches ``target`` (the true floor at ``full_steps``)."""
         xs = np.log10([p for p, _ in self.curve])
         ys = np.array([s for _, s in self.curve])
         if ys[0] >= target:
@@ -73,10 +122,38 @@ class OracleBackend:
                 return float(10 ** (xs[i - 1] + t * (xs[i] - xs[i - 1])))
         return math.inf
 
-    def describe(self, knobs: dict[str, float]) -> Candidate:
+    def floor_at(self, target: float, steps: float) -> float:
+        """Smallest uniform-split params reaching ``target`` after ``steps`` (the true floor there)."""
+        lo, hi = math.log10(self.curve[0][0]) - 2, math.log10(self.curve[-1][0])
+        share = self.vision_share
+        if self.success(share * 10**hi, (1 - share) * 10**hi, steps) < target:
+            return math.inf
+        for _ in range(60):  # success is increasing in params along the uniform split
+            mid = (lo + hi) / 2
+            if self.success(share * 10**mid, (1 - share) * 10**mid, steps) >= target:
+                hi = mid
+            else:
+                lo = mid
+        return float(10**hi)
+
+    def describe(self, knobs: dict[str, float], budget: float = 1.0) -> Candidate:
         width = float(knobs["width"])
-        params = int(round(self.base_params * width**2))
-        return Candidate(dict(knobs), params, int(params * 0.6), params - int(params * 0.6), {"width": width})
+        vision = self.vision_share * self.base_params * width**2 * float(knobs.get("keypoints", 1.0))
+        head = (1 - self.vision_share) * self.base_params * (width * float(knobs.get("head_width", 1.0))) ** 2
+        if "keypoints" not in knobs and "head_width" not in knobs:
+            # The uniform split as before the split knobs existed (integer rounding of the old oracle).
+            params = int(round(self.base_params * width**2))
+            v_int = int(params * self.vision_share)
+            return Candidate(
+                dict(knobs), params, v_int, params - v_int, {"width": width}, self._steps(budget)
+            )
+        params = int(round(vision + head))
+        return Candidate(
+            dict(knobs), params, int(round(vision)), int(round(head)), {"width": width}, self._steps(budget)
+        )
+
+    def _steps(self, budget: float) -> int:
+        return int(round(self.steps * budget))
 
     def train(self, candidate: Candidate, seed: int, trial_dir: Path) -> dict[str, Any]:
         trial_dir.mkdir(parents=True, exist_ok=True)
@@ -87,9 +164,21 @@ class OracleBackend:
             time.sleep(min(1.0, self.train_seconds - state["seconds"]))
             state["seconds"] += 1
             state_path.write_text(json.dumps(state))
-        rng = np.random.default_rng(stable_seed(self.oracle_seed, round(candidate.knobs["width"], 9), seed))
-        success = self.true_success(candidate.params) + rng.normal(0.0, self.seed_sd)
-        return {"success": float(np.clip(success, 0.0, 1.0)), "key": (candidate.knobs["width"], seed)}
+        steps = candidate.steps if candidate.steps is not None else self.steps
+        # The old oracle's key for a width-only candidate at the default budget keeps its draws.
+        key: tuple = (round(candidate.knobs["width"], 9), seed)
+        extra = sorted((k, round(float(v), 9)) for k, v in candidate.knobs.items() if k != "width")
+        if extra or steps != self.steps:
+            key = (*key, *extra, steps)
+        rng = np.random.default_rng(stable_seed(self.oracle_seed, *key))
+        if len(key) == 2:  # the uniform split: on the curve at its exact params, as before the split
+            p = float(candidate.params)
+            mean = self.true_success(p) * self.budget_factor(p, steps)
+            key = (candidate.knobs["width"], seed)
+        else:
+            mean = self.success(candidate.vision_params, candidate.head_params, steps)
+        success = mean + rng.normal(0.0, self.seed_sd)
+        return {"success": float(np.clip(success, 0.0, 1.0)), "key": key}
 
     @contextlib.contextmanager
     def evaluator(self, model: dict[str, Any]) -> Iterator[Callable[[range], Counts]]:
