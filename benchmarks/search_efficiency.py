@@ -87,6 +87,129 @@ def run_grid(seed: int, seed_sd: float) -> dict:
     return {"trainings": trainings, "rollouts": rollouts, "within": within, "ok": ok, "floor": floor}
 
 
+# The multi-knob benchmark's oracle: the head adds little (vision_weight 0.95 against the paper
+# calibration's 0.833), so a head-light split reaches the uniform floor's success with ~1/3 fewer
+# parameters; target 0.90, where the paper curve is steep enough (18 points a decade) that a config 20%
+# below the uniform floor is told from it by the sequential test.
+MULTIKNOB_TARGET = 0.90
+MULTIKNOB_VISION_WEIGHT = 0.95
+MULTIKNOB_HEAD_WIDTH = (0.25, 2.0)
+MULTIKNOB_MAX_TRAININGS = 16
+
+
+def run_capfloor_multiknob(seed: int, seed_sd: float, decision: DecisionConfig, tmp: Path) -> dict:
+    """One search over width and head_width (uniform bracket, then the multi-knob phase)."""
+    import dataclasses
+
+    backend = OracleBackend(oracle_seed=seed, seed_sd=seed_sd, vision_weight=MULTIKNOB_VISION_WEIGHT)
+    base = backend.base_params
+    width = (math.sqrt(PAPER_CURVE[0][0] / base), math.sqrt(PAPER_CURVE[-1][0] / base))
+    cfg = StudyConfig(
+        name=f"bench-mk-{seed}",
+        tasks="oracle",
+        target=MULTIKNOB_TARGET,
+        space=SpaceConfig(base="oracle", width=width, head_width=MULTIKNOB_HEAD_WIDTH),
+        eval=EvalBudget(batch_inits=5, max_inits=50),
+        decision=dataclasses.replace(decision, max_trainings=MULTIKNOB_MAX_TRAININGS),
+        seed=seed,
+    )
+    search = Search(cfg, backend, tmp / f"mk{seed}", open_storage(":memory:", tmp))
+    search.work()
+    mk = search.multiknob()
+    recs = [r for r in search.records() if r.state == "complete"]
+    floor, uniform = mk.floor, mk.uniform
+    true = None
+    if floor is not None:
+        first = floor.records[0]
+        true = backend.success(first.vision_params, first.head_params)
+    smaller = floor is not None and uniform is not None and floor.params <= uniform.params / 1.25 * (1 + 1e-9)
+    return {
+        "trainings": len(recs),
+        "phase2_trainings": sum(r.role.startswith("multiknob") for r in recs),
+        "smaller": smaller,
+        "passing": true is not None and true >= MULTIKNOB_TARGET - 0.01,
+        "ratio": floor.params / uniform.params if floor is not None and uniform is not None else None,
+        "reason": mk.reason,
+    }
+
+
+def _summary_multiknob(rows: list[dict]) -> dict:
+    t = [r["trainings"] for r in rows]
+    ratios = [r["ratio"] for r in rows if r["ratio"] is not None]
+    return {
+        "smaller_floor_rate": float(np.mean([r["smaller"] and r["passing"] for r in rows])),
+        "floor_true_success_ge_target_minus_1pt_rate": float(np.mean([r["passing"] for r in rows])),
+        "floor_vs_uniform_median": float(np.median(ratios)) if ratios else None,
+        "trainings_median": float(np.median(t)),
+        "trainings_max": int(max(t)),
+        "phase2_trainings_median": float(np.median([r["phase2_trainings"] for r in rows])),
+        "reasons": {k: sum(r["reason"] == k for r in rows) for k in sorted({r["reason"] for r in rows})},
+        "oracle": {
+            "target": MULTIKNOB_TARGET,
+            "vision_weight": MULTIKNOB_VISION_WEIGHT,
+            "head_width": MULTIKNOB_HEAD_WIDTH,
+            "max_trainings": MULTIKNOB_MAX_TRAININGS,
+        },
+    }
+
+
+PEER_ROLLOUTS_INITS = 5  # 5 init states x 40 tasks: a fixed 200 rollouts per evaluation
+
+
+def run_optuna_peer(seed: int, seed_sd: float, sampler: str, trials: int) -> dict:
+    """Plain Optuna on the width axis: ``trials`` trainings, each evaluated on a fixed 200 rollouts,
+    minimising log10(params) under the constraint ``target - success`` (GPSampler or TPESampler with
+    ``constraints_func``); the floor is ``study.best_trial`` (the smallest feasible trial)."""
+    import warnings
+
+    import optuna
+
+    backend = _oracle(seed, seed_sd)
+    base = backend.base_params
+    low, high = math.sqrt(PAPER_CURVE[0][0] / base), math.sqrt(PAPER_CURVE[-1][0] / base)
+
+    def constraints(t: optuna.trial.FrozenTrial) -> tuple[float]:
+        return (t.user_attrs["constraint"],)
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # GPSampler's constraints_func is deprecated in Optuna 5
+        if sampler == "gp":
+            smp = optuna.samplers.GPSampler(seed=seed, constraints_func=constraints)
+        else:
+            smp = optuna.samplers.TPESampler(seed=seed, constraints_func=constraints)
+    study = optuna.create_study(direction="minimize", sampler=smp)
+    rollouts = 0
+
+    def objective(trial: optuna.Trial) -> float:
+        nonlocal rollouts
+        cand = backend.describe({"width": trial.suggest_float("width", low, high, log=True)})
+        model = backend.train(cand, 0, Path("/nonexistent-unused"))
+        with backend.evaluator(model) as run:
+            counts = run(range(0, PEER_ROLLOUTS_INITS))
+        rollouts += counts.rollouts
+        trial.set_user_attr("constraint", TARGET - counts.overall)
+        trial.set_user_attr("params", cand.params)
+        return math.log10(cand.params)
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        study.optimize(objective, n_trials=trials)
+    try:
+        best = study.best_trial
+        floor, found_at = best.user_attrs["params"], best.number + 1
+    except ValueError:  # no feasible trial
+        floor, found_at = None, trials
+    within, ok = _score(backend, floor)
+    return {
+        "trainings": trials,
+        "rollouts": rollouts,
+        "within": within,
+        "ok": ok,
+        "floor": floor,
+        "at": found_at,
+    }
+
+
 def _summary(rows: list[dict]) -> dict:
     t = [r["trainings"] for r in rows]
     return {
@@ -97,6 +220,25 @@ def _summary(rows: list[dict]) -> dict:
         "floor_true_success_ge_94_rate": float(np.mean([r["ok"] for r in rows])),
         "both_rate": float(np.mean([r["within"] and r["ok"] for r in rows])),
     }
+
+
+def _multiknob_and_peers(args: argparse.Namespace, decision: DecisionConfig, parts: set[str]) -> dict:
+    """``capfloor_multiknob.*`` and the plain-Optuna peers ``optuna_gp.*``, ``optuna_tpe.*``."""
+    out: dict = {}
+    if "multiknob" in parts:
+        with tempfile.TemporaryDirectory() as tmp:
+            rows = [run_capfloor_multiknob(i, args.seed_sd, decision, Path(tmp)) for i in range(args.repeats)]
+        out["capfloor_multiknob"] = _summary_multiknob(rows)
+    if "peers" in parts:
+        for name in ("gp", "tpe"):
+            rows = [
+                run_optuna_peer(i, args.seed_sd, name, decision.max_trainings) for i in range(args.repeats)
+            ]
+            summary = _summary(rows)
+            summary["evaluation"] = f"fixed {PEER_ROLLOUTS_INITS * 40} rollouts"
+            summary["trainings_to_floor_median"] = float(np.median([r["at"] for r in rows]))
+            out[f"optuna_{name}"] = summary
+    return out
 
 
 def main() -> None:
@@ -114,14 +256,20 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=3, help="confirmation seeds (--seeds of capfloor search)")
     ap.add_argument("--resolution", type=float, default=1.25)
     ap.add_argument("--decision", default="{}", help="extra DecisionConfig fields as JSON")
+    ap.add_argument(
+        "--parts",
+        default="capfloor,grid,multiknob,peers",
+        help="comma-separated parts to run (capfloor, grid, multiknob, peers)",
+    )
     args = ap.parse_args()
+    parts = set(args.parts.split(","))
     decision = DecisionConfig(
         seeds=args.seeds, resolution=args.resolution, max_trainings=12, **json.loads(args.decision)
     )
     start = time.time()
     with tempfile.TemporaryDirectory() as tmp:
         ours = [run_capfloor(i, args.seed_sd, decision, Path(tmp)) for i in range(args.repeats)]
-    grid = [run_grid(i, args.seed_sd) for i in range(args.repeats)]
+    grid = [run_grid(i, args.seed_sd) for i in range(args.repeats)] if "grid" in parts else []
     out = {
         "oracle": {
             "curve": PAPER_CURVE,
@@ -138,10 +286,11 @@ def main() -> None:
             "max_trainings": decision.max_trainings,
         },
         "capfloor": _summary(ours),
-        "grid": _summary(grid),
+        **({"grid": _summary(grid)} if grid else {}),
         "capfloor_reasons": {k: sum(r["reason"] == k for r in ours) for k in {r["reason"] for r in ours}},
-        "seconds": round(time.time() - start, 1),
     }
+    out.update(_multiknob_and_peers(args, decision, parts))
+    out["seconds"] = round(time.time() - start, 1)
     print(json.dumps(out))
 
 

@@ -180,17 +180,27 @@ def multiknob_state(records: Sequence[TrialRecord], cfg: StudyConfig) -> MultiKn
             best, current, since = g, g.params, 0
         else:
             since += 1
-    done = pending is None and since >= cfg.decision.multiknob_patience
-    reason = f"{since} proposals without a smaller floor" if done else "searching"
-    return MultiKnobState(uniform, groups, best, pending, since, done, reason)
+    d = cfg.decision
+    if pending is None and since >= d.multiknob_patience:
+        return MultiKnobState(
+            uniform, groups, best, None, since, True, f"{since} proposals without a smaller floor"
+        )
+    if pending is None and d.max_trainings - trainings_used(records) < max(1, d.seeds):
+        # Another proposal could not be confirmed within the budget.
+        return MultiKnobState(uniform, groups, best, None, since, True, "trial budget spent")
+    return MultiKnobState(uniform, groups, best, pending, since, False, "searching")
 
 
 def _fit_width(
-    knobs: dict[str, float], cap: float, space: SpaceConfig, params_of: Callable[[dict[str, float]], int]
+    knobs: dict[str, float],
+    cap: float,
+    space: SpaceConfig,
+    params_of: Callable[[dict[str, float]], int],
+    low: float | None = None,
 ) -> dict[str, float] | None:
     """``knobs`` with the width cut (if needed) so that the candidate has at most ``cap`` parameters;
-    None when even the smallest width is above it."""
-    low, high = space.width
+    None when even the lowest width (``low``, default the space's) is above it."""
+    low, high = low if low is not None else space.width[0], space.width[1]
     width = min(max(knobs.get("width", high), low), high)
     if params_of({**knobs, "width": width}) <= cap:
         return {**knobs, "width": width}
@@ -234,9 +244,6 @@ def next_multiknob(
     if active:
         # One phase-2 candidate at a time: the next proposal depends on this one's verdict.
         return "wait", None, state
-    if d.max_trainings - trainings_used(records) < max(1, d.seeds):
-        state.done, state.reason = True, "trial budget spent"
-        return "done", None, state
     space = cfg.space
     cap = state.floor.params / d.resolution
     tried = {knob_key(r.knobs) for r in phase2}
@@ -251,7 +258,7 @@ def next_multiknob(
         if knobs is not None and knob_key(knobs) not in tried:
             return "run", Proposal(knobs, 0, "multiknob-probe"), state
     knobs = (suggest or gp_suggest)(records, cfg)
-    knobs = _fit_width(knobs, cap, space, params_of)
+    knobs = _fit_width(knobs, cap, space, params_of, _width_floor(records, cfg))
     if knobs is None:
         state.done, state.reason = True, "no smaller config in the space"
         return "done", None, state
@@ -275,6 +282,16 @@ def _points(records: Sequence[TrialRecord], cfg: StudyConfig) -> list[tuple[dict
     return out
 
 
+def _width_floor(records: Sequence[TrialRecord], cfg: StudyConfig) -> float:
+    """The sampler's lowest width: the largest failing uniform width (the space's lowest if none).
+
+    Phase 2 re-splits the model; it does not shrink the CNN below a uniform candidate that failed
+    (with the head and keypoints cut as well, such a config has less of everything than that failure).
+    """
+    lo = decide_floor(records, cfg).lo
+    return lo.width if lo is not None else cfg.space.width[0]
+
+
 def gp_suggest(records: Sequence[TrialRecord], cfg: StudyConfig) -> dict[str, float]:
     """Knobs proposed by Optuna's ``GPSampler`` (constrained log expected improvement) from the records.
 
@@ -288,12 +305,13 @@ def gp_suggest(records: Sequence[TrialRecord], cfg: StudyConfig) -> dict[str, fl
 
     quiet_optuna()
     space = cfg.space
-    dists = {"width": FloatDistribution(*space.width, log=True)}
+    low = _width_floor(records, cfg)
+    dists = {"width": FloatDistribution(low, space.width[1], log=True)}
     for name in decoupled_knobs(space):
         dists[name] = FloatDistribution(*getattr(space, name), log=True)
-    points = _points(records, cfg)
+    points = [p for p in _points(records, cfg) if p[0]["width"] >= low * (1 - 1e-9)]
     sampler = optuna.samplers.GPSampler(
-        seed=stable_seed(cfg.seed, "multiknob", len(points)),
+        seed=stable_seed(cfg.seed, "multiknob", len(points)) % 2**32,
         n_startup_trials=1,
         warn_independent_sampling=False,
     )

@@ -28,6 +28,7 @@ import os
 import socket
 import threading
 import time
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -99,10 +100,15 @@ class Search:
         self.test = SequentialTest.from_study(cfg)
         self.on_event = on_event or (lambda kind, rec: None)
         self._params_cache: dict[tuple, int] = {}
+        self._multiknob_reason: str | None = None
         # The study's sampler samples nothing: every trial is enqueued with fixed knobs (by the planner,
         # or by phase 2, whose GPSampler runs on an in-memory copy; see ``multiknob.gp_suggest``). It is
         # here for its ``constraints_func``, which writes the ``constraints`` list the dashboard reads.
-        sampler = optuna.samplers.TPESampler(seed=cfg.seed, constraints_func=_recorded_constraint)
+        with warnings.catch_warnings():
+            # Optuna 5 deprecates constraints_func for trial.set_constraint, whose keys the dashboard
+            # (0.21) does not read; until it does, the sampler's list is what shows feasibility.
+            warnings.simplefilter("ignore", FutureWarning)
+            sampler = optuna.samplers.TPESampler(seed=cfg.seed, constraints_func=_recorded_constraint)
         self.study = optuna.create_study(
             study_name=cfg.name, storage=storage, sampler=sampler, direction="minimize", load_if_exists=True
         )
@@ -121,7 +127,11 @@ class Search:
 
     def multiknob(self) -> MultiKnobState:
         """The multi-knob phase so far: its floor (the search's), with the uniform-scaling floor beside it."""
-        return multiknob_state(self.records(), self.cfg)
+        state = multiknob_state(self.records(), self.cfg)
+        if not state.done and self._multiknob_reason is not None:
+            # Stopped on the sampler's proposal (nothing smaller left, or a repeat): not in the records.
+            state.done, state.reason = True, self._multiknob_reason
+        return state
 
     def records(self) -> list[TrialRecord]:
         return records_from_study(self.study)
@@ -188,7 +198,8 @@ class Search:
                 action, proposal, state = plan(records, self.cfg, self.params_of)
                 if action == "done" and state.done:
                     # The uniform floor is decided: the multi-knob phase (if the space has one) goes on.
-                    action, proposal, _ = next_multiknob(records, self.cfg, self.knob_params)
+                    action, proposal, mk = next_multiknob(records, self.cfg, self.knob_params)
+                    self._multiknob_reason = mk.reason if action == "done" else None
                 if action != "run":
                     return action
                 self._enqueue(proposal)
