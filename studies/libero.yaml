@@ -8,6 +8,11 @@ space:
   base: minerva-0.5m        # width 1.0 = MINERVA-0.5M (0.54M); 0.23 ~ 0.09M, 1.35 ~ 1M
   width: [0.2, 2.0]
   overrides: {head: l1}     # the configuration the paper ships (flow matching shows no advantage)
+  # The head's width on top of the width, searched after the uniform floor (capfloor/search/multiknob.py):
+  # the l1 head is 46% of the 0.54M, and the paper finds starved vision costs success at equal total,
+  # so a lighter head is where a split smaller than the uniform floor may pass (0.4 cuts the head's
+  # parameters ~4x). Keypoints are left to the width: half of them saves 1.3% of the parameters.
+  head_width: [0.4, 1.0]
 train:
   steps: 100000
   batch_size: 128

@@ -12,6 +12,11 @@ space:
   width: [0.1, 1.0]         # 0.034M .. 0.54M parameters (CNN widths in multiples of 8)
   anchors: [0.1, 1.0]       # both ends first: the transition must lie between them
   overrides: {head: l1}
+  # No decoupled knobs here. head_width would pay off in parameters (the l1 head is 46% of the 0.54M
+  # and 54% of the 0.11M), keypoints would not (half the keypoints saves 1.3%); but the multi-knob
+  # phase costs a training and a confirmation seed per passing proposal, and this quick study's
+  # trainings go to the bracket and the budget check within its time target. studies/libero.yaml
+  # searches head_width.
 train:
   dataset: data/tabletop    # recorded by the scripted expert on first use (see demos)
   steps: 1500

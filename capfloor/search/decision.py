@@ -22,8 +22,8 @@ __all__ = [
     "TrialRecord",
     "PHASE2_ROLES",
     "decide_floor",
-    "group_records",
     "knob_key",
+    "phase2_groups",
     "plan",
     "trainings_used",
 ]
@@ -116,10 +116,11 @@ class Proposal:
     role: str
 
 
-def group_records(records: Sequence[TrialRecord], cfg: StudyConfig) -> list[Group]:
-    """Finished trainings grouped by candidate, smallest first; a confirmed group's status is pooled."""
+def _group(records: Sequence[TrialRecord], cfg: StudyConfig, phase2: bool = False) -> list[Group]:
     by: dict[tuple, list[TrialRecord]] = {}
     for r in records:
+        if (r.role in PHASE2_ROLES) != phase2:
+            continue
         if r.state == "complete" and r.success is not None and r.params is not None:
             by.setdefault(knob_key(r.knobs), []).append(r)
     groups = []
@@ -139,6 +140,11 @@ def group_records(records: Sequence[TrialRecord], cfg: StudyConfig) -> list[Grou
     return sorted(groups, key=lambda g: g.params)
 
 
+def phase2_groups(records: Sequence[TrialRecord], cfg: StudyConfig) -> list[Group]:
+    """The multi-knob phase's candidates, grouped like the bracket's (a confirmed group's status pooled)."""
+    return _group(records, cfg, phase2=True)
+
+
 def decide_floor(records: Sequence[TrialRecord], cfg: StudyConfig) -> FloorState:
     """The bracket from finished trials: ``lo`` the largest failing size, ``hi`` the smallest pass above it.
 
@@ -146,7 +152,7 @@ def decide_floor(records: Sequence[TrialRecord], cfg: StudyConfig) -> FloorState
     ``hi / lo <= resolution`` (or ``hi`` is the smallest width of the space); ``done`` when ``hi`` is
     also confirmed by all its seeds, or when nothing in the space passes.
     """
-    groups = group_records([r for r in records if r.role not in PHASE2_ROLES], cfg)
+    groups = _group(records, cfg)
     d = cfg.decision
     low_w, high_w = cfg.space.width
     fails = [g for g in groups if g.status == "fail"]

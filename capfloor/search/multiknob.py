@@ -34,8 +34,8 @@ from capfloor.search.decision import (
     Proposal,
     TrialRecord,
     decide_floor,
-    group_records,
     knob_key,
+    phase2_groups,
     trainings_used,
 )
 from capfloor.search.statistics import stable_seed
@@ -165,7 +165,7 @@ def multiknob_state(records: Sequence[TrialRecord], cfg: StudyConfig) -> MultiKn
     first_number: dict[tuple, int] = {}
     for r in phase2:
         first_number.setdefault(knob_key(r.knobs), r.number)
-    groups = sorted(group_records(phase2, cfg), key=lambda g: first_number[knob_key(g.knobs)])
+    groups = sorted(phase2_groups(records, cfg), key=lambda g: first_number[knob_key(g.knobs)])
     off = not decoupled_knobs(cfg.space) or cfg.decision.multiknob_patience == 0
     if off or uniform is None:
         reason = "no decoupled knobs" if off else "no uniform floor"
@@ -271,9 +271,11 @@ def next_multiknob(
 def _points(records: Sequence[TrialRecord], cfg: StudyConfig) -> list[tuple[dict[str, float], int, float]]:
     """(knobs, params, constraint) of every finished trial of both phases; a group's trials share the
     constraint of its (pooled) status."""
-    use = [r for r in records if r.role in _PHASE1_ROLES + PHASE2_ROLES]
+    uniform = [
+        g for g in decide_floor(records, cfg).groups if all(r.role in _PHASE1_ROLES for r in g.records)
+    ]
     out = []
-    for g in group_records(use, cfg):
+    for g in uniform + phase2_groups(records, cfg):
         rollouts = sum(r.rollouts for r in g.records)
         success = sum(r.successes for r in g.records) / max(1, rollouts)
         constraint = verdict_constraint(success, g.status, cfg.target)
