@@ -123,18 +123,47 @@ class MultiKnobState:
         return self.best if self.best is not None else self.uniform
 
     def summary(self) -> dict[str, Any]:
-        """JSON-able rows for the report: the floor with its split, and the uniform floor beside it."""
+        """JSON-able for the report (``floor.json``): the floor with its split (vision / head /
+        keypoints), the uniform-scaling floor beside it, each phase-2 candidate, and ``lines``, the
+        same as text for the terminal and ``floor.md``."""
+        ratio = (
+            self.floor.params / self.uniform.params
+            if self.floor is not None and self.uniform is not None
+            else None
+        )
         return {
             "floor": _split(self.floor),
             "uniform_floor": _split(self.uniform),
-            "floor_vs_uniform": (
-                self.floor.params / self.uniform.params
-                if self.floor is not None and self.uniform is not None
-                else None
-            ),
-            "proposals": len(self.groups),
+            "floor_vs_uniform": ratio,
+            "candidates": [{**_split(g), "status": g.status, "confirmed": g.confirmed} for g in self.groups],
             "reason": self.reason,
+            "lines": self.lines(),
         }
+
+    def lines(self) -> list[str]:
+        """The floor of either phase with its split, and the uniform-scaling floor, as text."""
+        if self.uniform is None:
+            return []
+
+        def say(g: Group) -> str:
+            sp = _split(g)
+            vision = f"{sp['vision_params'] / 1e6:.3g}M" if sp["vision_params"] is not None else "?"
+            head = f"{sp['head_params'] / 1e6:.3g}M" if sp["head_params"] is not None else "?"
+            knobs = ", ".join(f"{k} {v:.3g}" for k, v in sorted(g.knobs.items()))
+            return (
+                f"{g.params / 1e6:.3g}M (vision {vision} / head {head} / keypoints x{sp['keypoints']:.3g}; "
+                f"{knobs}) at {sp['success']:.1%} over seeds {sp['seeds']}"
+            )
+
+        out = [f"uniform-scaling floor: {say(self.uniform)}"]
+        if self.groups or self.reason != "no decoupled knobs":
+            if self.best is not None:
+                out.insert(
+                    0, f"multi-knob floor: {say(self.best)}, x{self.best.params / self.uniform.params:.2f}"
+                )
+            tried = ", ".join(f"{g.params / 1e6:.3g}M {g.status}" for g in self.groups) or "none"
+            out.append(f"multi-knob phase: {len(self.groups)} candidates ({tried}); {self.reason}")
+        return out
 
 
 def _split(group: Group | None) -> dict[str, Any] | None:

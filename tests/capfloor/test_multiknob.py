@@ -96,6 +96,8 @@ def test_a_passing_proposal_is_confirmed_then_is_the_floor_beside_the_uniform_on
     assert summary["uniform_floor"]["params"] == 100000
     assert summary["floor"]["knobs"]["head_width"] == 0.25
     assert summary["floor"]["head_params"] < summary["uniform_floor"]["head_params"]
+    assert summary["lines"][0].startswith("multi-knob floor: 0.08M")
+    assert summary["lines"][1].startswith("uniform-scaling floor: 0.1M")
     # the uniform bracket does not move: phase-2 candidates never enter it
     uniform = decide_floor(records, cfg)
     assert uniform.hi.params == 100000 and uniform.lo.knobs == {"width": 0.9}
