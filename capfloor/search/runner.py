@@ -41,7 +41,6 @@ from capfloor.search.decision import (
     Proposal,
     TrialRecord,
     decide_floor,
-    knob_key,
     plan,
     trainings_used,
 )
@@ -120,7 +119,8 @@ class Search:
         return self.knob_params({"width": width})
 
     def knob_params(self, knobs: dict[str, float]) -> int:
-        key = knob_key(knobs)
+        # Exact knobs, not knob_key's rounding: phase 2 bisects the width against a parameter cap.
+        key = tuple(sorted((k, float(v)) for k, v in knobs.items()))
         if key not in self._params_cache:
             self._params_cache[key] = self.backend.describe(dict(knobs)).params
         return self._params_cache[key]
