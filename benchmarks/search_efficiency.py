@@ -12,10 +12,12 @@ each and evaluates all 2,000 rollouts. Prints one JSON object.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import tempfile
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -87,6 +89,64 @@ def run_grid(seed: int, seed_sd: float) -> dict:
     return {"trainings": trainings, "rollouts": rollouts, "within": within, "ok": ok, "floor": floor}
 
 
+# The budget check's two oracles: the paper family trained 1,500 steps (the tabletop quick budget, where
+# doubling the steps moves the floor: budget-bound) and trained out at the curve's 12,000 (where a
+# doubled budget changes nothing: capacity-bound). The first cannot reach 95% at all, so it asks 50%.
+BUDGET_ORACLES = {"budget_bound": (1500, 0.5), "capacity_bound": (12000, TARGET)}
+
+
+def run_budget_check(seed: int, kind: str, seed_sd: float, decision: DecisionConfig, tmp: Path) -> dict:
+    """One search on the budget-bound or capacity-bound oracle; the floor kind it reports."""
+    steps, target = BUDGET_ORACLES[kind]
+    backend = OracleBackend(oracle_seed=seed, seed_sd=seed_sd, steps=steps)
+    base = backend.base_params
+    width = (math.sqrt(PAPER_CURVE[0][0] / base), math.sqrt(PAPER_CURVE[-1][0] / base))
+    cfg = StudyConfig(
+        name=f"budget-{kind}-{seed}",
+        tasks="oracle",
+        target=target,
+        space=SpaceConfig(base="oracle", width=width),
+        eval=EvalBudget(batch_inits=5, max_inits=50),
+        decision=decision,
+        seed=seed,
+    )
+    search = Search(cfg, backend, tmp / f"b{kind}{seed}", open_storage(":memory:", tmp))
+    state = search.work()
+    recs = [r for r in search.records() if r.state == "complete"]
+    return {
+        "kind": state.kind,
+        "added": sum(r.budget != 1.0 for r in recs),
+        "trainings": len(recs),
+        "true_floor_ratio": backend.floor_at(target, steps) / backend.floor_at(target, 2 * steps),
+    }
+
+
+def budget_summary(repeats: int, seed_sd: float, decision: DecisionConfig) -> dict:
+    """``capfloor_budget``: how often each oracle's floor gets its true kind, and the check's cost."""
+    rows: dict[str, list[dict]] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for kind in BUDGET_ORACLES:
+            rows[kind] = [run_budget_check(i, kind, seed_sd, decision, Path(tmp)) for i in range(repeats)]
+    bb, cb = rows["budget_bound"], rows["capacity_bound"]
+    return {
+        "budget_bound_labelled_rate": float(np.mean([r["kind"] == "budget_bound" for r in bb])),
+        "false_budget_bound_rate": float(np.mean([r["kind"] == "budget_bound" for r in cb])),
+        "trainings_median": float(np.median([r["added"] for r in bb + cb])),
+        "trainings_median_budget_bound": float(np.median([r["added"] for r in bb])),
+        "trainings_median_capacity_bound": float(np.median([r["added"] for r in cb])),
+        "trainings_max": int(max(r["added"] for r in bb + cb)),
+        "kinds": {k: dict(Counter(r["kind"] for r in v)) for k, v in rows.items()},
+        "oracles": {
+            k: {
+                "steps": st,
+                "target": t,
+                "true_floor_moves_x_at_2x_steps": float(np.median([r["true_floor_ratio"] for r in rows[k]])),
+            }
+            for k, (st, t) in BUDGET_ORACLES.items()
+        },
+    }
+
+
 def _summary(rows: list[dict]) -> dict:
     t = [r["trainings"] for r in rows]
     return {
@@ -118,9 +178,12 @@ def main() -> None:
     decision = DecisionConfig(
         seeds=args.seeds, resolution=args.resolution, max_trainings=12, **json.loads(args.decision)
     )
+    # The grid never retrains at another budget: capfloor.* compares the bracket search alone (the
+    # budget check off), capfloor_budget.* measures the check on its own oracles.
+    flat = dataclasses.replace(decision, budget_check=0.0)
     start = time.time()
     with tempfile.TemporaryDirectory() as tmp:
-        ours = [run_capfloor(i, args.seed_sd, decision, Path(tmp)) for i in range(args.repeats)]
+        ours = [run_capfloor(i, args.seed_sd, flat, Path(tmp)) for i in range(args.repeats)]
     grid = [run_grid(i, args.seed_sd) for i in range(args.repeats)]
     out = {
         "oracle": {
@@ -136,10 +199,12 @@ def main() -> None:
             "indifference": decision.indifference,
             "confirm_margin": decision.confirm_margin,
             "max_trainings": decision.max_trainings,
+            "budget_check": decision.budget_check,
         },
         "capfloor": _summary(ours),
         "grid": _summary(grid),
         "capfloor_reasons": {k: sum(r["reason"] == k for r in ours) for k in {r["reason"] for r in ours}},
+        "capfloor_budget": budget_summary(args.repeats, args.seed_sd, decision),
         "seconds": round(time.time() - start, 1),
     }
     print(json.dumps(out))

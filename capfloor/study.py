@@ -149,7 +149,14 @@ class DecisionConfig:
             least ``target - confirm_margin``.
         resolution: stop when the floor and the largest failing candidate below it differ by at most
             this parameter ratio, ``--resolution``.
-        max_trainings: the trial budget in trainings (confirmation seeds included), ``--trials``.
+        max_trainings: the trial budget in trainings at each training budget (confirmation seeds
+            included), ``--trials``; a budget check adds at most ``seeds`` trainings.
+        budget_check: once the bracket closes at the study's training budget ``B``, the largest
+            failing candidate below the floor is retrained at ``budget_check x B`` steps (same seeds
+            protocol): a pass there makes the floor budget-bound, a failure capacity-bound up to that
+            budget. 0 turns the check off (the floor is then unchecked).
+        budget_doublings: after a budget-bound check, search the bracket again at the larger budget
+            (and check that floor) up to this many times; 0 only reports the kind.
     """
 
     indifference: float = 0.01
@@ -160,6 +167,8 @@ class DecisionConfig:
     confirm_margin: float = 0.005
     resolution: float = 1.25
     max_trainings: int = 12
+    budget_check: float = 2.0
+    budget_doublings: int = 0
 
     def __post_init__(self) -> None:
         if not (0 < self.indifference < 0.5):
@@ -179,6 +188,15 @@ class DecisionConfig:
             raise ValueError(
                 f"decision.max_trainings={self.max_trainings!r} (--trials must be an integer >= 1)"
             )
+        bc = self.budget_check
+        if isinstance(bc, bool) or not isinstance(bc, (int, float)) or not (bc == 0 or bc > 1):
+            raise ValueError(
+                f"decision.budget_check={bc!r} (give a budget multiple > 1, e.g. 2.0, or 0 for off)"
+            )
+        self.budget_check = float(bc)
+        bd = self.budget_doublings
+        if isinstance(bd, bool) or not isinstance(bd, int) or bd < 0:
+            raise ValueError(f"decision.budget_doublings={bd!r} (must be an integer >= 0)")
 
 
 @dataclass
@@ -222,10 +240,36 @@ class StudyConfig:
         self.target = float(self.target)
         if not isinstance(self.train, dict):
             raise ValueError(f"train={self.train!r} (give a mapping of TrainConfig fields)")
+        self.train_config(model=None)  # a misspelt or bad train field fails here, before any demo or training
         if self.demos is not None and not isinstance(self.demos, dict):
             raise ValueError(f"demos={self.demos!r} (give a mapping, e.g. {{episodes_per_task: 20}})")
         if not isinstance(self.seed, int):
             raise ValueError(f"seed={self.seed!r} (must be an integer)")
+
+    def train_config(self, model: Any, seed: int = 0, **changes: Any) -> Any:
+        """The typed ``capfloor.train.TrainConfig`` of one trial: ``train`` plus the task set, the
+        candidate's model config and the training seed (``changes``: e.g. the budget check's steps).
+        ``ValueError`` names the bad ``train.<field>``."""
+        from capfloor.train import TrainConfig
+
+        valid = [f.name for f in dataclasses.fields(TrainConfig) if f.name not in _TRAIN_SET_BY_STUDY]
+        set_by_study = sorted(set(self.train) & set(_TRAIN_SET_BY_STUDY))
+        if set_by_study:
+            key = set_by_study[0]
+            raise ValueError(f"train.{key} is set by the study ({_TRAIN_SET_BY_STUDY[key]})")
+        unknown = sorted(set(self.train) - set(valid))
+        if unknown:
+            raise ValueError(f"unknown field train.{unknown[0]} (valid: {', '.join(valid)})")
+        kwargs = {"dataset": None, **self.train, **changes}
+        try:
+            return TrainConfig(tasks=self.tasks, model=model, seed=seed, **kwargs)
+        except CapfloorError as exc:
+            msg = str(exc)
+            raise ValueError(
+                f"train.{msg.removeprefix('TrainConfig.')}"
+                if msg.startswith("TrainConfig.")
+                else f"train: {msg}"
+            ) from exc
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able form (stored in the Optuna study so remote workers need no YAML)."""
@@ -251,6 +295,12 @@ def check_target(target: Any) -> float:
 
 
 _SECTIONS = {"space": SpaceConfig, "eval": EvalBudget, "decision": DecisionConfig}
+# TrainConfig fields a study's train section may not set: each trial sets them.
+_TRAIN_SET_BY_STUDY = {
+    "tasks": "use the top-level tasks",
+    "model": "the search space sets each candidate's model",
+    "seed": "training seeds are seed + i",
+}
 
 
 def _build(cls: type, data: Any, where: str) -> Any:

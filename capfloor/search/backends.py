@@ -89,12 +89,7 @@ class TrainEvalBackend:
     @property
     def base_steps(self) -> int:
         """Training steps at budget 1: the study's ``train.steps``, else TrainConfig's default."""
-        import dataclasses
-
-        from capfloor.train import TrainConfig
-
-        default = next(f.default for f in dataclasses.fields(TrainConfig) if f.name == "steps")
-        return int(self.cfg.train.get("steps", default))
+        return self.cfg.train_config(model=None).steps
 
     def describe(self, knobs: dict[str, float], budget: float = 1.0) -> Candidate:
         from minerva_models import count_parameters
@@ -112,18 +107,17 @@ class TrainEvalBackend:
         )
 
     def train(self, candidate: Candidate, seed: int, trial_dir: Path) -> Path:
-        from capfloor.train import TrainConfig, train
+        from capfloor.train import train
 
-        kwargs = {"tasks": self.cfg.tasks, "dataset": None, **self.cfg.train}
-        kwargs.update(model=self._model_config(candidate.knobs), seed=seed)
+        changes: dict[str, Any] = {}
         if candidate.steps is not None:
-            kwargs["steps"] = candidate.steps
+            changes["steps"] = candidate.steps
         if self.cfg.teacher not in (None, "auto"):
-            kwargs["teacher"] = self.cfg.teacher
+            changes["teacher"] = self.cfg.teacher
         try:
-            tcfg = TrainConfig(**kwargs)
-        except TypeError as exc:
-            raise CapfloorError(f"study train section: {exc} (use TrainConfig fields)") from exc
+            tcfg = self.cfg.train_config(self._model_config(candidate.knobs), seed, **changes)
+        except ValueError as exc:
+            raise CapfloorError(f"study {exc}") from exc
         import torch
 
         threads = torch.get_num_threads()

@@ -4,6 +4,13 @@
 smallest passing one above it ``hi``); :func:`plan` says what to run next: anchors along the width
 axis first, then bisection of the bracket, then confirmation seeds once the bracket is within
 ``resolution``. A pass below a larger failing size is a lucky evaluation and is ignored.
+
+The budget check: once the bracket closes at budget ``B`` (the study's training steps), the largest
+failing candidate below the floor is retrained at ``budget_check x B`` under the same seeds protocol.
+If it passes there the floor is ``budget_bound`` (and with ``budget_doublings`` left, the bracket is
+searched again at the larger budget, whose floor is checked the same way); if it still fails it is
+``capacity_bound``; with the check off or impossible (nothing below the floor) it is ``unchecked``.
+Groups and the bracket are per budget: a pass at ``2B`` does not move the floor at ``B``.
 """
 
 from __future__ import annotations
@@ -17,12 +24,17 @@ from capfloor.study import StudyConfig
 
 __all__ = [
     "FloorState",
+    "budget_gain_p",
+    "budget_spent",
+    "real_gain",
     "Group",
     "Proposal",
     "TrialRecord",
+    "decide_bracket",
     "decide_floor",
     "knob_key",
     "plan",
+    "same_budget",
     "trainings_used",
 ]
 
@@ -49,10 +61,16 @@ class TrialRecord:
     verdict: str | None = None
     rule: str | None = None
     worker: str | None = None
+    budget: float = 1.0
+    steps: int | None = None
 
 
 def knob_key(knobs: dict[str, float]) -> tuple[tuple[str, float], ...]:
     return tuple(sorted((k, round(float(v), 6)) for k, v in knobs.items()))
+
+
+def same_budget(a: float, b: float) -> bool:
+    return abs(a - b) <= 1e-6 * max(a, b)
 
 
 @dataclass
@@ -64,6 +82,7 @@ class Group:
     records: list[TrialRecord]
     status: str
     confirmed: bool
+    budget: float = 1.0
 
     @property
     def width(self) -> float:
@@ -76,7 +95,13 @@ class Group:
 
 @dataclass
 class FloorState:
-    """The decision so far: the bracket ``(lo, hi)`` and whether ``hi`` is the confirmed floor."""
+    """The decision so far: the bracket ``(lo, hi)`` and whether ``hi`` is the confirmed floor.
+
+    ``groups``, ``lo`` and ``hi`` are those of ``budget``, the largest budget searched (1: the
+    study's steps). ``kind`` is the floor's kind (``capacity_bound``, ``budget_bound``,
+    ``unchecked``); ``check`` the budget check's group (``lo`` retrained at ``check_budget``), if run;
+    ``levels`` the state at each budget searched, smallest first (this state is the last).
+    """
 
     groups: list[Group]
     lo: Group | None
@@ -84,6 +109,12 @@ class FloorState:
     closed: bool
     done: bool
     reason: str
+    budget: float = 1.0
+    kind: str = "unchecked"
+    check: Group | None = None
+    check_budget: float | None = None
+    levels: list[FloorState] = field(default_factory=list)
+    all_groups: list[Group] = field(default_factory=list)
 
     @property
     def floor(self) -> Group | None:
@@ -102,18 +133,22 @@ class FloorState:
 
 @dataclass(frozen=True)
 class Proposal:
-    """The next trial to run: fixed knobs, training seed index, and why."""
+    """The next trial to run: fixed knobs, training seed index, why, and its training budget."""
 
     knobs: dict[str, float]
     seed: int
     role: str
+    budget: float = 1.0
 
 
-def _group(records: Sequence[TrialRecord], cfg: StudyConfig) -> list[Group]:
+def _group(records: Sequence[TrialRecord], cfg: StudyConfig, budget: float | None = 1.0) -> list[Group]:
+    """Finished trainings grouped by candidate at ``budget`` (None: every budget, one group per pair)."""
     by: dict[tuple, list[TrialRecord]] = {}
     for r in records:
+        if budget is not None and not same_budget(r.budget, budget):
+            continue
         if r.state == "complete" and r.success is not None and r.params is not None:
-            by.setdefault(knob_key(r.knobs), []).append(r)
+            by.setdefault((knob_key(r.knobs), round(r.budget, 6)), []).append(r)
     groups = []
     d = cfg.decision
     for recs in by.values():
@@ -127,18 +162,110 @@ def _group(records: Sequence[TrialRecord], cfg: StudyConfig) -> list[Group]:
             status = "pass" if pooled >= cfg.target - d.confirm_margin else "fail"
         else:
             status = recs[0].verdict or "fail"
-        groups.append(Group(dict(recs[0].knobs), int(recs[0].params), recs, status, confirmed))
-    return sorted(groups, key=lambda g: g.params)
+        groups.append(
+            Group(dict(recs[0].knobs), int(recs[0].params), recs, status, confirmed, float(recs[0].budget))
+        )
+    return sorted(groups, key=lambda g: (g.params, g.budget))
 
 
 def decide_floor(records: Sequence[TrialRecord], cfg: StudyConfig) -> FloorState:
-    """The bracket from finished trials: ``lo`` the largest failing size, ``hi`` the smallest pass above it.
+    """The floor and its kind: the bracket at each budget searched, and the budget check of the last.
+
+    See :func:`decide_bracket` for one budget. The check of a closed bracket is decided like any
+    candidate under the seeds protocol: a pass needs all ``seeds`` (pooled); a failure is final unless
+    it is a single seed inside the indifference zone. The state is ``done`` once the last bracket is
+    done and its check decided (or not possible).
+    """
+    d = cfg.decision
+    # One Group object per (candidate, budget), shared by every level, the check and ``all_groups``.
+    by_budget: dict[float, list[Group]] = {}
+    for g in _group(records, cfg, None):
+        by_budget.setdefault(round(g.budget, 6), []).append(g)
+    all_groups = sorted((g for gs in by_budget.values() for g in gs), key=lambda g: (g.params, g.budget))
+
+    def at(budget: float) -> list[Group]:
+        return by_budget.get(round(budget, 6), [])
+
+    levels: list[FloorState] = []
+    budget = 1.0
+    while True:
+        state = decide_bracket(records, cfg, budget, at(budget))
+        levels.append(state)
+        state.levels = levels
+        state.all_groups = all_groups
+        if not state.done or d.budget_check == 0 or state.lo is None or state.hi is None:
+            return state
+        state.check_budget = budget * d.budget_check
+        state.check = _find(at(state.check_budget), state.lo.knobs)
+        verdict = _check_verdict(state.check, cfg)
+        if verdict is None or (verdict == "pass" and not (state.lo.confirmed or d.seeds <= 1)):
+            # A pass is compared with the failure at this budget on equal terms: all its seeds, each
+            # evaluated in full (a failure the sequential test stopped early is biased low).
+            state.done, state.reason = False, "budget check"
+            return state
+        if verdict == "pass" and not real_gain(state.lo, state.check, cfg):
+            verdict = "fail"
+        if verdict == "fail":
+            state.kind = "capacity_bound"
+            return state
+        state.kind = "budget_bound"
+        if len(levels) > d.budget_doublings:
+            return state
+        budget = state.check_budget
+
+
+def _find(groups: Sequence[Group], knobs: dict[str, float]) -> Group | None:
+    return next((g for g in groups if knob_key(g.knobs) == knob_key(knobs)), None)
+
+
+def _check_verdict(group: Group | None, cfg: StudyConfig) -> str | None:
+    """``pass``/``fail`` once the checked candidate is decided under the seeds protocol, else None."""
+    if group is None:
+        return None
+    if group.status == "pass":
+        return "pass" if group.confirmed or cfg.decision.seeds <= 1 else None
+    return None if _needs_confirmation(group, cfg) else "fail"
+
+
+def real_gain(before: Group, after: Group, cfg: StudyConfig) -> bool:
+    """Whether ``after`` (the larger budget) beats ``before`` by more than the indifference zone, and
+    significantly (one-sided Fisher exact test at ``decision.alpha``).
+
+    The checked candidate was picked for failing just below the target: inside the zone it passes or
+    fails on noise alone, and that pass would call a capacity floor budget-bound. Only trainings that
+    ran the whole evaluation count when there are any (early stops, SPRT or hopeless, are biased).
+    """
+    k0, n0 = _full_counts(before)
+    k1, n1 = _full_counts(after)
+    if n0 == 0 or n1 == 0:
+        return False
+    return (
+        k1 / n1 - k0 / n0 > cfg.decision.indifference and budget_gain_p(k0, n0, k1, n1) < cfg.decision.alpha
+    )
+
+
+def _full_counts(group: Group) -> tuple[int, int]:
+    full = [r for r in group.records if r.rule == "budget"] or group.records  # the whole eval budget ran
+    return sum(r.successes for r in full), sum(r.rollouts for r in full)
+
+
+def budget_gain_p(k0: int, n0: int, k1: int, n1: int) -> float:
+    """One-sided p-value that ``k1 / n1`` is a higher success rate than ``k0 / n0``."""
+    from scipy.stats import fisher_exact
+
+    return float(fisher_exact([[k1, n1 - k1], [k0, n0 - k0]], alternative="greater").pvalue)
+
+
+def decide_bracket(
+    records: Sequence[TrialRecord], cfg: StudyConfig, budget: float = 1.0, groups: list[Group] | None = None
+) -> FloorState:
+    """The bracket at one budget: ``lo`` the largest failing size, ``hi`` the smallest pass above it.
 
     A pass below a larger failing size is treated as a lucky evaluation and ignored. ``closed`` when
     ``hi / lo <= resolution`` (or ``hi`` is the smallest width of the space); ``done`` when ``hi`` is
     also confirmed by all its seeds, or when nothing in the space passes.
     """
-    groups = _group(records, cfg)
+    groups = _group(records, cfg, budget) if groups is None else groups
     d = cfg.decision
     low_w, high_w = cfg.space.width
     fails = [g for g in groups if g.status == "fail"]
@@ -151,12 +278,11 @@ def decide_floor(records: Sequence[TrialRecord], cfg: StudyConfig) -> FloorState
         closed = at_bottom or (lo is not None and hi.params / lo.params <= d.resolution)
     full = hi is not None and (hi.confirmed or d.seeds <= 1)
     if closed and full and not _needs_confirmation(lo, cfg):
-        return FloorState(
-            groups, lo, hi, True, True, "floor" if lo is not None else "floor at the smallest width"
-        )
+        reason = "floor" if lo is not None else "floor at the smallest width"
+        return FloorState(groups, lo, hi, True, True, reason, budget)
     if hi is None and lo is not None and lo.width >= high_w * (1 - 1e-9):
-        return FloorState(groups, lo, hi, False, True, "no candidate in the space meets the target")
-    return FloorState(groups, lo, hi, closed, False, "searching")
+        return FloorState(groups, lo, hi, False, True, "no candidate in the space meets the target", budget)
+    return FloorState(groups, lo, hi, closed, False, "searching", budget)
 
 
 def _needs_confirmation(group: Group | None, cfg: StudyConfig) -> bool:
@@ -166,6 +292,17 @@ def _needs_confirmation(group: Group | None, cfg: StudyConfig) -> bool:
     k = sum(r.successes for r in group.records)
     n = sum(r.rollouts for r in group.records)
     return group.status == "fail" and wilson_interval(k, n, 0.95)[1] >= cfg.target - cfg.decision.indifference
+
+
+def budget_spent(records: Sequence[TrialRecord], cfg: StudyConfig, state: FloorState) -> bool:
+    """Whether the bracket at ``state.budget`` has used its ``max_trainings`` (each budget has its own;
+    a budget check needs at most ``seeds`` more and is never cut short)."""
+    if state.reason == "budget check":
+        return False
+    return (
+        trainings_used([r for r in records if same_budget(r.budget, state.budget)])
+        >= cfg.decision.max_trainings
+    )
 
 
 def trainings_used(records: Sequence[TrialRecord]) -> int:
@@ -181,12 +318,28 @@ def plan(
 ) -> tuple[str, Proposal | None, FloorState]:
     """Next step: ``("run", proposal)``, ``("wait", None)`` (running trials decide) or ``("done", None)``."""
     state = decide_floor(records, cfg)
-    active = [r for r in records if r.state in ("running", "waiting")]
+    active_all = [r for r in records if r.state in ("running", "waiting")]
     if state.done:
         return "done", None, state
-    if trainings_used(records) >= cfg.decision.max_trainings:
+    if budget_spent(records, cfg, state):
         state.reason = "trial budget spent"
-        return ("wait" if active else "done"), None, state
+        return ("wait" if active_all else "done"), None, state
+    if state.reason == "budget check":
+        # The same seeds protocol as the floor: seed 0 with the sequential test, then confirmation
+        # seeds; once it passes, the failure below the floor gets its missing seeds too.
+        budget = state.check_budget
+        if _check_verdict(state.check, cfg) == "pass":
+            budget = state.budget
+        at = [r for r in records if same_budget(r.budget, budget)]
+        used = {r.seed for r in at if knob_key(r.knobs) == knob_key(state.lo.knobs)}
+        missing = [s for s in range(cfg.decision.seeds) if s not in used]
+        if missing:
+            role = "budget_check" if missing[0] == 0 else "confirm"
+            return "run", Proposal(dict(state.lo.knobs), missing[0], role, budget), state
+        return ("wait" if active_all else "done"), None, state
+    budget = state.budget
+    records = [r for r in records if same_budget(r.budget, budget)]
+    active = [r for r in records if r.state in ("running", "waiting")]
     low_w, high_w = cfg.space.width
     tried = {(knob_key({"width": r.knobs["width"]}), r.seed) for r in records if "width" in r.knobs}
     busy_widths = sorted(r.knobs["width"] for r in active if "width" in r.knobs)
@@ -194,7 +347,8 @@ def plan(
     def fresh(width: float, seed: int = 0) -> bool:
         return (knob_key({"width": width}), seed) not in tried
 
-    for a in cfg.space.first_anchors():
+    # Anchors open the first bracket; a larger budget's bracket starts from the check that passed.
+    for a in cfg.space.first_anchors() if budget == 1.0 else ():
         if fresh(a):
             return "run", Proposal({"width": a}, 0, "anchor"), state
     lo, hi = state.lo, state.hi
@@ -204,10 +358,10 @@ def plan(
             done_or_busy = {r.seed for r in records if knob_key(r.knobs) == knob_key(group.knobs)}
             missing = [s for s in range(cfg.decision.seeds) if s not in done_or_busy]
             if missing:
-                return "run", Proposal(dict(group.knobs), missing[0], "confirm"), state
+                return "run", Proposal(dict(group.knobs), missing[0], "confirm", budget), state
             if len(done_or_busy) < cfg.decision.seeds or not group.confirmed:
-                return ("wait" if active else "done"), None, state
-        return ("wait" if active else "done"), None, state
+                return ("wait" if active_all else "done"), None, state
+        return ("wait" if active_all else "done"), None, state
     left = lo.width if lo is not None else low_w
     right = hi.width if hi is not None else high_w
     left_p = lo.params if lo is not None else params_of(low_w)
@@ -215,10 +369,10 @@ def plan(
     # An untested end of the space is probed once the bracket to it is narrow.
     if lo is None and right_p / left_p <= cfg.decision.resolution and fresh(low_w):
         if not any(abs(w - low_w) < 1e-9 for w in busy_widths):
-            return "run", Proposal({"width": low_w}, 0, "search"), state
+            return "run", Proposal({"width": low_w}, 0, "search", budget), state
     if hi is None and right_p / left_p <= cfg.decision.resolution and fresh(high_w):
         if not any(abs(w - high_w) < 1e-9 for w in busy_widths):
-            return "run", Proposal({"width": high_w}, 0, "search"), state
+            return "run", Proposal({"width": high_w}, 0, "search", budget), state
     # Split the widest gap left by the running trials inside the bracket (plain bisection with one worker).
     cuts = [left] + [w for w in busy_widths if left < w < right] + [right]
     best = None
@@ -229,5 +383,5 @@ def plan(
     if best is not None:
         mid = math.sqrt(best[1] * best[2])
         if fresh(mid):
-            return "run", Proposal({"width": mid}, 0, "search"), state
-    return ("wait" if active else "done"), None, state
+            return "run", Proposal({"width": mid}, 0, "search", budget), state
+    return ("wait" if active_all else "done"), None, state

@@ -28,7 +28,7 @@ from typing import Any
 
 from capfloor.errors import CapfloorError
 from capfloor.search.backends import Backend
-from capfloor.search.decision import FloorState, Proposal, TrialRecord, decide_floor, plan, trainings_used
+from capfloor.search.decision import FloorState, Proposal, TrialRecord, budget_spent, decide_floor, plan
 from capfloor.search.statistics import Counts, SequentialTest, wilson_interval
 from capfloor.search.storage import (
     ATTR_BACKEND,
@@ -138,9 +138,8 @@ class Search:
         return requeued
 
     def _enqueue(self, proposal: Proposal) -> None:
-        self.study.enqueue_trial(
-            proposal.knobs, user_attrs={"seed": proposal.seed, "role": proposal.role}, skip_if_exists=False
-        )
+        attrs = {"seed": proposal.seed, "role": proposal.role, "budget": proposal.budget}
+        self.study.enqueue_trial(proposal.knobs, user_attrs=attrs, skip_if_exists=False)
 
     def step(self) -> str:
         """Plan and (maybe) run one trial. Returns ``"ran"``, ``"wait"`` or ``"done"``."""
@@ -179,7 +178,7 @@ class Search:
     def state(self) -> FloorState:
         records = self.records()
         state = decide_floor(records, self.cfg)
-        if not state.done and trainings_used(records) >= self.cfg.decision.max_trainings:
+        if not state.done and budget_spent(records, self.cfg, state):
             state.reason = "trial budget spent"
         return state
 
@@ -207,7 +206,10 @@ class Search:
         trial.set_user_attr("seed", seed)
         trial.set_user_attr("role", attrs.get("role", "search"))
         trial.set_user_attr("worker", self.worker_id)
-        cand = self.backend.describe(knobs)
+        budget = float(attrs.get("budget", 1.0))  # a multiple of the study's training steps
+        cand = self.backend.describe(knobs, budget)
+        trial.set_user_attr("budget", budget)
+        trial.set_user_attr("steps", cand.steps)
         trial.set_user_attr("params", cand.params)
         trial.set_user_attr("vision_params", cand.vision_params)
         trial.set_user_attr("head_params", cand.head_params)
@@ -215,7 +217,9 @@ class Search:
         trial_dir.mkdir(parents=True, exist_ok=True)
         (trial_dir / "candidate.json").write_text(json.dumps(dataclasses.asdict(cand), indent=1, default=str))
         self.on_event(
-            f"train {key} width={knobs['width']:.3g} params={cand.params / 1e6:.3g}M seed={seed}", None
+            f"train {key} width={knobs['width']:.3g} params={cand.params / 1e6:.3g}M seed={seed}"
+            + (f" steps={cand.steps}" if cand.steps is not None else ""),
+            None,
         )
         model = self.backend.train(cand, self.cfg.seed + seed, trial_dir)
         self.on_event(f"evaluate {key}", None)

@@ -186,6 +186,8 @@ def records_from_study(study: Any) -> list[TrialRecord]:
                 verdict=a.get("verdict"),
                 rule=a.get("rule"),
                 worker=a.get("worker"),
+                budget=float(a.get("budget", 1.0)),
+                steps=a.get("steps"),
             )
         )
     return out

@@ -171,7 +171,7 @@ def test_run_search_writes_a_resumable_run_dir(tmp_path):
     )
     assert again.floor.params == state.floor.params
     eval_logs = sorted((tmp_path / "trials").glob("*/eval.jsonl"))
-    assert len(eval_logs) == sum(len(g.records) for g in again.groups)
+    assert len(eval_logs) == sum(len(g.records) for g in again.all_groups)  # the budget check's too
 
 
 def test_killed_worker_trial_is_retried_on_the_journal_storage(tmp_path):
@@ -191,8 +191,9 @@ def test_two_local_workers_share_one_journal_study(tmp_path):
     study = optuna.load_study(study_name="two-workers", storage=open_storage(None, tmp_path))
     workers = {t.user_attrs["worker"] for t in study.get_trials()}
     assert len(workers) == 2, "both processes ran trials"
-    keys = [(tuple(sorted(t.params.items())), t.user_attrs["seed"]) for t in study.get_trials()]
-    assert len(keys) == len(set(keys)), "no candidate/seed ran twice"
+    trials = study.get_trials()
+    keys = [(tuple(sorted(t.params.items())), t.user_attrs["seed"], t.user_attrs["budget"]) for t in trials]
+    assert len(keys) == len(set(keys)), "no candidate/seed/budget ran twice"
 
 
 def test_cpu_training_threads_split_the_cores_among_local_workers(monkeypatch):

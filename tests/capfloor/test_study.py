@@ -91,3 +91,25 @@ def test_cli_rejects_targets_outside_0_1():
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: target=") and "(0, 1]" in lines[0]
+
+
+@pytest.mark.parametrize(
+    ("train", "expected"),
+    [
+        ("{stpes: 1500}", "unknown field train.stpes (valid: dataset, steps,"),
+        ("{steps: 0}", "train.steps=0 must be an integer >= 1"),
+        ("{lr: fast}", "train.lr='fast' must be a finite number"),
+        ("{seed: 3}", "train.seed is set by the study"),
+    ],
+)
+def test_a_bad_train_field_fails_when_the_study_loads(tmp_path, train, expected):
+    # Parsed into capfloor.train.TrainConfig at load: before any demo is recorded or teacher trained.
+    message = _one_line_error(tmp_path, f"name: x\ntasks: tabletop\ntarget: 0.9\ntrain: {train}\n")
+    assert expected in message
+
+
+def test_the_typed_train_config_of_a_trial_takes_the_candidate_and_the_budget():
+    cfg = load_study("tabletop")
+    tcfg = cfg.train_config(model=None, seed=2, steps=3000)
+    assert (tcfg.tasks, tcfg.seed, tcfg.steps, tcfg.batch_size) == ("tabletop", 2, 3000, 32)
+    assert cfg.train_config(model=None).steps == 1500

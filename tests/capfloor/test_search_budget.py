@@ -1,0 +1,94 @@
+"""The budget check: a floor found at the study's steps is retrained at twice the steps and labelled."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from capfloor.errors import CapfloorError
+from capfloor.search import PAPER_CURVE, OracleBackend, Search, open_storage
+from capfloor.study import DecisionConfig, EvalBudget, SpaceConfig, StudyConfig
+
+
+def _study(name: str, target: float, seed: int = 0, **decision) -> StudyConfig:
+    base = OracleBackend().base_params
+    width = (math.sqrt(PAPER_CURVE[0][0] / base), math.sqrt(PAPER_CURVE[-1][0] / base))
+    return StudyConfig(
+        name=name,
+        tasks="oracle",
+        target=target,
+        space=SpaceConfig(base="oracle", width=width),
+        eval=EvalBudget(batch_inits=5, max_inits=50),
+        decision=DecisionConfig(**decision),
+        seed=seed,
+    )
+
+
+def _search(tmp_path, cfg: StudyConfig, backend: OracleBackend) -> Search:
+    return Search(cfg, backend, tmp_path, open_storage(":memory:", tmp_path))
+
+
+def test_a_floor_of_a_short_budget_is_budget_bound(tmp_path):
+    # 1,500 steps: the oracle's floor for 50% moves 3x when the steps double.
+    backend = OracleBackend(steps=1500, oracle_seed=1)
+    search = _search(tmp_path, _study("short", 0.5, seed=1), backend)
+    state = search.work()
+    assert state.done and state.kind == "budget_bound" and state.budget == 1.0
+    assert state.check is not None and state.check.budget == 2.0 and state.check.status == "pass"
+    assert state.check.knobs == state.lo.knobs and len(state.check.records) == 3  # the seeds protocol
+    # The pass at 2x does not move the 1x floor: the bracket is per budget.
+    assert state.floor.params > state.lo.params == state.check.params
+    assert all(g.budget == 1.0 for g in state.groups)
+    rows = {(t.user_attrs["budget"], t.user_attrs["steps"]) for t in search.study.get_trials()}
+    assert rows == {(1.0, 1500), (2.0, 3000)}
+
+
+def test_a_trained_out_floor_is_capacity_bound(tmp_path):
+    # 12,000 steps: the paper curve, where doubling the steps changes nothing.
+    search = _search(tmp_path, _study("trained-out", 0.95, seed=1), OracleBackend(oracle_seed=1))
+    state = search.work()
+    assert state.done and state.kind == "capacity_bound"
+    assert state.check is not None and state.check.budget == 2.0 and state.check.records
+    assert state.check.records[0].steps == 24000
+
+
+def test_budget_check_off_leaves_the_floor_unchecked(tmp_path):
+    search = _search(
+        tmp_path, _study("off", 0.5, seed=1, budget_check=0), OracleBackend(steps=1500, oracle_seed=1)
+    )
+    state = search.work()
+    assert state.done and state.kind == "unchecked" and state.check is None
+    assert {t.user_attrs["budget"] for t in search.study.get_trials()} == {1.0}
+
+
+def test_budget_doublings_search_again_at_the_doubled_budget(tmp_path):
+    backend = OracleBackend(steps=1500, oracle_seed=2)
+    once = _search(tmp_path / "a", _study("once", 0.5, seed=2), backend).work()
+    state = _search(tmp_path / "b", _study("doubling", 0.5, seed=2, budget_doublings=1), backend).work()
+    assert state.done and state.budget == 2.0 and len(state.levels) == 2
+    # The doubled budget's floor lies at or below the 1x failure that passed there, far below the 1x floor.
+    assert state.levels[0].floor.params == once.floor.params
+    assert state.floor.params <= once.lo.params < once.floor.params
+    assert state.floor.params < backend.floor_at(0.5, 1500) / 2
+    # Its own check ran at 4x, where the floor moves again (the oracle's 50% floor: 0.4M, 0.13M, 0.05M).
+    assert state.kind == "budget_bound" and state.check.budget == 4.0 and state.check.status == "pass"
+    assert state.floor.params / 1.25 <= backend.floor_at(0.5, 3000) <= state.floor.params
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "match"),
+    [
+        ("budget_check", 1.0, "budget_check=1.0"),
+        ("budget_check", -2, "budget_check=-2"),
+        ("budget_doublings", -1, "budget_doublings=-1"),
+        ("budget_doublings", 1.5, "budget_doublings=1.5"),
+    ],
+)
+def test_bad_budget_check_settings_are_one_line_errors(field, value, match):
+    from capfloor.study import study_from_dict
+
+    data = {"name": "x", "tasks": "oracle", "target": 0.5, "decision": {field: value}}
+    with pytest.raises(CapfloorError, match=match) as info:
+        study_from_dict(data, source="bad.yaml")
+    assert "\n" not in str(info.value) and str(info.value).startswith("bad.yaml:")
