@@ -3,7 +3,13 @@
 ``capfloor report RUN_DIR`` (also printed at the end of ``capfloor search``) reads the study from the
 run directory's storage and writes ``report/floor.md``, ``report/floor.json`` and
 ``report/scaling.png`` (success vs log-params like the paper's scaling figure: overall and per-suite
-lines, the target, the floor marker and interval bars).
+lines, the target, the floor marker and interval bars; one overall curve per training budget).
+
+Each also says the floor's kind (``floor_kind``): ``budget_bound`` when the largest failure below
+the floor passes once retrained at ``decision.budget_check`` x the steps, ``capacity_bound`` when it
+still fails, ``unchecked`` when the check is off or could not run, with both results; and each
+training seed's success at the floor and at the largest failure, flagged when the seeds spread wider
+than the indifference zone (``2 x decision.indifference``).
 
 The curve is a three-parameter logistic in ``x = log10(params)``,
 ``success(x) = top * sigmoid(slope * (x - mid))``, fitted by binomial maximum likelihood over all
@@ -23,6 +29,7 @@ import numpy as np
 
 from capfloor.errors import CapfloorError
 from capfloor.search import FloorState, Group, TrialRecord, decide_floor, records_from_study, wilson_interval
+from capfloor.search.decision import same_budget
 from capfloor.study import StudyConfig, study_from_dict
 
 __all__ = ["CurveFit", "FloorReport", "fit_curve", "build_report", "write_report", "print_report"]
@@ -90,6 +97,27 @@ class FloorReport:
     candidates: list[dict[str, Any]] = field(default_factory=list)
     trainings: int = 0
     rollouts: int = 0
+    floor_kind: str = "unchecked"
+    budget_check: dict[str, Any] | None = None
+    seed_spread: dict[str, Any] | None = None
+    budgets: list[dict[str, Any]] = field(default_factory=list)
+
+
+def _role(g: Group, state: FloorState) -> str:
+    """What a candidate is to the decision, in the bracket of its own budget."""
+    level = next((lv for lv in state.levels if same_budget(lv.budget, g.budget)), None)
+    final = level is state or level is None
+    suffix = "" if final or len(state.levels) < 2 else f" at {level.budget:g}x"
+    if level is not None and level.floor is g:
+        return ("FLOOR" if state.done else "best so far") + suffix if final else "floor" + suffix
+    for lv in state.levels:
+        if lv.check is g:
+            return f"budget check {g.status}"
+    if level is not None and level.lo is g:
+        return "largest fail below" + suffix
+    if level is not None and g.status == "pass" and level.lo is not None and g.params < level.lo.params:
+        return "pass (below a fail: ignored)"
+    return g.status
 
 
 def _group_row(g: Group, state: FloorState) -> dict[str, Any]:
@@ -102,13 +130,7 @@ def _group_row(g: Group, state: FloorState) -> dict[str, Any]:
             acc = suites.setdefault(s, [0, 0])
             acc[0] += sk
             acc[1] += sn
-    role = g.status
-    if state.floor is g:
-        role = "FLOOR" if state.done else "best so far"
-    elif state.lo is g:
-        role = "largest fail below"
-    elif g.status == "pass" and state.lo is not None and g.params < state.lo.params:
-        role = "pass (below a fail: ignored)"
+    role = _role(g, state)
     return {
         "knobs": g.knobs,
         "params": g.params,
@@ -118,6 +140,8 @@ def _group_row(g: Group, state: FloorState) -> dict[str, Any]:
         "success_low": low,
         "success_high": high,
         "seed_success": [r.success for r in g.records],
+        "budget": g.budget,
+        "steps": g.records[0].steps,
         "per_suite": {s: sk / sn for s, (sk, sn) in suites.items() if sn},
         "rollouts": n,
         "seeds": len(g.records),
@@ -131,11 +155,16 @@ def _group_row(g: Group, state: FloorState) -> dict[str, Any]:
 def build_report(cfg: StudyConfig, records: list[TrialRecord]) -> FloorReport:
     """Assemble the report from a study's trial records."""
     state = decide_floor(records, cfg)
-    rows = [_group_row(g, state) for g in state.groups]
+    groups = state.all_groups or state.groups
+    rows = [_group_row(g, state) for g in groups]
     finished = [r for r in records if r.state == "complete" and r.rollouts]
-    fit = fit_curve([(r.params, r.successes, r.rollouts) for r in finished], cfg.target)
+    # The fit is the scaling curve at the floor's budget: other budgets lie on other curves.
+    at = [r for r in finished if same_budget(r.budget, state.budget)]
+    fit = fit_curve([(r.params, r.successes, r.rollouts) for r in at], cfg.target)
     floor = state.floor
-    floor_row = next((row for row, g in zip(rows, state.groups, strict=True) if g is floor), None)
+    floor_row = next((row for row, g in zip(rows, groups, strict=True) if g is floor), None)
+    lo_row = next((row for row, g in zip(rows, groups, strict=True) if g is state.lo), None)
+    check_row = next((row for row, g in zip(rows, groups, strict=True) if g is state.check), None)
     bracket = None
     if floor is not None and state.lo is not None:
         bracket = {
@@ -158,7 +187,59 @@ def build_report(cfg: StudyConfig, records: list[TrialRecord]) -> FloorReport:
         candidates=rows,
         trainings=len(finished),
         rollouts=sum(r.rollouts for r in finished),
+        floor_kind=state.kind,
+        budget_check=_budget_check(state, cfg, lo_row, check_row),
+        seed_spread=_seed_spread(cfg, floor_row, lo_row),
+        budgets=[
+            {
+                "budget": lv.budget,
+                "steps": _steps_at(records, lv.budget),
+                "floor_params": lv.floor.params if lv.floor is not None else None,
+                "fail_params": lv.lo.params if lv.lo is not None else None,
+            }
+            for lv in state.levels
+        ],
     )
+
+
+def _steps_at(records: list[TrialRecord], budget: float) -> int | None:
+    return next((r.steps for r in records if same_budget(r.budget, budget) and r.steps is not None), None)
+
+
+def _budget_check(
+    state: FloorState, cfg: StudyConfig, lo_row: dict | None, check_row: dict | None
+) -> dict[str, Any] | None:
+    """Both results of the budget check: the largest failure at the floor's budget and at the larger one."""
+    if cfg.decision.budget_check == 0:
+        reason = "off (decision.budget_check: 0)"
+    elif state.lo is None:
+        reason = "nothing below the floor to retrain" if state.floor is not None else "no floor"
+    elif state.check_budget is None:
+        reason = "the bracket is not closed"
+    elif state.kind == "unchecked":
+        reason = "not finished" + (f" ({state.reason})" if state.reason != "budget check" else "")
+    else:
+        reason = None
+    return {
+        "multiple": cfg.decision.budget_check,
+        "budget": state.budget,
+        "check_budget": state.check_budget,
+        "not_run": reason,
+        "fail": lo_row,
+        "check": check_row,
+    }
+
+
+def _seed_spread(cfg: StudyConfig, floor_row: dict | None, lo_row: dict | None) -> dict[str, Any]:
+    """Each training seed's success at the floor and the largest failure; a spread wider than the
+    indifference zone (``target +- indifference``) means one seed can decide the floor."""
+    zone = 2 * cfg.decision.indifference
+    out: dict[str, Any] = {"zone": zone}
+    for name, row in (("floor", floor_row), ("largest_fail", lo_row)):
+        seeds = [s for s in (row or {}).get("seed_success", []) if s is not None]
+        spread = max(seeds) - min(seeds) if len(seeds) > 1 else 0.0
+        out[name] = {"seed_success": seeds, "spread": spread, "wider_than_zone": spread > zone}
+    return out
 
 
 def _m(params: float | None) -> str:
@@ -173,8 +254,9 @@ def _floor_line(rep: FloorReport) -> str:
     if rep.floor is None:
         return f"no candidate meets the target {rep.target:.0%} ({rep.status})"
     f = rep.floor
+    at = f" at {f['steps']:,} steps" if f.get("steps") is not None else ""
     line = (
-        f"floor {_m(f['params'])} params: success {_pct(f['success'])}% "
+        f"floor {_m(f['params'])} params{at}: success {_pct(f['success'])}% "
         f"[{_pct(f['success_low'])}, {_pct(f['success_high'])}] "
         f"over {f['rollouts']} rollouts, {f['seeds']} seed(s)"
     )
@@ -185,6 +267,57 @@ def _floor_line(rep: FloorReport) -> str:
     if rep.fit is not None and rep.fit.get("crossing_params"):
         line += f"; fitted curve crosses {rep.target:.0%} at {_m(rep.fit['crossing_params'])}"
     return line
+
+
+def _result(row: dict | None) -> str:
+    if row is None:
+        return "-"
+    seeds = ", ".join(_pct(s) for s in row["seed_success"])
+    return (
+        f"{_pct(row['success'])}% [{_pct(row['success_low'])}, {_pct(row['success_high'])}] "
+        f"at {row['steps'] or 0:,} steps ({row['seeds']} seed(s): {seeds})"
+    )
+
+
+def _kind_line(rep: FloorReport) -> str:
+    """The floor's kind, with the evidence: both results of the budget check."""
+    bc = rep.budget_check or {}
+    fail, check = bc.get("fail"), bc.get("check")
+    if rep.floor_kind == "budget_bound":
+        return (
+            f"floor kind: budget-bound: the largest failure below it, {_m(fail['params'])}, scored "
+            f"{_result(fail)} and passes at {bc['multiple']:g}x the steps: {_result(check)}; "
+            "the floor moves with the training budget"
+        )
+    if rep.floor_kind == "capacity_bound":
+        return (
+            f"floor kind: capacity-bound up to {bc['multiple']:g}x the steps: the largest failure below "
+            f"it, {_m(fail['params'])}, scored {_result(fail)} and still fails at {bc['multiple']:g}x: "
+            f"{_result(check)}"
+        )
+    return f"floor kind: unchecked (budget check {bc.get('not_run') or 'not run'})"
+
+
+def _seed_lines(rep: FloorReport) -> list[str]:
+    sp = rep.seed_spread or {}
+    lines = []
+    if len(rep.budgets) > 1:
+        lines.append(
+            "floor by training budget: "
+            + "; ".join(f"{b['steps']:,} steps {_m(b['floor_params'])}" for b in rep.budgets if b["steps"])
+        )
+    for name, label in (("floor", "at the floor"), ("largest_fail", "at the largest failure")):
+        info = sp.get(name)
+        if not info or not info["seed_success"]:
+            continue
+        line = f"training seeds {label}: " + ", ".join(f"{_pct(s)}%" for s in info["seed_success"])
+        if info["wider_than_zone"]:
+            line += (
+                f" (spread {_pct(info['spread'])} points, WIDER than the indifference zone of "
+                f"{_pct(sp['zone'])}: one seed can move this result across the target)"
+            )
+        lines.append(line)
+    return lines
 
 
 def _suites(rep: FloorReport) -> tuple[list[str], list[str]]:
@@ -202,19 +335,25 @@ def to_markdown(rep: FloorReport) -> str:
         "",
         f"**{_floor_line(rep)}**",
         "",
+        f"**{_kind_line(rep)}**",
+        "",
+        *[f"- {line}" for line in _seed_lines(rep)],
+        "",
         f"Status: {rep.status}. {rep.trainings} trainings, {rep.rollouts} rollouts.",
         "",
-        "| params | vision / head | success % [95% CI] | "
+        "| params | vision / head | steps | success % [95% CI] | "
         + " | ".join(headers)
         + " | rollouts | seeds | status |",
-        "|---" * (6 + len(suites)) + "|",
+        "|---" * (7 + len(suites)) + "|",
     ]
     for c in rep.candidates:
         split = f"{_m(c['vision_params'])} / {_m(c['head_params'])}"
         ci = f"{_pct(c['success'])} [{_pct(c['success_low'])}, {_pct(c['success_high'])}]"
         per = " | ".join(_pct(c["per_suite"].get(s)) for s in suites)
+        steps = "-" if c["steps"] is None else str(c["steps"])
         lines.append(
-            f"| {_m(c['params'])} | {split} | {ci} | {per} | {c['rollouts']} | {c['seeds']} | {c['status']} |"
+            f"| {_m(c['params'])} | {split} | {steps} | {ci} | {per} | {c['rollouts']} | {c['seeds']} "
+            f"| {c['status']} |"
         )
     lines += ["", "![scaling](scaling.png)", ""]
     return "\n".join(lines)
@@ -230,7 +369,16 @@ def print_report(rep: FloorReport, console: Any = None) -> None:
         console.width = max(console.width, 160)
     suites, headers = _suites(rep)
     table = Table(title=f"{rep.study}: target {rep.target:.0%} on {rep.tasks} (success in %)")
-    for col in ["params", "vision/head", "success [95% CI]", *headers, "rollouts", "seeds", "status"]:
+    for col in [
+        "params",
+        "vision/head",
+        "steps",
+        "success [95% CI]",
+        *headers,
+        "rollouts",
+        "seeds",
+        "status",
+    ]:
         table.add_column(col, justify="left" if col == "status" else "right")
     for c in rep.candidates:
         style = (
@@ -241,6 +389,7 @@ def print_report(rep: FloorReport, console: Any = None) -> None:
         table.add_row(
             _m(c["params"]),
             f"{_m(c['vision_params'])}/{_m(c['head_params'])}",
+            "-" if c["steps"] is None else str(c["steps"]),
             f"{_pct(c['success'])} [{_pct(c['success_low'])}, {_pct(c['success_high'])}]",
             *[_pct(c["per_suite"].get(s)) for s in suites],
             str(c["rollouts"]),
@@ -250,6 +399,9 @@ def print_report(rep: FloorReport, console: Any = None) -> None:
         )
     console.print(table)
     console.print(_floor_line(rep))
+    console.print(_kind_line(rep), style="bold")
+    for line in _seed_lines(rep):
+        console.print(line, style="yellow" if "WIDER" in line else None)
 
 
 def plot_scaling(rep: FloorReport, path: Path) -> None:
@@ -261,27 +413,40 @@ def plot_scaling(rep: FloorReport, path: Path) -> None:
     import matplotlib.ticker
 
     cands = [c for c in rep.candidates if c["success"] is not None]
+    main = rep.floor["budget"] if rep.floor is not None else min((c["budget"] for c in cands), default=1.0)
     fig, ax = plt.subplots(figsize=(7.6, 4.0), dpi=150)
     if cands:
         p = np.array([c["params"] for c in cands], dtype=float)
-        s = np.array([c["success"] for c in cands]) * 100
-        lo = np.array([c["success_low"] for c in cands]) * 100
-        hi = np.array([c["success_high"] for c in cands]) * 100
         suites, headers = _suites(rep)
+        at_main = [c for c in cands if same_budget(c["budget"], main)]
         if len(suites) > 1:
             for i, (su, label) in enumerate(zip(suites, headers, strict=True)):
-                pts = [(c["params"], 100 * c["per_suite"][su]) for c in cands if su in c["per_suite"]]
-                ax.plot(*zip(*pts, strict=True), marker=".", lw=1, alpha=0.75, color=f"C{i + 1}", label=label)
-        ax.errorbar(
-            p,
-            s,
-            yerr=[np.maximum(s - lo, 0), np.maximum(hi - s, 0)],
-            color="k",
-            marker="o",
-            lw=1.8,
-            capsize=3,
-            label="overall",
-        )
+                pts = [(c["params"], 100 * c["per_suite"][su]) for c in at_main if su in c["per_suite"]]
+                if pts:
+                    ax.plot(
+                        *zip(*pts, strict=True), marker=".", lw=1, alpha=0.6, color=f"C{i + 1}", label=label
+                    )
+        # One overall curve per training budget: the floor's in black, the others dashed in their colour.
+        budgets = sorted({c["budget"] for c in cands}, key=lambda b: (not same_budget(b, main), b))
+        for j, b in enumerate(budgets):
+            cs = sorted((c for c in cands if same_budget(c["budget"], b)), key=lambda c: c["params"])
+            bp = np.array([c["params"] for c in cs], dtype=float)
+            bs = np.array([c["success"] for c in cs]) * 100
+            blo = np.array([c["success_low"] for c in cs]) * 100
+            bhi = np.array([c["success_high"] for c in cs]) * 100
+            steps = cs[0]["steps"]
+            label = f"overall, {steps:,} steps" if steps is not None else f"overall, {b:g}x budget"
+            ax.errorbar(
+                bp,
+                bs,
+                yerr=np.vstack([np.maximum(bs - blo, 0), np.maximum(bhi - bs, 0)]),  # (2, n)
+                color="k" if j == 0 else f"C{len(suites) + j}",
+                marker="o" if j == 0 else "s",
+                ls="-" if j == 0 else "--",
+                lw=1.8,
+                capsize=3,
+                label=label,
+            )
         if rep.fit is not None:
             fit = CurveFit(**rep.fit)
             xs = np.logspace(math.log10(p.min()) - 0.1, math.log10(p.max()) + 0.1, 200)
@@ -313,7 +478,8 @@ def plot_scaling(rep: FloorReport, path: Path) -> None:
     ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
     ax.set_xlabel("total parameters")
     ax.set_ylabel("success rate (%)")
-    ax.set_title(f"{rep.study}: success vs parameters ({rep.tasks})")
+    kind = rep.floor_kind.replace("_", "-")
+    ax.set_title(f"{rep.study}: success vs parameters ({rep.tasks}); floor {kind}", fontsize=10)
     ax.grid(True, which="both", alpha=0.25)
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
     fig.tight_layout()
