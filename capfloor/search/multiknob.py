@@ -261,6 +261,9 @@ def next_multiknob(
     if state.done:
         return "done", None, state
     d = cfg.decision
+    # Phase 2 trains at the uniform floor's budget (the study's steps, or a larger one after a
+    # budget-bound check with budget_doublings), so that its candidates compare with that floor.
+    budget = state.uniform.budget
     phase2 = _phase2(records)
     active = [r for r in phase2 if r.state in ("running", "waiting")]
     if state.pending is not None:
@@ -268,7 +271,7 @@ def next_multiknob(
         busy = {r.seed for r in phase2 if knob_key(r.knobs) == key}
         missing = [s for s in range(d.seeds) if s not in busy]
         if missing:
-            return "run", Proposal(dict(state.pending.knobs), missing[0], "multiknob-confirm"), state
+            return "run", Proposal(dict(state.pending.knobs), missing[0], "multiknob-confirm", budget), state
         return ("wait" if active else "done"), None, state
     if active:
         # One phase-2 candidate at a time: the next proposal depends on this one's verdict.
@@ -285,7 +288,7 @@ def next_multiknob(
             continue
         knobs = _fit_width({**_uniform(space), name: low}, cap, space, params_of)
         if knobs is not None and knob_key(knobs) not in tried:
-            return "run", Proposal(knobs, 0, "multiknob-probe"), state
+            return "run", Proposal(knobs, 0, "multiknob-probe", budget), state
     knobs = (suggest or gp_suggest)(records, cfg)
     knobs = _fit_width(knobs, cap, space, params_of, _width_floor(records, cfg))
     if knobs is None:
@@ -294,7 +297,7 @@ def next_multiknob(
     if knob_key(knobs) in tried:
         state.done, state.reason = True, "the sampler proposed a config already tried"
         return "done", None, state
-    return "run", Proposal(knobs, 0, "multiknob"), state
+    return "run", Proposal(knobs, 0, "multiknob", budget), state
 
 
 def _points(records: Sequence[TrialRecord], cfg: StudyConfig) -> list[tuple[dict[str, float], int, float]]:

@@ -40,9 +40,9 @@ from capfloor.search.decision import (
     FloorState,
     Proposal,
     TrialRecord,
+    budget_spent,
     decide_floor,
     plan,
-    trainings_used,
 )
 from capfloor.search.multiknob import (
     MultiKnobState,
@@ -181,9 +181,8 @@ class Search:
         return requeued
 
     def _enqueue(self, proposal: Proposal) -> None:
-        self.study.enqueue_trial(
-            proposal.knobs, user_attrs={"seed": proposal.seed, "role": proposal.role}, skip_if_exists=False
-        )
+        attrs = {"seed": proposal.seed, "role": proposal.role, "budget": proposal.budget}
+        self.study.enqueue_trial(proposal.knobs, user_attrs=attrs, skip_if_exists=False)
 
     def step(self) -> str:
         """Plan and (maybe) run one trial. Returns ``"ran"``, ``"wait"`` or ``"done"``."""
@@ -226,7 +225,7 @@ class Search:
     def state(self) -> FloorState:
         records = self.records()
         state = decide_floor(records, self.cfg)
-        if not state.done and trainings_used(records) >= self.cfg.decision.max_trainings:
+        if not state.done and budget_spent(records, self.cfg, state):
             state.reason = "trial budget spent"
         return state
 
@@ -255,7 +254,10 @@ class Search:
         trial.set_user_attr("seed", seed)
         trial.set_user_attr("role", attrs.get("role", "search"))
         trial.set_user_attr("worker", self.worker_id)
-        cand = self.backend.describe(knobs)
+        budget = float(attrs.get("budget", 1.0))  # a multiple of the study's training steps
+        cand = self.backend.describe(knobs, budget)
+        trial.set_user_attr("budget", budget)
+        trial.set_user_attr("steps", cand.steps)
         trial.set_user_attr("params", cand.params)
         trial.set_user_attr("vision_params", cand.vision_params)
         trial.set_user_attr("head_params", cand.head_params)
@@ -264,7 +266,8 @@ class Search:
         (trial_dir / "candidate.json").write_text(json.dumps(dataclasses.asdict(cand), indent=1, default=str))
         self.on_event(
             f"train {key} {' '.join(f'{k}={v:.3g}' for k, v in knobs.items())} "
-            f"params={cand.params / 1e6:.3g}M seed={seed}",
+            f"params={cand.params / 1e6:.3g}M seed={seed}"
+            + (f" steps={cand.steps}" if cand.steps is not None else ""),
             None,
         )
         model = self.backend.train(cand, self.cfg.seed + seed, trial_dir)

@@ -12,7 +12,14 @@ from capfloor.study import DecisionConfig, EvalBudget, SpaceConfig, StudyConfig
 
 
 def _cfg(head_width=(0.25, 2.0), **decision) -> StudyConfig:
-    kw = {"seeds": 2, "resolution": 1.25, "max_trainings": 16, "multiknob_patience": 2, **decision}
+    kw = {
+        "seeds": 2,
+        "resolution": 1.25,
+        "max_trainings": 16,
+        "multiknob_patience": 2,
+        "budget_check": 0,
+        **decision,
+    }
     return StudyConfig(
         name="mk",
         tasks="oracle",
@@ -28,7 +35,7 @@ def _params(knobs: dict[str, float]) -> int:
     return int(1e5 * w**2 * (0.6 + 0.4 * knobs.get("head_width", 1.0) ** 2))
 
 
-def _rec(n, knobs, success, verdict, role="search", seed=0, rollouts=200) -> TrialRecord:
+def _rec(n, knobs, success, verdict, role="search", seed=0, rollouts=200, budget=1.0) -> TrialRecord:
     params = _params(knobs)
     return TrialRecord(
         number=n,
@@ -44,6 +51,7 @@ def _rec(n, knobs, success, verdict, role="search", seed=0, rollouts=200) -> Tri
         rollouts=rollouts,
         success=success,
         verdict=verdict,
+        budget=budget,
     )
 
 
@@ -77,6 +85,17 @@ def test_first_proposal_is_a_head_light_probe_one_resolution_step_below_the_floo
     assert proposal.knobs["head_width"] == 0.25
     cap = 100000 / 1.25
     assert 0.97 * cap <= _params(proposal.knobs) <= cap
+
+
+def test_the_phase_starts_once_the_budget_check_has_decided_the_floor():
+    cfg = _cfg(budget_check=2.0)
+    records = _phase1()
+    action, _, state = next_multiknob(records, cfg, _params, _no_sampler)
+    assert action == "done" and state.uniform is None  # the check of width 0.9 at 2x has not run
+    records.append(_rec(5, {"width": 0.9}, 0.5, "fail", "budget_check", budget=2.0))
+    action, proposal, state = next_multiknob(records, cfg, _params, _no_sampler)
+    assert state.uniform is not None and state.uniform.params == 100000
+    assert action == "run" and proposal.role == "multiknob-probe" and proposal.budget == 1.0
 
 
 def test_a_passing_proposal_is_confirmed_then_is_the_floor_beside_the_uniform_one():
