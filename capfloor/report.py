@@ -30,6 +30,7 @@ import numpy as np
 from capfloor.errors import CapfloorError
 from capfloor.search import FloorState, Group, TrialRecord, decide_floor, records_from_study, wilson_interval
 from capfloor.search.decision import same_budget
+from capfloor.search.multiknob import decoupled_knobs, multiknob_state
 from capfloor.study import StudyConfig, study_from_dict
 
 __all__ = ["CurveFit", "FloorReport", "fit_curve", "build_report", "write_report", "print_report"]
@@ -101,6 +102,7 @@ class FloorReport:
     budget_check: dict[str, Any] | None = None
     seed_spread: dict[str, Any] | None = None
     budgets: list[dict[str, Any]] = field(default_factory=list)
+    multiknob: dict[str, Any] | None = None  # MultiKnobState.summary(), where the space has decoupled knobs
 
 
 def _role(g: Group, state: FloorState) -> str:
@@ -199,6 +201,7 @@ def build_report(cfg: StudyConfig, records: list[TrialRecord]) -> FloorReport:
             }
             for lv in state.levels
         ],
+        multiknob=multiknob_state(records, cfg).summary() if decoupled_knobs(cfg.space) else None,
     )
 
 
@@ -338,6 +341,7 @@ def to_markdown(rep: FloorReport) -> str:
         f"**{_kind_line(rep)}**",
         "",
         *[f"- {line}" for line in _seed_lines(rep)],
+        *[f"- {line}" for line in (rep.multiknob or {}).get("lines", [])],
         "",
         f"Status: {rep.status}. {rep.trainings} trainings, {rep.rollouts} rollouts.",
         "",
@@ -402,6 +406,8 @@ def print_report(rep: FloorReport, console: Any = None) -> None:
     console.print(_kind_line(rep), style="bold")
     for line in _seed_lines(rep):
         console.print(line, style="yellow" if "WIDER" in line else None)
+    for line in (rep.multiknob or {}).get("lines", []):
+        console.print(line, style="bold")
 
 
 def plot_scaling(rep: FloorReport, path: Path) -> None:

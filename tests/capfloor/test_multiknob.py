@@ -6,6 +6,7 @@ import math
 
 import pytest
 
+from capfloor.report import build_report, to_markdown
 from capfloor.search import OracleBackend, Search, TrialRecord, decide_floor, open_storage
 from capfloor.search.multiknob import gp_suggest, multiknob_state, next_multiknob, verdict_constraint
 from capfloor.study import DecisionConfig, EvalBudget, SpaceConfig, StudyConfig
@@ -201,6 +202,10 @@ def test_search_finds_a_head_light_floor_below_the_uniform_one(tmp_path):
     assert backend.success(first.vision_params, first.head_params) >= cfg.target - 0.01
     trials = search.study.get_trials()
     assert len({t.user_attrs["resume_key"] for t in trials}) <= cfg.decision.max_trainings
+    # the report shows the floor of either phase with its split, and the uniform one beside it
+    md = to_markdown(build_report(cfg, search.records()))
+    assert f"multi-knob floor: {state.floor.params / 1e6:.3g}M (vision" in md
+    assert f"uniform-scaling floor: {state.uniform.params / 1e6:.3g}M" in md
     # phase 1 scales uniformly (the sampler no longer fills head_width); phase 2 sets it
     for t in trials:
         phase2 = t.user_attrs["role"].startswith("multiknob")
