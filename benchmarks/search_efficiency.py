@@ -6,7 +6,14 @@ suites, 50 init states each). Each repeat runs the real search (``capfloor.searc
 in-memory Optuna study) with a fresh oracle seed; the grid trains the six presets with three seeds
 each and evaluates all 2,000 rollouts. Prints one JSON object.
 
+Beside them: ``capfloor_multiknob.*``, the multi-knob phase on an oracle where a head-light split
+beats the uniform floor (how often it finds a passing config one resolution step, 20%, below it);
+and the plain-Optuna peers ``optuna_gp.*`` / ``optuna_tpe.*``, which minimise log10(params) under the
+same constraint with the same trial budget, each evaluation a fixed 200 rollouts (not our sequential
+test). ``--parts`` picks what runs (the whole set takes ~30 min on a shared 2-core machine).
+
     .venv/bin/python benchmarks/search_efficiency.py --repeats 200
+    .venv/bin/python benchmarks/search_efficiency.py --repeats 100 --parts multiknob
 """
 
 from __future__ import annotations
@@ -285,10 +292,17 @@ def _summary(rows: list[dict]) -> dict:
 def _multiknob_and_peers(args: argparse.Namespace, decision: DecisionConfig, parts: set[str]) -> dict:
     """``capfloor_multiknob.*`` and the plain-Optuna peers ``optuna_gp.*``, ``optuna_tpe.*``."""
     out: dict = {}
-    if "multiknob" in parts:
-        with tempfile.TemporaryDirectory() as tmp:
-            rows = [run_capfloor_multiknob(i, args.seed_sd, decision, Path(tmp)) for i in range(args.repeats)]
-        out["capfloor_multiknob"] = _summary_multiknob(rows)
+    # capfloor_multiknob.* measures the phase beside the bracket alone (the budget check off, as for
+    # capfloor.*); multiknob_check runs it after the budget check, whose trainings it then shares.
+    variants = {
+        "multiknob": ("capfloor_multiknob", dataclasses.replace(decision, budget_check=0.0)),
+        "multiknob_check": ("capfloor_multiknob_with_budget_check", decision),
+    }
+    for part, (key, dec) in variants.items():
+        if part in parts:
+            with tempfile.TemporaryDirectory() as tmp:
+                rows = [run_capfloor_multiknob(i, args.seed_sd, dec, Path(tmp)) for i in range(args.repeats)]
+            out[key] = {**_summary_multiknob(rows), "budget_check": dec.budget_check}
     if "peers" in parts:
         for name in ("gp", "tpe"):
             rows = [
@@ -318,8 +332,8 @@ def main() -> None:
     ap.add_argument("--decision", default="{}", help="extra DecisionConfig fields as JSON")
     ap.add_argument(
         "--parts",
-        default="grid,budget,multiknob,peers",
-        help="comma-separated parts to run beside capfloor.* (grid, budget, multiknob, peers)",
+        default="grid,budget,multiknob,multiknob_check,peers",
+        help="parts to run beside capfloor.* (grid, budget, multiknob, multiknob_check, peers)",
     )
     args = ap.parse_args()
     parts = set(args.parts.split(","))
