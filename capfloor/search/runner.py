@@ -8,8 +8,14 @@ their own ``resume_key`` in ``user_attrs`` and their files in ``runs/<study>/tri
 so a retried trial (after SIGKILL, Ctrl-C or a crash) resumes training from its last checkpoint and
 replays finished evaluation batches.
 
-Success enters the study as the constraint ``target - success`` (feasible when <= 0) on the single
-objective ``log10(params)``.
+Success enters the study as the constraint ``target - success`` (feasible when <= 0, with the sign
+of the sequential test's verdict) on the single objective ``log10(params)``. The constraint is written
+by the study sampler's ``constraints_func`` into the trial's ``constraints`` system attribute, the one
+place optuna-dashboard 0.21 reads feasibility from (``trial.set_constraint`` writes keys it ignores).
+The dashboard's best trial is the lowest value among complete trials, feasible or not, so an
+infeasible trial is told ``log10(params) + INFEASIBLE_PENALTY``: the smallest feasible trial is then
+the dashboard's best, the floor (its parameters stay in the trial's ``params`` user attribute, and the
+phase-2 sampler models the plain ``log10(params)``).
 """
 
 from __future__ import annotations
@@ -22,13 +28,29 @@ import os
 import socket
 import threading
 import time
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from capfloor.errors import CapfloorError
 from capfloor.search.backends import Backend
-from capfloor.search.decision import FloorState, Proposal, TrialRecord, decide_floor, plan, trainings_used
+from capfloor.search.decision import (
+    PHASE2_ROLES,
+    FloorState,
+    Proposal,
+    TrialRecord,
+    budget_spent,
+    decide_floor,
+    plan,
+)
+from capfloor.search.multiknob import (
+    MultiKnobState,
+    decoupled_knobs,
+    multiknob_state,
+    next_multiknob,
+    verdict_constraint,
+)
 from capfloor.search.statistics import Counts, SequentialTest, wilson_interval
 from capfloor.search.storage import (
     ATTR_BACKEND,
@@ -44,7 +66,16 @@ from capfloor.search.storage import (
 )
 from capfloor.study import StudyConfig
 
-__all__ = ["Search"]
+__all__ = ["INFEASIBLE_PENALTY", "Search"]
+
+# Added to an infeasible trial's told value (decades of parameters): larger than any space's span, so
+# every feasible trial ranks above every infeasible one in optuna-dashboard's best trial.
+INFEASIBLE_PENALTY = 10.0
+
+
+def _recorded_constraint(trial: Any) -> tuple[float]:
+    """The sampler's ``constraints_func``: the constraint the trial computed (see ``_run_trial``)."""
+    return (float(trial.user_attrs["constraint"]),)
 
 
 class Search:
@@ -67,8 +98,16 @@ class Search:
         self.storage = storage
         self.test = SequentialTest.from_study(cfg)
         self.on_event = on_event or (lambda kind, rec: None)
-        self._params_cache: dict[float, int] = {}
-        sampler = optuna.samplers.GPSampler(seed=cfg.seed, warn_independent_sampling=False)
+        self._params_cache: dict[tuple, int] = {}
+        self._multiknob_reason: str | None = None
+        # The study's sampler samples nothing: every trial is enqueued with fixed knobs (by the planner,
+        # or by phase 2, whose GPSampler runs on an in-memory copy; see ``multiknob.gp_suggest``). It is
+        # here for its ``constraints_func``, which writes the ``constraints`` list the dashboard reads.
+        with warnings.catch_warnings():
+            # Optuna 5 deprecates constraints_func for trial.set_constraint, whose keys the dashboard
+            # (0.21) does not read; until it does, the sampler's list is what shows feasibility.
+            warnings.simplefilter("ignore", FutureWarning)
+            sampler = optuna.samplers.TPESampler(seed=cfg.seed, constraints_func=_recorded_constraint)
         self.study = optuna.create_study(
             study_name=cfg.name, storage=storage, sampler=sampler, direction="minimize", load_if_exists=True
         )
@@ -76,19 +115,23 @@ class Search:
         self.worker_id = f"{socket.gethostname()}:{os.getpid()}"
 
     def params_of(self, width: float) -> int:
-        key = round(width, 9)
+        """Parameters of the uniform-scaling candidate at ``width`` (phase 1's axis)."""
+        return self.knob_params({"width": width})
+
+    def knob_params(self, knobs: dict[str, float]) -> int:
+        # Exact knobs, not knob_key's rounding: phase 2 bisects the width against a parameter cap.
+        key = tuple(sorted((k, float(v)) for k, v in knobs.items()))
         if key not in self._params_cache:
-            self._params_cache[key] = self.backend.describe({"width": width, **self._default_knobs()}).params
+            self._params_cache[key] = self.backend.describe(dict(knobs)).params
         return self._params_cache[key]
 
-    def _default_knobs(self) -> dict[str, float]:
-        space = self.cfg.space
-        out = {}
-        for name in ("keypoints", "head_width"):
-            rng = getattr(space, name)
-            if rng is not None:
-                out[name] = math.sqrt(rng[0] * rng[1])
-        return out
+    def multiknob(self) -> MultiKnobState:
+        """The multi-knob phase so far: its floor (the search's), with the uniform-scaling floor beside it."""
+        state = multiknob_state(self.records(), self.cfg)
+        if not state.done and self._multiknob_reason is not None:
+            # Stopped on the sampler's proposal (nothing smaller left, or a repeat): not in the records.
+            state.done, state.reason = True, self._multiknob_reason
+        return state
 
     def records(self) -> list[TrialRecord]:
         return records_from_study(self.study)
@@ -138,9 +181,8 @@ class Search:
         return requeued
 
     def _enqueue(self, proposal: Proposal) -> None:
-        self.study.enqueue_trial(
-            proposal.knobs, user_attrs={"seed": proposal.seed, "role": proposal.role}, skip_if_exists=False
-        )
+        attrs = {"seed": proposal.seed, "role": proposal.role, "budget": proposal.budget}
+        self.study.enqueue_trial(proposal.knobs, user_attrs=attrs, skip_if_exists=False)
 
     def step(self) -> str:
         """Plan and (maybe) run one trial. Returns ``"ran"``, ``"wait"`` or ``"done"``."""
@@ -152,7 +194,11 @@ class Search:
             records = self.records()
             waiting = [r for r in records if r.state == "waiting"]
             if not waiting:
-                action, proposal, _ = plan(records, self.cfg, self.params_of)
+                action, proposal, state = plan(records, self.cfg, self.params_of)
+                if action == "done" and state.done:
+                    # The uniform floor is decided: the multi-knob phase (if the space has one) goes on.
+                    action, proposal, mk = next_multiknob(records, self.cfg, self.knob_params)
+                    self._multiknob_reason = mk.reason if action == "done" else None
                 if action != "run":
                     return action
                 self._enqueue(proposal)
@@ -179,7 +225,7 @@ class Search:
     def state(self) -> FloorState:
         records = self.records()
         state = decide_floor(records, self.cfg)
-        if not state.done and trainings_used(records) >= self.cfg.decision.max_trainings:
+        if not state.done and budget_spent(records, self.cfg, state):
             state.reason = "trial budget spent"
         return state
 
@@ -195,19 +241,23 @@ class Search:
     def _run_trial(self, trial: Any) -> float:
         self._lock.release()
         space = self.cfg.space
-        knobs = {"width": trial.suggest_float("width", space.width[0], space.width[1], log=True)}
-        for name in ("keypoints", "head_width"):
-            rng = getattr(space, name)
-            if rng is not None:
-                knobs[name] = trial.suggest_float(name, rng[0], rng[1], log=True)
         attrs = trial.user_attrs
+        # Every knob is fixed by the enqueued proposal: a phase-1 trial scales uniformly (width alone),
+        # a phase-2 trial also sets the decoupled knobs.
+        knobs = {"width": trial.suggest_float("width", space.width[0], space.width[1], log=True)}
+        if attrs.get("role") in PHASE2_ROLES:
+            for name in decoupled_knobs(space):
+                knobs[name] = trial.suggest_float(name, *getattr(space, name), log=True)
         key = attrs.get("resume_key") or f"{trial.number:04d}"
         seed = int(attrs.get("seed", 0))
         trial.set_user_attr("resume_key", key)
         trial.set_user_attr("seed", seed)
         trial.set_user_attr("role", attrs.get("role", "search"))
         trial.set_user_attr("worker", self.worker_id)
-        cand = self.backend.describe(knobs)
+        budget = float(attrs.get("budget", 1.0))  # a multiple of the study's training steps
+        cand = self.backend.describe(knobs, budget)
+        trial.set_user_attr("budget", budget)
+        trial.set_user_attr("steps", cand.steps)
         trial.set_user_attr("params", cand.params)
         trial.set_user_attr("vision_params", cand.vision_params)
         trial.set_user_attr("head_params", cand.head_params)
@@ -215,13 +265,17 @@ class Search:
         trial_dir.mkdir(parents=True, exist_ok=True)
         (trial_dir / "candidate.json").write_text(json.dumps(dataclasses.asdict(cand), indent=1, default=str))
         self.on_event(
-            f"train {key} width={knobs['width']:.3g} params={cand.params / 1e6:.3g}M seed={seed}", None
+            f"train {key} {' '.join(f'{k}={v:.3g}' for k, v in knobs.items())} "
+            f"params={cand.params / 1e6:.3g}M seed={seed}"
+            + (f" steps={cand.steps}" if cand.steps is not None else ""),
+            None,
         )
         model = self.backend.train(cand, self.cfg.seed + seed, trial_dir)
         self.on_event(f"evaluate {key}", None)
         # Confirmation seeds feed a pooled estimate: stopping them early would bias it, so they run
         # the whole evaluation budget (only a hopeless candidate stops).
-        counts, verdict, rule = self._evaluate(model, trial_dir, sequential=attrs.get("role") != "confirm")
+        role = attrs.get("role", "search")
+        counts, verdict, rule = self._evaluate(model, trial_dir, sequential=not role.endswith("confirm"))
         low, high = wilson_interval(counts.successes, counts.rollouts)
         success = counts.overall
         trial.set_user_attr("success", success)
@@ -232,8 +286,9 @@ class Search:
         trial.set_user_attr("per_suite", counts.per_suite)
         trial.set_user_attr("verdict", verdict)
         trial.set_user_attr("rule", rule)
-        trial.set_constraint("success", self.cfg.target - success)
-        return math.log10(cand.params)
+        constraint = verdict_constraint(success, verdict, self.cfg.target)
+        trial.set_user_attr("constraint", constraint)  # written to ``constraints`` by the sampler
+        return math.log10(cand.params) + (INFEASIBLE_PENALTY if constraint > 0 else 0.0)
 
     def _evaluate(self, model: Any, trial_dir: Path, sequential: bool = True) -> tuple[Counts, str, str]:
         """Sequential test over batches of init states; finished batches replay from ``eval.jsonl``."""
