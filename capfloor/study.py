@@ -414,5 +414,10 @@ def resolve_study(study: str | None, tasks: str | None) -> StudyConfig:
     safe = tasks.replace(":", "_").replace("/", "_").replace(".", "_")
     if (STUDIES_DIR / f"{tasks}.yaml").is_file():
         return load_study(tasks)
-    template = "libero" if tasks.startswith("libero") else "tabletop"
-    return load_study(template).with_overrides(tasks=tasks, name=safe)
+    template = load_study("libero" if tasks.startswith("libero") else "tabletop")
+    train = dict(template.train)
+    if train.get("dataset") is not None:
+        # The template's demos are its own task set's: a suite or a user's task set records its own
+        # (data/<name>, where `capfloor train` and `capfloor tasks` look too), never over the template's.
+        train["dataset"] = f"data/{safe}"
+    return template.with_overrides(tasks=tasks, name=safe, train=train)

@@ -132,3 +132,13 @@ def test_the_typed_train_config_of_a_trial_takes_the_candidate_and_the_budget():
     tcfg = cfg.train_config(model=None, seed=2, steps=3000)
     assert (tcfg.tasks, tcfg.seed, tcfg.steps, tcfg.batch_size) == ("tabletop", 2, 3000, 32)
     assert cfg.train_config(model=None).steps == 1500
+
+
+def test_a_suite_borrowing_the_tabletop_study_records_its_own_demos_where_train_and_tasks_look():
+    # The template's data/tabletop holds the 20-task set; a suite's search must not record over it.
+    from capfloor.tasksets import get_taskset
+
+    assert resolve_study(None, "tabletop").train["dataset"] == "data/tabletop"
+    suite = resolve_study(None, "tabletop_spatial")
+    assert suite.train["dataset"] == get_taskset("tabletop_spatial").dataset == "data/tabletop_spatial"
+    assert resolve_study(None, "libero_spatial").train.get("dataset") is None  # the task set's own default
