@@ -268,6 +268,17 @@ def eval_command(
     episodes: int = typer.Option(50, "--episodes", help="Rollouts per task (init states 0..N-1)."),
     workers: int = typer.Option(1, "--workers", help="Parallel simulator processes."),
     strategy: str = typer.Option("temporal_ensembling", "--strategy", help="Execution strategy."),
+    horizon: int = typer.Option(
+        None, "--horizon", help="Actions per chunk before replanning (chunking/bid/rtc)."
+    ),
+    temperature: float = typer.Option(None, "--temperature", help="Flow sampling's initial-noise scale."),
+    ensemble_decay: float = typer.Option(
+        None, "--ensemble-decay", help="Temporal ensembling weights exp(-C*i), i=0 oldest (0.01; <0: newest)."
+    ),
+    candidates: int = typer.Option(None, "--candidates", help="Chunks BID samples per replan (16)."),
+    permute_tasks: str = typer.Option(
+        None, "--permute-tasks", help="Probe: rotate, first, or a seed (task-id mapping rewritten)."
+    ),
     video: str = typer.Option(None, "--video", help="Write an mp4 of every rollout into this directory."),
     out: str = typer.Option(None, "--out", help="JSON result path (default: beside the checkpoint)."),
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
@@ -278,9 +289,12 @@ def eval_command(
     from rich.console import Console
     from rich.table import Table
 
-    from capfloor.evaluate import EXPERT, evaluate
+    from capfloor.evaluate import EXPERT, EvalOptions, evaluate
 
-    result = evaluate(checkpoint, tasks, episodes, workers, strategy, video_dir=video, progress=not quiet)
+    options = EvalOptions(strategy, horizon, temperature, ensemble_decay, candidates, permute_tasks)
+    result = evaluate(
+        checkpoint, tasks, episodes, workers, video_dir=video, progress=not quiet, options=options
+    )
     name = f"eval_{tasks.replace(':', '_')}.json"
     default = Path(f"expert_{name}") if checkpoint == EXPERT else Path(checkpoint).parent / name
     path = result.save(Path(out) if out else default)
@@ -297,6 +311,11 @@ def eval_command(
         "overall (suite mean)", f"{result.overall:.1%}", f"{lo:.1%}-{hi:.1%}", str(result.n_rollouts), ""
     )
     Console().print(table)
+    if result.left_out:
+        typer.echo(
+            f"left out {len(result.left_out)} task(s): "
+            + "; ".join(f"{k} ({v})" for k, v in result.left_out.items())
+        )
     typer.echo(f"wrote {path}")
 
 

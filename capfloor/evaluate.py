@@ -18,12 +18,19 @@ Example::
 
 ``checkpoint="expert"`` rolls out the task set's scripted expert (``make_expert``) instead, which
 measures the simulator and the demos' ceiling.
+
+Task ids: the policy's task-embedding row of each task is looked up by instruction in the checkpoint's
+task map (:func:`policy_task_ids`), not taken from the task's position. So a pooled 40-task ``libero``
+checkpoint runs on one 10-task suite or a LIBERO-PRO suite (whose tasks keep the base instruction), a
+``libero_90`` checkpoint gets the shared id of tasks with the same instruction, and a task the
+checkpoint was trained without demos of (``tasks_present`` in its extra) is left out and named in
+:attr:`EvalResult.left_out`. :class:`EvalOptions` holds the strategy, its knobs and the permutation
+probe (``permute_tasks``), which rewrites that mapping at evaluation only.
 """
 
 from __future__ import annotations
 
 import json
-import math
 import os
 import time
 from collections.abc import Sequence
@@ -32,33 +39,96 @@ from pathlib import Path
 from typing import Any
 
 from capfloor.errors import CapfloorError
+from capfloor.stats import wilson_interval
 
-__all__ = ["Episode", "EvalResult", "Evaluator", "evaluate", "wilson_interval", "EXPERT", "DEFAULT_EPISODES"]
+__all__ = [
+    "Episode",
+    "EvalOptions",
+    "EvalResult",
+    "Evaluator",
+    "evaluate",
+    "policy_task_ids",
+    "permute_task_ids",
+    "wilson_interval",
+    "EXPERT",
+    "DEFAULT_EPISODES",
+    "PERMUTATIONS",
+]
 
 EXPERT = "expert"
 DEFAULT_EPISODES = 50  # the paper: 50 episodes per task
+# The permutation probe's named mappings (an integer seed gives a random permutation within each suite):
+# "rotate" gives every task the next task's id in its suite (the paper: 96.75% -> 6.5%), "first" gives
+# every task its suite's first id (the paper's "task-0" probe: 16.2%).
+PERMUTATIONS = ("rotate", "first")
 
 
-def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """Wilson score interval for ``k`` successes in ``n`` trials (95% for ``z=1.96``).
+@dataclass(frozen=True)
+class EvalOptions:
+    """How a checkpoint is rolled out; every field is recorded in the result's ``options``.
 
-    Unlike the normal approximation it stays inside [0, 1] and is sensible at ``k = 0`` or ``k = n``.
-    ``n = 0`` gives the uninformative ``(0, 1)``.
+    Attributes:
+        strategy: execution strategy (``minerva_models.EXECUTORS``).
+        horizon: actions executed per chunk before replanning (chunking, bid, rtc; default 1).
+        temperature: initial-noise scale of flow sampling (flow heads; default: the model's).
+        ensemble_decay: temporal ensembling's ``coeff``: weights ``exp(-C * i)``, i = 0 the oldest
+            chunk; positive C weights the oldest most (ACT, default 0.01), negative the newest.
+        candidates: chunks sampled per replan by BID (default 16).
+        permute_tasks: the permutation probe: ``"rotate"``, ``"first"`` or an integer seed (a random
+            permutation of the ids within each suite); None evaluates the true mapping.
     """
-    if n <= 0:
-        return 0.0, 1.0
-    if not 0 <= k <= n:
-        raise ValueError(f"wilson_interval needs 0 <= k <= n, got k={k}, n={n}")
-    p = k / n
-    denom = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / denom
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return max(0.0, centre - half), min(1.0, centre + half)
+
+    strategy: str = "temporal_ensembling"
+    horizon: int | None = None
+    temperature: float | None = None
+    ensemble_decay: float | None = None
+    candidates: int | None = None
+    permute_tasks: str | None = None
+
+    def __post_init__(self) -> None:
+        from minerva_models import EXECUTORS, STRATEGY_OPTIONS
+
+        if self.strategy not in EXECUTORS:
+            raise CapfloorError(f"unknown strategy {self.strategy!r} (valid: {', '.join(EXECUTORS)})")
+        if self.permute_tasks is not None:
+            text = str(self.permute_tasks)
+            if text not in PERMUTATIONS and not text.isdigit():
+                raise CapfloorError(
+                    f"permute_tasks={self.permute_tasks!r} must be rotate, first or a seed >= 0"
+                )
+            object.__setattr__(self, "permute_tasks", text)
+        allowed = STRATEGY_OPTIONS[self.strategy]
+        for field_name, knob in self._KNOBS.items():
+            if getattr(self, field_name) is not None and knob not in allowed:
+                users = [s for s, opts in STRATEGY_OPTIONS.items() if knob in opts]
+                raise CapfloorError(
+                    f"{field_name} does not apply to strategy {self.strategy!r} (it is a knob of "
+                    f"{', '.join(users)})"
+                )
+
+    _KNOBS = {
+        "horizon": "horizon",
+        "temperature": "temperature",
+        "ensemble_decay": "coeff",
+        "candidates": "n_candidates",
+    }
+
+    def executor_kwargs(self) -> dict[str, Any]:
+        """The knobs that are set, under ``make_executor``'s argument names."""
+        return {knob: getattr(self, f) for f, knob in self._KNOBS.items() if getattr(self, f) is not None}
+
+    def to_dict(self) -> dict[str, Any]:
+        return {k: v for k, v in asdict(self).items()}
 
 
 @dataclass(frozen=True)
 class Episode:
-    """One rollout: which task and init state, whether it succeeded, and how many steps it ran."""
+    """One rollout: which task and init state, whether it succeeded, and how many steps it ran.
+
+    ``task_id`` is the task's index in the task set's ``tasks`` (what :meth:`Evaluator.run` takes); it is
+    the policy's embedding row too, except where tasks share an instruction (``libero_90``) or the
+    checkpoint was trained on another task set (see :func:`policy_task_ids`).
+    """
 
     task_id: int
     suite: str
@@ -89,6 +159,8 @@ class EvalResult:
         episodes: every rollout, sorted by (task_id, init_index).
         task_names: ``{task_id: name}`` of the evaluated tasks.
         wall_s: wall-clock seconds the rollouts took (summed over merged results).
+        options: the :class:`EvalOptions` the rollouts ran with (``EvalOptions.to_dict``).
+        left_out: ``{task name: why}`` of the task set's tasks that were not evaluated (no demos).
     """
 
     taskset: str
@@ -97,6 +169,8 @@ class EvalResult:
     episodes: list[Episode] = field(default_factory=list)
     task_names: dict[int, str] = field(default_factory=dict)
     wall_s: float = 0.0
+    options: dict[str, Any] = field(default_factory=dict)
+    left_out: dict[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.episodes = sorted(self.episodes, key=lambda e: (e.task_id, e.init_index))
@@ -145,10 +219,11 @@ class EvalResult:
 
     def merge(self, other: EvalResult) -> EvalResult:
         """Both results' rollouts together; the same (task, init state) twice is an error."""
-        if (other.taskset, other.checkpoint, other.strategy) != (
+        if (other.taskset, other.checkpoint, other.strategy, other.options) != (
             self.taskset,
             self.checkpoint,
             self.strategy,
+            self.options,
         ):
             raise CapfloorError(
                 "cannot merge evaluations of different checkpoints, task sets or strategies "
@@ -167,6 +242,8 @@ class EvalResult:
             self.episodes + other.episodes,
             {**self.task_names, **other.task_names},
             self.wall_s + other.wall_s,
+            dict(self.options),
+            {**self.left_out, **other.left_out},
         )
 
     def to_json(self) -> dict[str, Any]:
@@ -175,6 +252,8 @@ class EvalResult:
             "taskset": self.taskset,
             "checkpoint": self.checkpoint,
             "strategy": self.strategy,
+            "options": self.options,
+            "left_out": self.left_out,
             "overall": self.overall,
             "ci95": [lo, hi],
             "n_rollouts": self.n_rollouts,
@@ -197,6 +276,8 @@ class EvalResult:
             episodes=[Episode(**e) for e in data["episodes"]],
             task_names={int(k): v for k, v in data.get("task_names", {}).items()},
             wall_s=float(data.get("wall_s", 0.0)),
+            options=dict(data.get("options") or {}),
+            left_out=dict(data.get("left_out") or {}),
         )
 
     def save(self, path: str | Path) -> Path:
@@ -222,8 +303,18 @@ def max_live_envs(taskset) -> int | None:
 _WORKER: dict[str, Any] = {}
 
 
-def _worker_init(checkpoint: str, taskset_name: str, strategy: str, video_dir: str | None) -> None:
-    """Runs once in each spawned worker: one torch thread, load the policy and the task set."""
+def _worker_init(
+    checkpoint: str,
+    taskset_name: str,
+    strategy: str,
+    video_dir: str | None,
+    policy_ids: list[int] | None = None,
+    executor_kwargs: dict[str, Any] | None = None,
+) -> None:
+    """Runs once in each spawned worker: one torch thread, load the policy and the task set.
+
+    ``policy_ids[i]`` is the embedding row task ``i`` runs with (default: ``tasks[i].task_id``).
+    """
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     os.environ.setdefault("MKL_NUM_THREADS", "1")
     import torch
@@ -235,6 +326,8 @@ def _worker_init(checkpoint: str, taskset_name: str, strategy: str, video_dir: s
     _WORKER["taskset"] = get_taskset(taskset_name)
     _WORKER["envs"] = {}
     _WORKER["strategy"] = strategy
+    _WORKER["policy_ids"] = list(policy_ids) if policy_ids is not None else None
+    _WORKER["executor_kwargs"] = dict(executor_kwargs or {})
     _WORKER["video_dir"] = Path(video_dir) if video_dir else None
     if checkpoint == EXPERT:
         _WORKER["policy"] = None
@@ -299,8 +392,11 @@ def _run_episode(job: tuple[int, int]) -> Episode:
         from minerva_models import make_executor
 
         # Seeding per episode makes a rollout independent of which worker runs it and of what ran before.
-        actor = make_executor(w["strategy"], w["policy"], seed=1_000_003 * task_id + init_index)
-        actor.reset(task_id)
+        actor = make_executor(
+            w["strategy"], w["policy"], seed=1_000_003 * task_id + init_index, **w["executor_kwargs"]
+        )
+        ids = w["policy_ids"]
+        actor.reset(task.task_id if ids is None else ids[task_id])
     if w["policy"] is not None and w["data_resolution"]:
         h = obs[image_key(taskset.views[0])].shape[0]
         if h != w["data_resolution"]:
@@ -329,22 +425,96 @@ def _run_episode(job: tuple[int, int]) -> Episode:
 # --- main side -----------------------------------------------------------------------------------
 
 
-def _check_checkpoint(checkpoint: str, taskset) -> None:
-    """The checkpoint must exist and know the task set's tasks under the same ids."""
+def policy_task_ids(
+    taskset, n_tasks: int, task_map: dict[int, str], tasks_present: Sequence[int] | None = None
+) -> tuple[list[int | None], dict[str, str]]:
+    """The checkpoint's embedding row for each task of ``taskset``, by instruction.
+
+    Args:
+        taskset: the task set evaluated.
+        n_tasks: the checkpoint's embedding rows (``MinervaConfig.n_tasks``).
+        task_map: the checkpoint's ``{task id: instruction}``; empty for a checkpoint saved without one,
+            whose rows are then the tasks' own ``task_id``.
+        tasks_present: the ids the checkpoint saw demos of (training's ``tasks_present``), if recorded.
+
+    Returns:
+        ``(ids, left_out)``: ``ids[i]`` is task ``i``'s row, or None for a task left out because the
+        checkpoint had no demos of it; ``left_out`` names those tasks and says why.
+
+    Raises:
+        CapfloorError: a task whose instruction the checkpoint never saw, or ids outside its table.
+    """
     from capfloor.data import normalize_instruction
 
+    by_text: dict[str, int] = {}
+    for task_id, text in sorted(task_map.items()):
+        by_text.setdefault(normalize_instruction(text), int(task_id))
+    ids: list[int | None] = []
+    unseen = []
+    for task in taskset.tasks:
+        row = by_text.get(normalize_instruction(task.instruction)) if by_text else task.task_id
+        if row is None or not 0 <= row < n_tasks:
+            unseen.append(task.name)
+        ids.append(row)
+    if unseen:
+        shown = ", ".join(unseen[:3]) + (f" and {len(unseen) - 3} more" if len(unseen) > 3 else "")
+        raise CapfloorError(
+            f"the checkpoint never saw {len(unseen)} task(s) of {taskset.name!r}: {shown} "
+            "(evaluate on the task set it was trained on, or one of its suites)"
+        )
+    left_out: dict[str, str] = {}
+    if tasks_present is not None:
+        present = {int(t) for t in tasks_present}
+        for i, task in enumerate(taskset.tasks):
+            if ids[i] not in present:
+                left_out[task.name] = "no demos in the training dataset"
+                ids[i] = None
+    return ids, left_out
+
+
+def permute_task_ids(ids: Sequence[int | None], suites: Sequence[str], mode: str) -> list[int | None]:
+    """The permutation probe: rewrite the task -> embedding-row mapping within each suite.
+
+    The distinct rows of a suite, in task order, are ``r_0 .. r_{m-1}``; ``"rotate"`` maps ``r_k`` to
+    ``r_{k+1 mod m}``, ``"first"`` maps every row to ``r_0``, and an integer seed applies a random
+    permutation of them (``numpy.random.default_rng(seed)``). Left-out tasks (None) stay None.
+    """
+    import numpy as np
+
+    out = list(ids)
+    for suite in dict.fromkeys(suites):
+        rows = list(
+            dict.fromkeys(r for r, s in zip(ids, suites, strict=True) if s == suite and r is not None)
+        )
+        if not rows:
+            continue
+        if mode == "rotate":
+            new = rows[1:] + rows[:1]
+        elif mode == "first":
+            new = [rows[0]] * len(rows)
+        elif str(mode).isdigit():
+            new = [rows[k] for k in np.random.default_rng(int(mode)).permutation(len(rows))]
+        else:
+            raise CapfloorError(f"permute_tasks={mode!r} must be rotate, first or a seed >= 0")
+        to = dict(zip(rows, new, strict=True))
+        out = [to[r] if s == suite and r is not None else r for r, s in zip(out, suites, strict=True)]
+    return out
+
+
+def _check_checkpoint(
+    checkpoint: str, taskset, options: EvalOptions
+) -> tuple[list[int | None], dict[str, str]]:
+    """The checkpoint must exist and fit the task set; returns :func:`policy_task_ids` (probe applied)."""
     path = Path(checkpoint)
     if not (path / "config.json").is_file():
         raise CapfloorError(
             f"checkpoint {checkpoint!r} not found (pass a checkpoint dir written by `capfloor train`)"
         )
-    from minerva_models import load_checkpoint
+    from minerva_models import MinervaError, load_checkpoint, make_executor
 
     policy, info = load_checkpoint(path)
     cfg = policy.config
     problems = []
-    if cfg.n_tasks != len(taskset.tasks):
-        problems.append(f"{cfg.n_tasks} task ids vs {len(taskset.tasks)} tasks")
     if tuple(cfg.views) != tuple(taskset.views):
         problems.append(f"views {list(cfg.views)} vs {list(taskset.views)}")
     if (cfg.state_dim, cfg.action_dim) != (taskset.state_dim, taskset.action_dim):
@@ -352,19 +522,23 @@ def _check_checkpoint(checkpoint: str, taskset) -> None:
             f"state/action dims {cfg.state_dim}/{cfg.action_dim} vs {taskset.state_dim}/{taskset.action_dim}"
         )
     task_map = {int(k): v for k, v in (info.task_map or {}).items()}
-    wrong = [
-        t.task_id
-        for t in taskset.tasks
-        if t.task_id in task_map
-        and normalize_instruction(task_map[t.task_id]) != normalize_instruction(t.instruction)
-    ]
-    if wrong:
-        problems.append(f"task ids {wrong[:5]} mean different instructions")
+    if not task_map:
+        n_ids = getattr(taskset, "n_task_ids", None) or len(taskset.tasks)
+        if cfg.n_tasks != n_ids:
+            problems.append(f"{cfg.n_tasks} task ids vs {n_ids} in the task set (and no task map)")
     if problems:
         raise CapfloorError(
             f"checkpoint {checkpoint} does not match task set {taskset.name!r}: {'; '.join(problems)} "
             "(evaluate on the task set it was trained on)"
         )
+    ids, left_out = policy_task_ids(taskset, cfg.n_tasks, task_map, (info.extra or {}).get("tasks_present"))
+    if options.permute_tasks is not None:
+        ids = permute_task_ids(ids, [t.suite for t in taskset.tasks], options.permute_tasks)
+    try:  # the knobs' values are checked by the executor itself, once, here
+        make_executor(options.strategy, policy, **options.executor_kwargs())
+    except MinervaError as exc:
+        raise CapfloorError(str(exc)) from None
+    return ids, left_out
 
 
 class Evaluator:
@@ -374,9 +548,10 @@ class Evaluator:
         checkpoint: a minerva_models checkpoint dir, or ``"expert"`` for the task set's scripted expert.
         taskset: task set name (or ``module:factory``); workers resolve it by name.
         workers: simulator processes (each one torch thread).
-        strategy: execution strategy name (``minerva_models.EXECUTORS``).
+        strategy: execution strategy name (``minerva_models.EXECUTORS``), when ``options`` is not given.
         video_dir: if set, every rollout is written there as an mp4 (views side by side).
         progress: show a rich progress bar.
+        options: the strategy, its knobs and the permutation probe (:class:`EvalOptions`).
     """
 
     def __init__(
@@ -387,6 +562,7 @@ class Evaluator:
         strategy: str = "temporal_ensembling",
         video_dir: str | Path | None = None,
         progress: bool = True,
+        options: EvalOptions | None = None,
     ):
         from capfloor.tasksets import get_taskset
 
@@ -395,20 +571,19 @@ class Evaluator:
         self.taskset_name = taskset
         self.taskset = get_taskset(taskset)
         self.checkpoint = str(checkpoint)
-        self.strategy = strategy if self.checkpoint != EXPERT else EXPERT
+        self.options = options if options is not None else EvalOptions(strategy=strategy)
+        self.strategy = self.options.strategy if self.checkpoint != EXPERT else EXPERT
         self.workers = workers
         self.progress = progress
+        self.policy_ids: list[int | None] | None = None
+        self.left_out: dict[str, str] = {}
         if self.checkpoint == EXPERT:
             if not callable(getattr(self.taskset, "make_expert", None)):
                 raise CapfloorError(
                     f"task set {self.taskset.name!r} has no scripted expert (evaluate a checkpoint)"
                 )
         else:
-            _check_checkpoint(self.checkpoint, self.taskset)
-            from minerva_models import EXECUTORS
-
-            if strategy not in EXECUTORS:
-                raise CapfloorError(f"unknown strategy {strategy!r} (valid: {', '.join(EXECUTORS)})")
+            self.policy_ids, self.left_out = _check_checkpoint(self.checkpoint, self.taskset, self.options)
         ok, why = self.taskset.available()
         if not ok:
             raise CapfloorError(f"task set {self.taskset.name!r} cannot run here: {why}")
@@ -417,11 +592,19 @@ class Evaluator:
         self._pool = multiprocessing.get_context("spawn").Pool(
             workers,
             initializer=_worker_init,
-            initargs=(self.checkpoint, taskset, strategy, str(video_dir) if video_dir else None),
+            initargs=(
+                self.checkpoint,
+                taskset,
+                self.options.strategy,
+                str(video_dir) if video_dir else None,
+                self.policy_ids,
+                self.options.executor_kwargs(),
+            ),
         )
 
     def run(self, init_indices: Sequence[int], tasks: Sequence[int] | None = None) -> EvalResult:
-        """Roll out every task in ``tasks`` (default: all) from each init state in ``init_indices``.
+        """Roll out every task in ``tasks`` (indices into the task set's ``tasks``; default: all but the
+        left-out ones) from each init state in ``init_indices``.
 
         Rollouts are handed to workers one at a time as they free up, so long and short tasks balance.
         """
@@ -434,6 +617,8 @@ class Evaluator:
             raise CapfloorError(
                 f"task ids {bad} out of range (task set {self.taskset.name!r} has {n_tasks} tasks)"
             )
+        if self.policy_ids is not None:
+            task_ids = [t for t in task_ids if self.policy_ids[t] is not None]
         inits = [int(i) for i in init_indices]
         limit = self.taskset.n_init_states
         if any(not 0 <= i < limit for i in inits):
@@ -470,8 +655,16 @@ class Evaluator:
                 rate = sum(e.success for e in episodes) / len(episodes)
                 bar.update(job, advance=1, rate=f"{rate:.1%}")
         names = {t: self.taskset.tasks[t].name for t in task_ids}
+        options = self.options.to_dict() if self.checkpoint != EXPERT else {}
         return EvalResult(
-            self.taskset.name, self.checkpoint, self.strategy, episodes, names, time.perf_counter() - start
+            self.taskset.name,
+            self.checkpoint,
+            self.strategy,
+            episodes,
+            names,
+            time.perf_counter() - start,
+            options,
+            dict(self.left_out),
         )
 
     def close(self) -> None:
@@ -504,9 +697,10 @@ def evaluate(
     tasks: Sequence[int] | None = None,
     video_dir: str | Path | None = None,
     progress: bool = True,
+    options: EvalOptions | None = None,
 ) -> EvalResult:
     """``episodes`` rollouts per task (init states ``0..episodes-1``) with a fresh worker pool."""
     if not isinstance(episodes, int) or episodes < 1:
         raise CapfloorError(f"episodes={episodes!r} must be an integer >= 1")
-    with Evaluator(checkpoint, taskset, workers, strategy, video_dir, progress) as ev:
+    with Evaluator(checkpoint, taskset, workers, strategy, video_dir, progress, options) as ev:
         return ev.run(range(episodes), tasks)

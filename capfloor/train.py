@@ -181,10 +181,16 @@ def default_suite_weights(suites: list[str], n_params: int) -> dict[str, float]:
     return {s: LONG_SUITE_WEIGHT for s in suites if is_long_horizon_suite(s)}
 
 
+def task_id_count(taskset) -> int:
+    """Rows of the task embedding: the task set's ``n_task_ids`` (LIBERO-90: 74 instructions for 90
+    tasks) where it has one, else one per task."""
+    return int(getattr(taskset, "n_task_ids", None) or len(taskset.tasks))
+
+
 def model_config_for(taskset, model: MinervaConfig) -> MinervaConfig:
     """``model`` with the task-set-given fields (tasks, views, sizes) set; resolution fields untouched."""
     return model.replace(
-        n_tasks=len(taskset.tasks),
+        n_tasks=task_id_count(taskset),
         views=tuple(taskset.views),
         state_dim=taskset.state_dim,
         action_dim=taskset.action_dim,
@@ -203,9 +209,11 @@ def build_model_config(
     """Resolve ``--model``/``STUDENT``: a preset name, a YAML config file, or a width scale of ``base``.
 
     Task-set fields (tasks, views, sizes) always come from ``taskset``. A preset gets the task set's
-    image and crop sizes (:func:`default_image_sizes`); a YAML file keeps the sizes it names.
+    image and crop sizes (:func:`default_image_sizes`). A YAML file names its ``base:`` preset and the
+    fields it changes (``minerva_models.config_from_mapping``; a file without ``base:`` is refused); it
+    gets the task set's image and crop sizes unless it names its own.
     """
-    from minerva_models import MinervaConfig, get_preset, scale_config
+    from minerva_models import config_from_mapping, get_preset, scale_config
 
     path = Path(spec)
     if spec.endswith((".yaml", ".yml", ".json")) or path.is_file():
@@ -213,13 +221,16 @@ def build_model_config(
             raise CapfloorError(f"model config file {spec!r} not found (pass a preset name or a YAML file)")
         import yaml
 
-        raw = yaml.safe_load(path.read_text()) or {}
+        try:
+            raw = yaml.safe_load(path.read_text()) or {}
+        except yaml.YAMLError as exc:
+            raise CapfloorError(f"model config {spec!r} does not parse: {str(exc).splitlines()[0]}") from None
         if not isinstance(raw, dict):
             raise CapfloorError(f"model config {spec!r} must be a mapping of MinervaConfig fields")
         image_size, crop_size = default_image_sizes(taskset.resolution)
         raw.setdefault("image_size", image_size)
         raw.setdefault("crop_size", min(crop_size, raw["image_size"]))
-        model = MinervaConfig.from_dict(raw)
+        model = config_from_mapping(raw, source=f"model config {spec!r}")
     else:
         try:
             width = float(spec)
@@ -241,8 +252,8 @@ def build_model_config(
 
 def _check_model_matches(model: MinervaConfig, taskset) -> None:
     problems = []
-    if model.n_tasks != len(taskset.tasks):
-        problems.append(f"n_tasks={model.n_tasks} vs {len(taskset.tasks)} tasks")
+    if model.n_tasks != task_id_count(taskset):
+        problems.append(f"n_tasks={model.n_tasks} vs {task_id_count(taskset)} task ids")
     if tuple(model.views) != tuple(taskset.views):
         problems.append(f"views={list(model.views)} vs {list(taskset.views)}")
     if model.state_dim != taskset.state_dim:
@@ -506,6 +517,7 @@ def train(cfg: TrainConfig, out_dir: Path, progress: bool = True) -> Path:
         "steps": cfg.steps,
         "teacher": cfg.teacher,
         "suite_weights": weights,
+        "tasks_present": data.tasks_present,  # evaluation leaves out tasks trained without demos
     }
     if start_step == 0:
         log.write(

@@ -12,7 +12,12 @@ Strategies (``EXECUTORS``):
 
 - ``temporal_ensembling``: replan every step; the executed action is the exponentially weighted
   average of every chunk's prediction for the current step, ``w_i = exp(-coeff * i)`` with ``i = 0``
-  the oldest chunk (ACT's convention; ``coeff=0.01``).
+  the oldest chunk. The default ``coeff=0.01`` is ACT's convention (its ``temporal_agg`` code, which
+  lerobot's ``ACTTemporalEnsembler`` keeps): the oldest chunk weighs most, so a new chunk changes the
+  executed action gradually. The paper's wording ("decay 0.01 per step of age") reads the other way;
+  ``coeff=-0.01`` gives that reading (the newest chunk weighs most). With H = 16 the two differ by at
+  most ``e^0.15``, 16%, between the extreme weights; the default stays ACT's, which capfloor's figures
+  were measured with.
 - ``chunking``: predict a chunk and execute its first ``horizon`` actions, then replan.
 - ``bid``: BID-style selection (flow head): sample ``n_candidates`` chunks and execute the one that
   minimises backward incoherence with the chunk being executed plus its mean distance to the other
@@ -42,6 +47,7 @@ from minerva_models.policy import OBS_STATE, MinervaPolicy
 
 __all__ = [
     "EXECUTORS",
+    "STRATEGY_OPTIONS",
     "Executor",
     "TemporalEnsembler",
     "TemporalEnsemblingExecutor",
@@ -62,12 +68,18 @@ class TemporalEnsembler:
     """
 
     def __init__(self, chunk_size: int, coeff: float = 0.01):
+        if isinstance(coeff, bool) or not isinstance(coeff, (int, float)) or not math.isfinite(coeff):
+            raise MinervaError(f"temporal ensembling coeff={coeff!r} must be a finite number (0.01: ACT's)")
         self.chunk_size = chunk_size
         self.coeff = float(coeff)
         self._chunks: deque[torch.Tensor] = deque(maxlen=chunk_size)
 
     def reset(self) -> None:
         self._chunks.clear()
+
+    def weights(self, n: int) -> torch.Tensor:
+        """``(n,)`` unnormalised weights of the ``n`` chunks that cover a step, oldest first."""
+        return torch.exp(-self.coeff * torch.arange(n, dtype=torch.float64))
 
     def update(self, chunk: torch.Tensor) -> torch.Tensor:
         self._chunks.append(chunk)
@@ -76,7 +88,7 @@ class TemporalEnsembler:
         preds = torch.stack(
             [c[:, n - 1 - i] for i, c in enumerate(self._chunks)], dim=1
         )  # (B, n, A) oldest first
-        w = torch.exp(-self.coeff * torch.arange(n, dtype=preds.dtype, device=preds.device))
+        w = self.weights(n).to(preds)
         return (preds * w[None, :, None]).sum(1) / w.sum()
 
 
@@ -100,6 +112,16 @@ class Executor:
                 f"executor {self.name!r} samples from the flow head, but this policy has head="
                 f"{policy.config.head!r} (use temporal_ensembling or chunking)"
             )
+        if temperature is not None:
+            if isinstance(temperature, bool) or not isinstance(temperature, (int, float)):
+                raise MinervaError(f"executor temperature={temperature!r} must be a number >= 0")
+            if not math.isfinite(temperature) or temperature < 0:
+                raise MinervaError(f"executor temperature={temperature!r} must be a finite number >= 0")
+            if policy.config.head != "flow":
+                raise MinervaError(
+                    f"temperature scales the flow head's initial noise; this policy has head="
+                    f"{policy.config.head!r} (leave the temperature unset)"
+                )
         self.policy = policy
         self.config = policy.config
         self.incremental = incremental
@@ -355,6 +377,15 @@ EXECUTORS: dict[str, type[Executor]] = {
     "bid": BIDExecutor,
     "rtc": RTCExecutor,
 }
+
+
+STRATEGY_OPTIONS: dict[str, tuple[str, ...]] = {
+    "temporal_ensembling": ("coeff", "temperature"),
+    "chunking": ("horizon", "temperature"),
+    "bid": ("horizon", "n_candidates", "temperature"),
+    "rtc": ("horizon", "temperature"),
+}
+"""The inference knobs each strategy takes (``temperature`` acts on flow heads only)."""
 
 
 def make_executor(name: str, policy: MinervaPolicy, **kwargs: Any) -> Executor:

@@ -32,7 +32,7 @@ from typing import Any
 from minerva_models.config import MinervaConfig
 from minerva_models.errors import MinervaError
 
-__all__ = ["PRESETS", "PRESET_PARAMS", "get_preset", "scale_config"]
+__all__ = ["PRESETS", "PRESET_PARAMS", "config_from_mapping", "get_preset", "scale_config"]
 
 
 def _round_to(x: float, q: int, minimum: int) -> int:
@@ -131,6 +131,25 @@ PRESET_PARAMS: dict[str, float] = {
     "minerva-10m": 9.66e6,
 }
 """The paper's total parameter count of each preset (the tests hold ours within 2%)."""
+
+
+def config_from_mapping(data: dict[str, Any], source: str = "model config") -> MinervaConfig:
+    """A model file's config: ``{"base": <preset>, <field>: <value>, ...}``; the fields override the preset.
+
+    ``base`` is required: ``MinervaConfig()``'s defaults are not any preset (617k parameters against the
+    0.5M preset's 540k, with other CNN blocks, feature and embedding sizes), so a file that changed one
+    field of "the defaults" would silently change several others.
+    """
+    if not isinstance(data, dict):
+        raise MinervaError(f"{source} must be a mapping of MinervaConfig fields with a base: preset")
+    fields = dict(data)
+    base = fields.pop("base", None)
+    if base is None:
+        raise MinervaError(
+            f"{source} names no base: preset (add e.g. 'base: minerva-0.5m'; its fields then override "
+            f"that preset; presets: {', '.join(PRESETS)})"
+        )
+    return get_preset(str(base), **fields)
 
 
 def get_preset(name: str, **overrides: Any) -> MinervaConfig:

@@ -5,7 +5,7 @@ name: libero
 tasks: libero
 target: 0.95
 space:
-  base: minerva-0.5m        # width 1.0 = MINERVA-0.5M (0.54M); 0.23 ~ 0.09M, 1.35 ~ 1M
+  base: minerva-0.5m        # width 1.0 = MINERVA-0.5M (0.54M); 0.23 ~ 0.09M, 1.35 = 0.84M, 1.5 ~ 0.99M
   width: [0.2, 2.0]
   overrides: {head: l1}     # the configuration the paper ships (flow matching shows no advantage)
 train:

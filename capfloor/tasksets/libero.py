@@ -65,6 +65,7 @@ __all__ = [
     "find_libero_dataset",
     "taskset_names",
     "demo_seed",
+    "eval_seed",
 ]
 
 STANDARD_SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_10")
@@ -94,6 +95,11 @@ DEFAULT_RESOLUTION = 256  # lerobot/libero's frames are 256 x 256
 # Demo init states (``reset_demo(i)``) are fresh draws from the bddl placement regions, seeded by
 # (DEMO_SEED, suite, task, i); the 50 evaluation init states are fixed files, so the two do not overlap.
 DEMO_SEED = 20_240_601
+# An evaluation reset rebuilds the scene and LIBERO draws the fixtures' poses (cabinets, stoves: not
+# part of the 50 init states, which hold only joint positions) from numpy's global generator. Seeding
+# it per rollout from (EVAL_SEED, suite, task, init) makes two evaluations of one checkpoint identical,
+# as lerobot-eval seeds each env's reset (its default seed, 1000).
+EVAL_SEED = 1000
 DEMO_DRAWS = 8
 DEMO_SETTLE_TOL = 0.02  # m an object may slide while settling before its draw is replaced
 
@@ -409,6 +415,7 @@ class LiberoEnv:
                 f"(it has {len(self._init_states)}: use 0..{len(self._init_states) - 1})"
             )
         env = self.raw_env
+        np.random.seed(eval_seed(self.task, init_index))
         with _quiet():
             env.reset()
             raw = env.set_init_state(self._init_states[init_index])
@@ -533,6 +540,12 @@ class LiberoEnv:
             del env
             if not _LIVE_ENVS:
                 _release_egl_display()
+
+
+def eval_seed(task: LiberoTask, init_index: int) -> int:
+    """The seed of numpy's global generator at the reset to evaluation init state ``init_index``."""
+    suite = zlib.crc32(task.suite.encode())
+    return int(np.random.SeedSequence([EVAL_SEED, suite, task.index, init_index]).generate_state(1)[0])
 
 
 def demo_seed(task: LiberoTask, index: int, attempt: int = 0) -> int:

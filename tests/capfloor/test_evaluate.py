@@ -145,3 +145,159 @@ def test_with_few_live_envs_rollouts_run_task_by_task():
         result = evaluator.run([0, 1, 2], tasks=[0, 1])
     assert [(e.task_id, e.init_index) for e in result.episodes] == [(t, i) for t in (0, 1) for i in (0, 1, 2)]
     assert all(e.success for e in result.episodes)
+
+
+# --- task-id mapping, the permutation probe and the inference knobs -----------------------------------
+
+
+def _checkpoint(path, task_map, head="l1", extra=None, n_tasks=None):
+    """An untrained 0.09M policy for tabletop's 64 px cameras with ``task_map`` as its task ids."""
+    from minerva_models import MinervaPolicy, get_preset, save_checkpoint
+
+    n = n_tasks or (max(task_map) + 1)
+    policy = MinervaPolicy(get_preset("minerva-0.09m", head=head, n_tasks=n, image_size=72, crop_size=64))
+    policy.set_normalization(
+        {
+            "observation.state": {"mean": [0.0] * 8, "std": [1.0] * 8},
+            "action": {"min": [-1.0] * 7, "max": [1.0] * 7},
+        }
+    )
+    return save_checkpoint(path, policy, task_map=task_map, extra={"data_resolution": 64, **(extra or {})})
+
+
+def test_tasks_sharing_an_instruction_run_with_their_shared_id(tmp_path, monkeypatch):
+    """LIBERO-90's case: 3 tasks, 2 ids. The evaluation must use ``task.task_id`` and a 2-row table."""
+    import minerva_models
+    from capfloor import evaluate as ev
+    from capfloor.tasksets import get_taskset
+    from capfloor.train import model_config_for
+    from minerva_models import get_preset
+
+    name = "_shared_ids:tabletop_shared_instruction"
+    ts = get_taskset(name)
+    assert model_config_for(ts, get_preset("minerva-0.09m")).n_tasks == 2  # not one row per task
+    checkpoint = _checkpoint(tmp_path / "ck", {0: ts.tasks[0].instruction, 1: ts.tasks[1].instruction})
+    with Evaluator(checkpoint, name, progress=False) as evaluator:
+        assert evaluator.policy_ids == [0, 1, 0]
+    rows = []
+    real = minerva_models.make_executor
+
+    def spy(*args, **kwargs):
+        executor = real(*args, **kwargs)
+        reset = executor.reset
+        executor.reset = lambda task: (rows.append(int(task)), reset(task))[1]
+        return executor
+
+    monkeypatch.setattr(minerva_models, "make_executor", spy)
+    ev._worker_init(str(checkpoint), name, "temporal_ensembling", None, evaluator.policy_ids)
+    try:
+        for task in range(3):
+            ev._run_episode((task, 0))
+    finally:
+        for env in ev._WORKER["envs"].values():
+            env.close()
+        ev._WORKER.clear()
+    assert rows == [0, 1, 0]
+
+
+def test_a_pooled_checkpoint_runs_on_one_suite_by_instruction(tmp_path):
+    from capfloor.tasksets import get_taskset
+
+    full = get_taskset("tabletop")
+    checkpoint = _checkpoint(tmp_path / "ck", {t.task_id: t.instruction for t in full.tasks})
+    goal = get_taskset("tabletop_goal")
+    expected = [next(f.task_id for f in full.tasks if f.name == t.name) for t in goal.tasks]
+    assert expected[0] > 0  # the goal suite is not the first of the pooled set
+    with Evaluator(checkpoint, "tabletop_goal", progress=False) as evaluator:
+        assert evaluator.policy_ids == expected
+        result = evaluator.run([0], tasks=[0])
+    assert result.n_rollouts == 1 and result.episodes[0].suite == "tabletop_goal"
+    # a checkpoint that saw two goal tasks refuses the tasks it never saw, in one line
+    two = get_taskset("_shared_ids:tabletop_goal_two")
+    small = _checkpoint(tmp_path / "small", {t.task_id: t.instruction for t in two.tasks})
+    with pytest.raises(CapfloorError, match=r"never saw \d+ task\(s\) of 'tabletop_goal'") as err:
+        Evaluator(small, "tabletop_goal", progress=False)
+    assert "\n" not in str(err.value)
+
+
+def test_tasks_without_demos_are_left_out_and_named(tmp_path):
+    from capfloor.tasksets import get_taskset
+
+    two = get_taskset("_shared_ids:tabletop_goal_two")
+    task_map = {t.task_id: t.instruction for t in two.tasks}
+    checkpoint = _checkpoint(tmp_path / "ck", task_map, extra={"tasks_present": [0]})
+    result = evaluate(checkpoint, "_shared_ids:tabletop_goal_two", episodes=1, progress=False)
+    assert [e.task_id for e in result.episodes] == [0]
+    assert result.left_out == {two.tasks[1].name: "no demos in the training dataset"}
+    assert EvalResult.from_json(result.to_json()).left_out == result.left_out
+
+
+def test_permutation_probe_rewrites_ids_within_each_suite():
+    from capfloor.evaluate import permute_task_ids
+
+    ids = [0, 1, 2, 3, 4, None, 5]
+    suites = ["a", "a", "a", "b", "b", "b", "b"]
+    assert permute_task_ids(ids, suites, "rotate") == [1, 2, 0, 4, 5, None, 3]
+    assert permute_task_ids(ids, suites, "first") == [0, 0, 0, 3, 3, None, 3]
+    seeded = permute_task_ids(ids, suites, "7")
+    assert seeded == permute_task_ids(ids, suites, "7")  # a seed is one fixed permutation
+    assert sorted(seeded[:3]) == [0, 1, 2] and sorted(x for x in seeded[3:] if x is not None) == [3, 4, 5]
+    # shared ids (LIBERO-90) rotate as one row
+    assert permute_task_ids([0, 1, 0], ["s"] * 3, "rotate") == [1, 0, 1]
+
+
+def test_eval_knobs_and_probe_are_recorded_in_eval_json(tmp_path, monkeypatch):
+    import sys
+
+    from capfloor import cli
+    from capfloor.tasksets import get_taskset
+
+    two = get_taskset("_shared_ids:tabletop_goal_two")
+    checkpoint = _checkpoint(tmp_path / "ck", {t.task_id: t.instruction for t in two.tasks}, head="flow")
+    out = tmp_path / "eval.json"
+    argv = [
+        "capfloor",
+        "eval",
+        str(checkpoint),
+        "--tasks",
+        "_shared_ids:tabletop_goal_two",
+        "--episodes",
+        "1",
+    ]
+    argv += ["--strategy", "bid", "--horizon", "4", "--candidates", "3", "--temperature", "0.5"]
+    monkeypatch.setattr(sys, "argv", [*argv, "--permute-tasks", "rotate", "--out", str(out), "--quiet"])
+    cli.main()
+    result = json.loads(out.read_text())
+    assert result["options"] == {
+        "strategy": "bid",
+        "horizon": 4,
+        "temperature": 0.5,
+        "ensemble_decay": None,
+        "candidates": 3,
+        "permute_tasks": "rotate",
+    }
+    assert result["n_rollouts"] == 2
+
+
+def test_eval_knobs_that_do_not_fit_the_strategy_are_refused_in_one_line(tmp_path):
+    from capfloor.evaluate import EvalOptions
+
+    for kwargs, match in [
+        (dict(horizon=4), "horizon does not apply to strategy 'temporal_ensembling'"),
+        (dict(strategy="chunking", ensemble_decay=0.1), "ensemble_decay does not apply"),
+        (dict(strategy="chunking", candidates=4), "candidates does not apply"),
+        (dict(permute_tasks="shuffle"), "permute_tasks='shuffle'"),
+        (dict(strategy="nope"), "unknown strategy"),
+    ]:
+        with pytest.raises(CapfloorError, match=match) as err:
+            EvalOptions(**kwargs)
+        assert "\n" not in str(err.value)
+    from capfloor.tasksets import get_taskset
+
+    checkpoint = _checkpoint(tmp_path / "ck", {t.task_id: t.instruction for t in get_taskset(SUITE).tasks})
+    for options, match in [
+        (EvalOptions("chunking", horizon=99), "horizon=99"),
+        (EvalOptions(temperature=0.5), "temperature scales the flow head"),
+    ]:
+        with pytest.raises(CapfloorError, match=match):
+            Evaluator(checkpoint, SUITE, options=options, progress=False)

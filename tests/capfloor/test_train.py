@@ -148,7 +148,7 @@ def test_bad_inputs_are_one_line_errors(tiny_root, tmp_path):
     with pytest.raises(CapfloorError, match="not found"):
         train(_config(tmp_path / "missing"), tmp_path / "a", progress=False)
     wrong = _config(tiny_root).model.replace(n_tasks=5)
-    with pytest.raises(CapfloorError, match="n_tasks=5 vs 2 tasks"):
+    with pytest.raises(CapfloorError, match="n_tasks=5 vs 2 task ids"):
         train(_config(tiny_root, model=wrong), tmp_path / "b", progress=False)
     too_big = _config(tiny_root).model.replace(image_size=72, crop_size=64)
     with pytest.raises(CapfloorError, match="model crops 64 px but dataset images are 32 px"):
@@ -188,3 +188,19 @@ def test_cli_errors_are_one_line(tiny_root, tmp_path, monkeypatch, capsys):
         monkeypatch, capsys, "distill", str(tmp_path / "nope"), "0.5", "--tasks", TASKS, "--out", "x"
     )
     assert code == 2 and "teacher checkpoint" in err and err.count("\n") == 1
+
+
+def test_a_model_file_overrides_its_base_preset_and_one_without_base_is_refused(tmp_path):
+    from minerva_models import MinervaError, count_parameters, get_preset
+
+    path = tmp_path / "chunk8.yaml"
+    path.write_text("base: minerva-0.5m\nchunk_size: 8\n")
+    got = build_model_config(str(path), TinyTaskSet())
+    preset = build_model_config("minerva-0.5m", TinyTaskSet())
+    assert got == preset.replace(chunk_size=8)  # blocks, feature and embedding sizes stay the preset's
+    assert got.cnn_blocks == get_preset("minerva-0.5m").cnn_blocks
+    assert count_parameters(got)["total"] < count_parameters(preset)["total"]  # a shorter token mixer
+    path.write_text("chunk_size: 8\n")
+    with pytest.raises(MinervaError, match="names no base: preset") as err:
+        build_model_config(str(path), TinyTaskSet())
+    assert "\n" not in str(err.value) and "chunk8.yaml" in str(err.value)

@@ -142,3 +142,33 @@ def test_executor_errors():
     ex.reset(0)
     with pytest.raises(MinervaError, match="observation.images.wrist_image"):
         ex.act({k: v for k, v in _obs(0).items() if "wrist" not in k})
+
+
+@pytest.mark.parametrize("coeff", [0.01, -0.01, 0.5])
+def test_ensemble_decay_sign_chooses_which_chunk_weighs_most(coeff):
+    """w_i = exp(-coeff * i), i = 0 the oldest: coeff > 0 weighs the oldest most (ACT), < 0 the newest."""
+    ens = TemporalEnsembler(chunk_size=4, coeff=coeff)
+    w = ens.weights(4).tolist()
+    assert w == pytest.approx([math.exp(-coeff * i) for i in range(4)])
+    assert (w[0] > w[-1]) == (coeff > 0)
+    preds = [5.0, 1.0, -2.0, 7.0]  # what the chunks made 3, 2, 1 and 0 steps ago predict for step 3
+    for age, value in enumerate(preds):
+        chunk = torch.zeros(1, 4, 1)
+        chunk[0, 3 - age] = value  # index = steps since that chunk was made, at step 3
+        out = ens.update(chunk)
+    assert out.item() == pytest.approx(sum(p * wi for p, wi in zip(preds, w, strict=True)) / sum(w))
+    with pytest.raises(MinervaError, match="coeff"):
+        TemporalEnsembler(4, coeff=float("nan"))
+
+
+def test_temperature_knob_is_checked_and_applies_to_flow_only():
+    with pytest.raises(MinervaError, match="temperature scales the flow head") as err:
+        make_executor("chunking", _policy("l1"), temperature=0.5)
+    assert "\n" not in str(err.value)
+    with pytest.raises(MinervaError, match="temperature=-1"):
+        make_executor("chunking", _policy("flow"), temperature=-1.0)
+    cold = make_executor("chunking", _policy("flow"), seed=3, temperature=0.0)
+    warm = make_executor("chunking", _policy("flow"), seed=3, temperature=1.0)
+    for ex in (cold, warm):
+        ex.reset(0)
+    assert not np.allclose(cold.act(_obs(0)), warm.act(_obs(0)))

@@ -34,3 +34,18 @@ def test_count_does_not_depend_on_image_size_and_weakly_on_tasks():
     assert count_parameters(get_preset("minerva-0.5m", image_size=72, crop_size=64))["total"] == base
     fewer = count_parameters(get_preset("minerva-0.5m", n_tasks=20))["total"]
     assert base - fewer == 20 * PRESETS["minerva-0.5m"].task_embed_dim
+
+
+def test_a_model_mapping_starts_from_its_base_preset():
+    from minerva_models import MinervaError, config_from_mapping
+
+    chunk8 = config_from_mapping({"base": "minerva-0.5m", "chunk_size": 8})
+    assert chunk8 == get_preset("minerva-0.5m").replace(chunk_size=8)  # only the named field differs
+    for data, match in [
+        ({"chunk_size": 8}, "names no base: preset"),
+        ({"base": "minerva-7b"}, "unknown preset"),
+        ({"base": "minerva-0.5m", "chunk": 8}, "unknown MinervaConfig field"),
+    ]:
+        with pytest.raises(MinervaError, match=match) as err:
+            config_from_mapping(data)
+        assert "\n" not in str(err.value)

@@ -355,3 +355,55 @@ def test_pro_language_suite_and_fork_safety_after_close():
         child.join(5)
         if child.is_alive():
             child.kill()
+
+
+@libero
+def test_evaluation_resets_place_the_fixtures_the_same_way_every_time():
+    """Two evaluations of one init state see the same first frame: the cabinet and stove that LIBERO
+    places afresh at every hard reset are drawn from a per-rollout seed (EVAL_SEED, suite, task, init)."""
+    ts = get_taskset("libero_goal")
+    env = ts.make_env(ts.tasks[0], resolution=64)
+    other = ts.make_env(ts.tasks[0], resolution=64)
+    try:
+        first = env.reset(2)
+        poses = env.fixture_poses()
+        env.reset(5)  # another rollout and any global numpy draw in between change nothing
+        np.random.seed(12345)
+        again = env.reset(2)
+        np.testing.assert_array_equal(env.fixture_poses(), poses)
+        np.testing.assert_array_equal(again[IMAGE], first[IMAGE])
+        np.testing.assert_array_equal(again[WRIST], first[WRIST])
+        fresh = other.reset(2)  # another env (another worker) too
+        np.testing.assert_array_equal(fresh[IMAGE], first[IMAGE])
+        assert lib.eval_seed(ts.tasks[0], 2) != lib.eval_seed(ts.tasks[0], 3)
+    finally:
+        env.close()
+        other.close()
+
+
+def test_libero_90_is_evaluated_with_its_instruction_ids():
+    """74 embedding rows for 90 tasks; each task runs with the row its instruction trained."""
+    from capfloor.evaluate import policy_task_ids
+    from capfloor.train import model_config_for
+    from minerva_models import get_preset
+
+    l90 = get_taskset("libero_90")
+    assert model_config_for(l90, get_preset("minerva-1m")).n_tasks == 74
+    task_map = {t.task_id: t.instruction for t in l90.tasks}  # what training saves
+    ids, left_out = policy_task_ids(l90, 74, task_map, tasks_present=sorted(set(task_map) - {73}))
+    lost = [t.name for t in l90.tasks if t.task_id == 73]
+    assert ids == [None if t.task_id == 73 else t.task_id for t in l90.tasks]
+    assert sorted(left_out) == sorted(lost) and len(lost) >= 1
+
+
+def test_a_pooled_checkpoint_maps_a_pro_suite_by_its_base_instruction():
+    from capfloor.evaluate import policy_task_ids
+
+    pooled = get_taskset("libero")
+    task_map = {t.task_id: t.instruction for t in pooled.tasks}
+    for name in ("libero_object_swap", "libero_object_lan", "libero_object"):
+        ids, left_out = policy_task_ids(get_taskset(name), 40, task_map)
+        assert ids == list(range(10, 20)) and not left_out, name
+    goal_only = {t.task_id: t.instruction for t in get_taskset("libero_goal").tasks}
+    with pytest.raises(CapfloorError, match="never saw 10 task"):
+        policy_task_ids(get_taskset("libero_spatial_task"), 10, goal_only)
