@@ -375,7 +375,12 @@ def worker_command(
     from pathlib import Path
 
     from capfloor.search import run_worker
+    from capfloor.sweep import is_sweep_study, run_sweep_worker
 
+    if is_sweep_study(storage, study):
+        done = run_sweep_worker(storage, study, Path(run_dir) if run_dir else None)
+        typer.echo(f"worker done: {done} sweep trainings run here, none left waiting")
+        return
     state = run_worker(storage, study, Path(run_dir) if run_dir else None)
     floor = state.floor
     typer.echo(f"worker done: {state.reason}" + (f", floor {floor.params / 1e6:.3g}M" if floor else ""))
@@ -386,14 +391,46 @@ def report_command(
     run_dir: str = typer.Argument(..., help="Run directory of a search (runs/<study>)."),
     storage: str = typer.Option(None, "--storage", help="Storage URL when the study is not in the run dir."),
 ):
-    """Print the floor table and write report/floor.md, floor.json and scaling.png."""
+    """Print the floor table and write report/floor.md, floor.json and scaling.png (a sweep's run dir:
+    report/sweep.md, sweep.json and sweep.png)."""
     from pathlib import Path
 
     from rich.console import Console
 
     from capfloor.report import report_run
 
+    if (Path(run_dir) / "sweep.yaml").is_file():
+        from capfloor.sweep_report import report_sweep
+
+        report_sweep(Path(run_dir), storage=storage, console=Console())
+        return
     report_run(Path(run_dir), storage=storage, console=Console())
+
+
+@app.command("sweep")
+def sweep_command(
+    study: str = typer.Argument(..., help="Sweep file (studies/paper/*.yaml)."),
+    storage: str = typer.Option(None, "--storage", help="postgresql+psycopg2://... (default: journal)."),
+    run_dir: str = typer.Option(None, "--run-dir", help="Run directory (default runs/<name>)."),
+    dry_run: bool = typer.Option(False, "--dry-run", help="Print the plan and the time estimate only."),
+    quiet: bool = typer.Option(False, "--quiet", help="No progress bars."),
+):
+    """A grid of variants x seeds (trainings shared by eval-only variants); rerun to resume."""
+    from pathlib import Path
+
+    from rich.console import Console
+
+    from capfloor.sweep import run_sweep
+    from capfloor.sweep_config import format_plan, load_sweep
+    from capfloor.sweep_report import report_sweep
+
+    cfg = load_sweep(study)
+    out = Path(run_dir) if run_dir else Path("runs") / cfg.name
+    plan = run_sweep(cfg, out, storage=storage, dry_run=dry_run, progress=not quiet)
+    if dry_run:
+        typer.echo(format_plan(plan))
+        return
+    report_sweep(out, storage=storage, console=Console())
 
 
 @app.command("bench")

@@ -1,0 +1,252 @@
+"""``capfloor sweep STUDY.yaml``: run a grid of variants x seeds on the search's Optuna storage.
+
+Each training of the plan (:func:`capfloor.sweep_config.build_plan`) is one Optuna trial, enqueued with
+its key as a user attribute; the trial trains (``capfloor.train.train``, which resumes from its last
+checkpoint) and then runs every evaluation that uses that training, each saved as an ``EvalResult`` JSON
+under ``runs/<name>/evals/`` and copied into the trial's user attributes (so the report also works from
+the storage alone). Rerunning the command resumes: finished trainings and evaluations are skipped, a
+trial whose process died is failed and enqueued again. ``capfloor worker --storage URL --study NAME``
+on another machine joins a sweep kept in PostgreSQL (same code, data and ``runs/`` path), as it joins a
+search.
+
+Layout of ``runs/<name>/``: ``study.journal`` (default storage), ``sweep.yaml`` (the resolved file),
+``trainings/<key>/`` (train run dirs), ``evals/<key>.json``, ``report/`` (``sweep.md``, ``sweep.json``,
+``sweep.png``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import time
+from pathlib import Path
+from typing import Any
+
+from capfloor.errors import CapfloorError
+from capfloor.sweep_config import SweepConfig, SweepPlan, TrainingJob, build_plan, sweep_from_dict
+
+__all__ = ["ATTR_SWEEP", "run_sweep", "run_sweep_worker", "is_sweep_study", "load_sweep_results"]
+
+ATTR_SWEEP = "capfloor_sweep"  # study user attribute: the sweep file as a dict
+_ATTR_JOB = "sweep_job"
+_ATTR_RESULTS = "sweep_results"
+_POLL_S = 30.0
+
+
+def _open_study(cfg_name: str, run_dir: Path, storage: str | None, create: bool):
+    import optuna
+
+    from capfloor.search import open_storage
+
+    store = open_storage(storage, run_dir)
+    if create:
+        return optuna.create_study(
+            study_name=cfg_name, storage=store, direction="maximize", load_if_exists=True
+        )
+    try:
+        return optuna.load_study(study_name=cfg_name, storage=store)
+    except KeyError:
+        raise CapfloorError(f"no study {cfg_name!r} in that storage (start it with capfloor sweep)") from None
+
+
+def is_sweep_study(storage: str, study_name: str) -> bool:
+    """Whether the study ``study_name`` in ``storage`` is a sweep (``capfloor worker`` dispatches on it)."""
+    import optuna
+
+    from capfloor.search import open_storage
+
+    try:
+        study = optuna.load_study(study_name=study_name, storage=open_storage(storage, Path(".")))
+    except KeyError:
+        return False
+    return ATTR_SWEEP in study.user_attrs
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _enqueue_missing(study, plan: SweepPlan) -> int:
+    """Enqueue the trainings without a finished, waiting or live running trial; returns how many."""
+    import optuna
+    from optuna.trial import TrialState
+
+    optuna.storages.fail_stale_trials(study)  # RDB with a heartbeat: dead workers' trials fail
+    host = socket.gethostname()
+    live: set[str] = set()
+    for trial in study.get_trials(deepcopy=False):
+        key = trial.user_attrs.get(_ATTR_JOB)
+        if key is None:
+            continue
+        if trial.state == TrialState.RUNNING:
+            pid = int(trial.user_attrs.get("pid", 0))
+            if trial.user_attrs.get("host") == host and not _pid_alive(pid):
+                # A local process that died (Ctrl-C, SIGKILL) left it running; a journal has no
+                # heartbeat to fail it, so it stays RUNNING and a fresh trial resumes its training.
+                continue
+        if trial.state in (TrialState.COMPLETE, TrialState.WAITING, TrialState.RUNNING):
+            live.add(key)
+    n = 0
+    for job in plan.trainings:
+        if job.key not in live:
+            study.enqueue_trial({}, user_attrs={_ATTR_JOB: job.key})
+            n += 1
+    return n
+
+
+def _checkpoint(run_dir: Path, key: str) -> Path:
+    return run_dir / "trainings" / key / "checkpoint"
+
+
+def _train(job: TrainingJob, run_dir: Path, progress: bool) -> Path:
+    from capfloor.train import TrainConfig, train
+
+    data = {"dataset": None, **job.train}
+    teacher = data.get("teacher")
+    if isinstance(teacher, str) and teacher.startswith("training:"):
+        path = _checkpoint(run_dir, teacher.removeprefix("training:"))
+        while not (path / "config.json").is_file():  # another worker is training the teacher
+            time.sleep(_POLL_S)
+        data["teacher"] = str(path)
+    try:
+        cfg = TrainConfig.from_dict(data)
+    except TypeError as exc:
+        raise CapfloorError(f"sweep train section: {exc} (use TrainConfig fields)") from None
+    return Path(train(cfg, run_dir / "trainings" / job.key, progress=progress))
+
+
+def _evaluate(plan: SweepPlan, job: TrainingJob, checkpoint: Path, run_dir: Path, progress: bool) -> dict:
+    from capfloor.evaluate import EvalOptions, EvalResult, Evaluator
+
+    results = {}
+    for ev in plan.evals_of(job.key):
+        path = run_dir / "evals" / f"{ev.key}.json"
+        if path.is_file():
+            result = EvalResult.from_json(path)
+        else:
+            options = EvalOptions(**ev.options)
+            with Evaluator(
+                checkpoint, ev.taskset, ev.workers, progress=progress, options=options
+            ) as evaluator:
+                result = evaluator.run(range(ev.episodes))
+            result.save(path)
+        results[ev.key] = _compact(result)
+    return results
+
+
+def _compact(result) -> dict[str, Any]:
+    """An EvalResult small enough for a trial attribute: per rollout (task index, init, success)."""
+    return {
+        "taskset": result.taskset,
+        "names": {str(k): v for k, v in result.task_names.items()},
+        "suites": {str(e.task_id): e.suite for e in result.episodes},
+        "rollouts": [[e.task_id, e.init_index, int(e.success)] for e in result.episodes],
+        "left_out": result.left_out,
+    }
+
+
+def _ensure_demos(cfg: SweepConfig) -> None:
+    if cfg.demos is None or cfg.train.get("dataset") is None:
+        return
+    from capfloor.search import ensure_demos
+    from capfloor.study import StudyConfig
+
+    ensure_demos(
+        StudyConfig(name=cfg.name, tasks=cfg.tasks, target=0.5, train=dict(cfg.train), demos=cfg.demos)
+    )
+
+
+def _work(study, plan: SweepPlan, run_dir: Path, progress: bool) -> int:
+    """Take enqueued trainings until none is left; returns how many this process ran."""
+    from optuna.trial import TrialState
+
+    jobs = {j.key: j for j in plan.trainings}
+    done = 0
+    while study.get_trials(deepcopy=False, states=(TrialState.WAITING,)):
+        trial = study.ask()
+        key = trial.user_attrs.get(_ATTR_JOB)
+        if key not in jobs:  # another worker took the last waiting trial first, or a stale plan
+            study.tell(trial, state=TrialState.FAIL)
+            continue
+        trial.set_user_attr("host", socket.gethostname())
+        trial.set_user_attr("pid", os.getpid())
+        job = jobs[key]
+        if progress:
+            print(f"training {key} ({', '.join(job.variants)}, seed {job.seed})", flush=True)
+        try:
+            checkpoint = _train(job, run_dir, progress)
+            results = _evaluate(plan, job, checkpoint, run_dir, progress)
+        except Exception:
+            study.tell(trial, state=TrialState.FAIL)
+            raise
+        trial.set_user_attr(_ATTR_RESULTS, results)
+        rates = [sum(r[2] for r in v["rollouts"]) / max(len(v["rollouts"]), 1) for v in results.values()]
+        study.tell(trial, sum(rates) / max(len(rates), 1))
+        done += 1
+    return done
+
+
+def run_sweep(
+    cfg: SweepConfig, run_dir: Path, storage: str | None = None, dry_run: bool = False, progress: bool = True
+) -> SweepPlan:
+    """Plan the sweep; unless ``dry_run``, record demos if needed, enqueue and run every missing job."""
+    plan = build_plan(cfg)
+    if dry_run:
+        return plan
+    run_dir.mkdir(parents=True, exist_ok=True)
+    import yaml
+
+    (run_dir / "sweep.yaml").write_text(yaml.safe_dump(cfg.to_dict(), sort_keys=False))
+    _ensure_demos(cfg)
+    study = _open_study(cfg.name, run_dir, storage, create=True)
+    study.set_user_attr(ATTR_SWEEP, cfg.to_dict())
+    _enqueue_missing(study, plan)
+    _work(study, plan, run_dir, progress)
+    return plan
+
+
+def run_sweep_worker(
+    storage: str, study_name: str, run_dir: Path | None = None, progress: bool = True
+) -> int:
+    """Join a sweep from another machine: run enqueued trainings until none is left."""
+    run_dir = run_dir or Path("runs") / study_name
+    study = _open_study(study_name, run_dir, storage, create=False)
+    if ATTR_SWEEP not in study.user_attrs:
+        raise CapfloorError(f"study {study_name!r} is not a sweep (join a search with capfloor worker)")
+    cfg = sweep_from_dict(study.user_attrs[ATTR_SWEEP], source=f"study {study_name}")
+    return _work(study, build_plan(cfg), run_dir, progress)
+
+
+def load_sweep_results(run_dir: Path, storage: str | None = None) -> tuple[SweepConfig, SweepPlan, dict]:
+    """The sweep's config, plan and ``{eval key: compact result}`` of every finished evaluation.
+
+    Results come from ``runs/<name>/evals/`` where present, else from the trials' attributes.
+    """
+    from optuna.trial import TrialState
+
+    path = run_dir / "sweep.yaml"
+    if not path.is_file():
+        raise CapfloorError(f"{run_dir} holds no sweep (run capfloor sweep STUDY.yaml first)")
+    import yaml
+
+    cfg = sweep_from_dict(yaml.safe_load(path.read_text()), source=str(path))
+    plan = build_plan(cfg)
+    results: dict[str, Any] = {}
+    if storage is not None or (run_dir / "study.journal").is_file():
+        study = _open_study(cfg.name, run_dir, storage, create=False)
+        for trial in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)):
+            results.update(trial.user_attrs.get(_ATTR_RESULTS) or {})
+    from capfloor.evaluate import EvalResult
+
+    for ev in plan.evals:
+        file = run_dir / "evals" / f"{ev.key}.json"
+        if file.is_file():
+            results[ev.key] = _compact(EvalResult.from_json(json.loads(file.read_text())))
+    return cfg, plan, results

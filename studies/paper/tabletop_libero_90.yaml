@@ -1,0 +1,21 @@
+# Tabletop twin of libero_90.yaml: tabletop has 20 tasks, not 90, so the twin keeps the run's shape
+# (the 1M architecture, one seed, no distillation, 10 episodes per task) on all 20 tabletop tasks.
+# The shared-instruction id mapping LIBERO-90 needs is covered by the tests
+# (tests/capfloor/test_evaluate.py, tasks sharing an instruction).
+name: tabletop-libero-90
+tasks: tabletop
+figure: "Sec. V-H, LIBERO-90 extension (shape only, on tabletop)"
+seeds: [0]
+baseline: minerva_1m
+model: minerva-1m
+head: l1
+train: {dataset: data/tabletop50, steps: 12000, batch_size: 32, lr: 1.0e-3, checkpoint_every: 2000}
+demos: {episodes_per_task: 50}
+eval: {episodes: 10, workers: 2}
+throughput:
+  train_steps_per_s: 2.0
+  rollout_steps_per_s: 50
+  mean_length: 0.5
+  source: "measured on the shared 2-core dev machine (see the h16 note), scaled for the 1M"
+variants:
+  - {name: minerva_1m, paper: 94.6, paper_note: "LIBERO-90, 89 tasks"}
