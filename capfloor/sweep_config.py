@@ -430,7 +430,7 @@ def format_plan(plan: SweepPlan) -> str:
     cfg = plan.config
     lines = [f"sweep {cfg.name} on {cfg.tasks}: {cfg.figure}"]
     lines.append(f"baseline {cfg.baseline}; seeds {list(cfg.seeds)}")
-    lines.append(f"{len(plan.trainings)} trainings:")
+    lines.append(f"{len(plan.trainings)} training(s):")
     for t in plan.trainings:
         teacher = f", teacher {t.teacher_key}" if t.teacher_key else ""
         lines.append(
@@ -440,7 +440,7 @@ def format_plan(plan: SweepPlan) -> str:
     by_variant: dict[str, list[EvalJob]] = {}
     for e in plan.evals:
         by_variant.setdefault(e.variant, []).append(e)
-    lines.append(f"{len(plan.evals)} evaluations, {plan.rollouts} rollouts:")
+    lines.append(f"{len(plan.evals)} evaluation(s), {plan.rollouts} rollouts:")
     for variant in cfg.variants:
         jobs = by_variant[variant.name]
         opts = {k: v for k, v in jobs[0].options.items() if v is not None}

@@ -45,6 +45,7 @@ class VariantRow:
     diff: dict[str, Any] | None = None
     beyond_band: bool | None = None
     pending: int = 0
+    left_out: dict[str, str] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -60,6 +61,7 @@ class VariantRow:
             "diff_vs_baseline": self.diff,
             "beyond_seed_band": self.beyond_band,
             "pending_evaluations": self.pending,
+            "left_out": self.left_out,
         }
 
 
@@ -139,6 +141,12 @@ def build_sweep_report(cfg: SweepConfig, plan: SweepPlan, results: dict[str, Any
             len(every),
             per_suite,
             pending=pending.get(variant.name, 0),
+            left_out={
+                task: why
+                for seed in runs
+                for key in by[(variant.name, seed)]
+                for task, why in results[key].get("left_out", {}).items()
+            },
         )
         if variant.compare and variant.name != cfg.baseline and runs and base:
             a, b = [], []
@@ -226,6 +234,12 @@ def to_markdown(report: SweepReport) -> str:
     lines.append("|" + "---|" * len(head))
     for row in report.rows:
         lines.append("| " + " | ".join(_cells(report, row)) + " |")
+    for row in report.rows:
+        if row.left_out:
+            lines.append(
+                f"\n{row.name}: left out {len(row.left_out)} task(s): "
+                + "; ".join(f"{task} ({why})" for task, why in sorted(row.left_out.items()))
+            )
     lines += [
         "",
         "Success: mean over seeds of the suite-mean success; CI: Wilson 95% of the pooled rollouts. "

@@ -13,8 +13,8 @@ train: {steps: 100000, batch_size: 128, lr: 1.0e-4, checkpoint_every: 5000}
 eval: {episodes: 50, workers: 8}
 throughput:
   train_steps_per_s: 14
-  rollout_steps_per_s: 4.5
+  rollout_steps_per_s: 5
   mean_length: 0.55
-  source: "training: the paper's ~2 h per 100k-step model on one GH200 / RTX 5080; rollouts: benchmarks/libero_rollout.py at 256 px (software EGL, one worker per core) on the 2-core dev machine, measured while shared"
+  source: "training: the paper's ~2 h per 100k-step model on one GH200 / RTX 5080; rollouts: 0.2 s per step and worker (DESIGN.md: 40-80 ms per 256 px camera render under software EGL, two cameras, plus physics). Measured on the shared 2-core dev machine at load 9-13 (benchmarks/libero_rollout.py --resolution 256): 3.55 s per step, 16x slower"
 variants:
   - {name: minerva_0.54m, paper: 95.75, paper_note: "0.54M L1, one seed (flow: 95.05); band +-1 pt at 1M"}

@@ -55,7 +55,7 @@ def test_variants_that_differ_only_in_evaluation_share_one_training_per_seed():
     assert len(plan.evals) == 10 and plan.rollouts == 60
     assert len({e.key for e in plan.evals}) == 10
     text = format_plan(plan)
-    assert "6 trainings" in text and "60 rollouts" in text and "estimate:" in text
+    assert "6 training(s)" in text and "60 rollouts" in text and "estimate:" in text
 
 
 @pytest.mark.parametrize(
@@ -103,8 +103,10 @@ def test_report_gives_wilson_intervals_the_seed_band_and_a_paired_mcnemar_test()
         key[("worse", 0)]: _compact(worse0),
         key[("worse", 1)]: _compact(worse1),
     }
+    results[key[("base", 0)]]["left_out"] = {"task9": "no demos in the training dataset"}
     report = build_sweep_report(cfg, plan, results)
     base, worse = report.rows
+    assert base.left_out == {"task9": "no demos in the training dataset"} and not worse.left_out
     assert base.per_seed == {0: 0.9, 1: 0.8} and base.success == pytest.approx(0.85)
     assert base.ci95 == wilson_interval(34, 40) and base.n == 40
     assert report.band == (0.8, 0.9) and report.band_half == pytest.approx(0.05)
