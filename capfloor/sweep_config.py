@@ -46,6 +46,7 @@ __all__ = [
     "format_plan",
 ]
 
+_TEACHER_FIELDS = ("n_obs_steps", "chunk_size", "state_dim", "action_dim", "n_tasks", "views")
 _INHERIT = "inherit"  # a variant's teacher when the file does not name one
 _NO_TEACHER = "none"
 
@@ -383,6 +384,14 @@ def build_plan(cfg: SweepConfig) -> SweepPlan:
                     seeds = _teacher_seeds(cfg, ref)
                     teacher_key = key_of[(ref, seed if seed in seeds else seeds[0])]
                     train["teacher"] = f"training:{teacher_key}"
+                    theirs = jobs[teacher_key].train["model"]
+                    # what capfloor.train requires of a teacher, checked before anything trains
+                    bad = [k for k in _TEACHER_FIELDS if theirs[k] != train["model"][k]]
+                    if bad:
+                        raise CapfloorError(
+                            f"variant {variant.name}: teacher {ref} differs in {', '.join(bad)} "
+                            "(distil from a teacher with the same chunk, observation and task sizes)"
+                        )
                 elif teacher != _NO_TEACHER:
                     train["teacher"] = teacher
                 key = _key(train)

@@ -16,6 +16,6 @@ throughput:
   train_steps_per_s: 2.0
   rollout_steps_per_s: 50
   mean_length: 0.5
-  source: "measured on the shared 2-core dev machine (see the h16 note), scaled for the 1M"
+  source: "assumed for an unshared 2-core CPU, not measured there; on the shared dev machine (load 10-12 on 2 cores) a 0.24M L1 trained at 0.17 steps/s (batch 32, 64 px, one thread)"
 variants:
   - {name: minerva_1m, paper: 94.6, paper_note: "LIBERO-90, 89 tasks"}

@@ -16,6 +16,6 @@ throughput:
   train_steps_per_s: 3.0
   rollout_steps_per_s: 60
   mean_length: 0.5
-  source: "measured on the shared 2-core dev machine (see the h16 note): 0.54M L1 training at 64 px batch 32, and eval rollouts per worker"
+  source: "assumed for an unshared 2-core CPU, not measured there; on the shared dev machine (load 10-12 on 2 cores) a 0.24M L1 trained at 0.17 steps/s (batch 32, 64 px, one thread)"
 variants:
   - {name: minerva_0.54m, paper: 95.75, paper_note: "paper's LIBERO 0.54M L1; band +-1 pt"}

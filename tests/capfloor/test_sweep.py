@@ -76,6 +76,12 @@ def test_bad_sweep_files_are_one_line_errors(changes, match):
     assert "\n" not in str(err.value)
 
 
+def test_a_teacher_of_another_chunk_length_is_refused_before_training():
+    rows = [{"name": "t"}, {"name": "base", "teacher": "variant:t", "model_overrides": {"chunk_size": 8}}]
+    with pytest.raises(CapfloorError, match="teacher t differs in chunk_size"):
+        build_plan(sweep_from_dict(_sweep(variants=rows)))
+
+
 def _compact(outcomes, suites=("s",)):
     """A compact result: task i of suite suites[i % len], init j, success outcomes[i][j]."""
     rollouts = [[t, i, int(ok)] for t, row in enumerate(outcomes) for i, ok in enumerate(row)]
@@ -170,3 +176,20 @@ def test_a_sweep_runs_end_to_end_resumes_and_reports(tmp_path, monkeypatch):
     written = json.loads((run / "report" / "sweep.json").read_text())
     assert written["variants"][1]["diff_vs_baseline"]["n"] == 4
     assert (run / "report" / "sweep.png").is_file() and "McNemar" in (run / "report" / "sweep.md").read_text()
+
+
+def test_capfloor_worker_recognises_a_sweep_study(tmp_path):
+    import optuna
+
+    from capfloor.search import open_storage
+    from capfloor.sweep import ATTR_SWEEP, is_sweep_study, run_sweep_worker
+
+    journal = str(tmp_path / "study.journal")
+    sweep = optuna.create_study(study_name="s", storage=open_storage(journal, tmp_path))
+    sweep.set_user_attr(ATTR_SWEEP, sweep_from_dict(_sweep()).to_dict())
+    optuna.create_study(study_name="search", storage=open_storage(journal, tmp_path))
+    assert is_sweep_study(journal, "s") and not is_sweep_study(journal, "search")
+    assert not is_sweep_study(journal, "missing")
+    assert run_sweep_worker(journal, "s", tmp_path) == 0  # nothing enqueued: returns at once
+    with pytest.raises(CapfloorError, match="is not a sweep"):
+        run_sweep_worker(journal, "search", tmp_path)
