@@ -16,7 +16,7 @@ throughput:
   train_steps_per_s: 3.0
   rollout_steps_per_s: 60
   mean_length: 0.5
-  source: "assumed for an unshared 2-core CPU, not measured there; on the shared dev machine (load 10-12 on 2 cores) a 0.24M L1 trained at 0.17 steps/s (batch 32, 64 px, one thread)"
+  source: "assumed for an unshared 2-core CPU, not measured there; on the shared dev machine at load 14 on 2 cores a 0.24M L1 trained at 0.29 steps/s (batch 32, 64 px, one thread) and its rollouts ran at 8-10 env steps/s per worker (2 workers)"
 variants:
   - {name: temporal_ensembling, paper: 96.3, paper_note: "horizon 1, 25 eps/task"}
   - {name: te_newest_first, eval: {ensemble_decay: -0.01}, paper: null}

@@ -17,7 +17,7 @@ throughput:
   train_steps_per_s: 3.0
   rollout_steps_per_s: 60
   mean_length: 0.7
-  source: "assumed for an unshared 2-core CPU, not measured there; on the shared dev machine (load 10-12 on 2 cores) a 0.24M L1 trained at 0.17 steps/s (batch 32, 64 px, one thread)"
+  source: "assumed for an unshared 2-core CPU, not measured there; on the shared dev machine at load 14 on 2 cores a 0.24M L1 trained at 0.29 steps/s (batch 32, 64 px, one thread) and its rollouts ran at 8-10 env steps/s per worker (2 workers)"
 variants:
   - {name: true_ids, paper: 96.75, paper_note: "LIBERO 1M"}
   - {name: rotate, eval: {permute_tasks: rotate}, paper: 6.5}
