@@ -285,6 +285,17 @@ def eval_command(
     episodes: int = typer.Option(50, "--episodes", help="Rollouts per task (init states 0..N-1)."),
     workers: int = typer.Option(1, "--workers", help="Parallel simulator processes."),
     strategy: str = typer.Option("temporal_ensembling", "--strategy", help="Execution strategy."),
+    horizon: int = typer.Option(
+        None, "--horizon", help="Actions per chunk before replanning (chunking/bid/rtc)."
+    ),
+    temperature: float = typer.Option(None, "--temperature", help="Flow sampling's initial-noise scale."),
+    ensemble_decay: float = typer.Option(
+        None, "--ensemble-decay", help="Temporal ensembling weights exp(-C*i), i=0 oldest (0.01; <0: newest)."
+    ),
+    candidates: int = typer.Option(None, "--candidates", help="Chunks BID samples per replan (16)."),
+    permute_tasks: str = typer.Option(
+        None, "--permute-tasks", help="Probe: rotate, first, or a seed (task-id mapping rewritten)."
+    ),
     video: str = typer.Option(None, "--video", help="Write an mp4 of every rollout into this directory."),
     out: str = typer.Option(None, "--out", help="JSON result path (default: beside the checkpoint)."),
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
@@ -295,12 +306,15 @@ def eval_command(
     from rich.console import Console
     from rich.table import Table
 
-    from capfloor.evaluate import EXPERT, evaluate
+    from capfloor.evaluate import EXPERT, EvalOptions, evaluate
     from capfloor.export_lerobot import capfloor_checkpoint
 
+    options = EvalOptions(strategy, horizon, temperature, ensemble_decay, candidates, permute_tasks)
     # a lerobot pretrained_model dir is converted first, its task ids matched to the task set's
     with capfloor_checkpoint(checkpoint, tasks) as ckpt:
-        result = evaluate(ckpt, tasks, episodes, workers, strategy, video_dir=video, progress=not quiet)
+        result = evaluate(
+            ckpt, tasks, episodes, workers, video_dir=video, progress=not quiet, options=options
+        )
     name = f"eval_{tasks.replace(':', '_')}.json"
     default = Path(f"expert_{name}") if checkpoint == EXPERT else Path(checkpoint).parent / name
     path = result.save(Path(out) if out else default)
@@ -317,6 +331,11 @@ def eval_command(
         "overall (suite mean)", f"{result.overall:.1%}", f"{lo:.1%}-{hi:.1%}", str(result.n_rollouts), ""
     )
     Console().print(table)
+    if result.left_out:
+        typer.echo(
+            f"left out {len(result.left_out)} task(s): "
+            + "; ".join(f"{k} ({v})" for k, v in result.left_out.items())
+        )
     typer.echo(f"wrote {path}")
 
 
@@ -378,7 +397,12 @@ def worker_command(
     from pathlib import Path
 
     from capfloor.search import run_worker
+    from capfloor.sweep import is_sweep_study, run_sweep_worker
 
+    if is_sweep_study(storage, study):
+        done = run_sweep_worker(storage, study, Path(run_dir) if run_dir else None)
+        typer.echo(f"worker done: {done} sweep trainings run here, none left waiting")
+        return
     state = run_worker(storage, study, Path(run_dir) if run_dir else None)
     floor = state.floor
     typer.echo(f"worker done: {state.reason}" + (f", floor {floor.params / 1e6:.3g}M" if floor else ""))
@@ -389,14 +413,46 @@ def report_command(
     run_dir: str = typer.Argument(..., help="Run directory of a search (runs/<study>)."),
     storage: str = typer.Option(None, "--storage", help="Storage URL when the study is not in the run dir."),
 ):
-    """Print the floor table and write report/floor.md, floor.json and scaling.png."""
+    """Print the floor table and write report/floor.md, floor.json and scaling.png (a sweep's run dir:
+    report/sweep.md, sweep.json and sweep.png)."""
     from pathlib import Path
 
     from rich.console import Console
 
     from capfloor.report import report_run
 
+    if (Path(run_dir) / "sweep.yaml").is_file():
+        from capfloor.sweep_report import report_sweep
+
+        report_sweep(Path(run_dir), storage=storage, console=Console())
+        return
     report_run(Path(run_dir), storage=storage, console=Console())
+
+
+@app.command("sweep")
+def sweep_command(
+    study: str = typer.Argument(..., help="Sweep file (studies/paper/*.yaml)."),
+    storage: str = typer.Option(None, "--storage", help="postgresql+psycopg2://... (default: journal)."),
+    run_dir: str = typer.Option(None, "--run-dir", help="Run directory (default runs/<name>)."),
+    dry_run: bool = typer.Option(False, "--dry-run", help="Print the plan and the time estimate only."),
+    quiet: bool = typer.Option(False, "--quiet", help="No progress bars."),
+):
+    """A grid of variants x seeds (trainings shared by eval-only variants); rerun to resume."""
+    from pathlib import Path
+
+    from rich.console import Console
+
+    from capfloor.sweep import run_sweep
+    from capfloor.sweep_config import format_plan, load_sweep
+    from capfloor.sweep_report import report_sweep
+
+    cfg = load_sweep(study)
+    out = Path(run_dir) if run_dir else Path("runs") / cfg.name
+    plan = run_sweep(cfg, out, storage=storage, dry_run=dry_run, progress=not quiet)
+    if dry_run:
+        typer.echo(format_plan(plan))
+        return
+    report_sweep(out, storage=storage, console=Console())
 
 
 @app.command("bench")

@@ -18,6 +18,14 @@ Example::
 
 ``checkpoint="expert"`` rolls out the task set's scripted expert (``make_expert``) instead, which
 measures the simulator and the demos' ceiling.
+
+Task ids: the policy's task-embedding row of each task is looked up by instruction in the checkpoint's
+task map (:func:`policy_task_ids`), not taken from the task's position. So a pooled 40-task ``libero``
+checkpoint runs on one 10-task suite or a LIBERO-PRO suite (whose tasks keep the base instruction), a
+``libero_90`` checkpoint gets the shared id of tasks with the same instruction, and a task the
+checkpoint was trained without demos of (``tasks_present`` in its extra) is left out and named in
+:attr:`EvalResult.left_out`. :class:`EvalOptions` holds the strategy, its knobs and the permutation
+probe (``permute_tasks``), which rewrites that mapping at evaluation only.
 """
 
 from __future__ import annotations
@@ -31,9 +39,22 @@ from pathlib import Path
 from typing import Any
 
 from capfloor.errors import CapfloorError
-from capfloor.search.statistics import wilson_interval
+from capfloor.eval_options import PERMUTATIONS, EvalOptions, permute_task_ids, policy_task_ids
+from capfloor.stats import wilson_interval
 
-__all__ = ["Episode", "EvalResult", "Evaluator", "evaluate", "wilson_interval", "EXPERT", "DEFAULT_EPISODES"]
+__all__ = [
+    "Episode",
+    "EvalOptions",
+    "EvalResult",
+    "Evaluator",
+    "evaluate",
+    "policy_task_ids",
+    "permute_task_ids",
+    "wilson_interval",
+    "EXPERT",
+    "DEFAULT_EPISODES",
+    "PERMUTATIONS",
+]
 
 EXPERT = "expert"
 DEFAULT_EPISODES = 50  # the paper: 50 episodes per task
@@ -41,7 +62,12 @@ DEFAULT_EPISODES = 50  # the paper: 50 episodes per task
 
 @dataclass(frozen=True)
 class Episode:
-    """One rollout: which task and init state, whether it succeeded, and how many steps it ran."""
+    """One rollout: which task and init state, whether it succeeded, and how many steps it ran.
+
+    ``task_id`` is the task's index in the task set's ``tasks`` (what :meth:`Evaluator.run` takes); it is
+    the policy's embedding row too, except where tasks share an instruction (``libero_90``) or the
+    checkpoint was trained on another task set (see :func:`policy_task_ids`).
+    """
 
     task_id: int
     suite: str
@@ -72,6 +98,8 @@ class EvalResult:
         episodes: every rollout, sorted by (task_id, init_index).
         task_names: ``{task_id: name}`` of the evaluated tasks.
         wall_s: wall-clock seconds the rollouts took (summed over merged results).
+        options: the :class:`EvalOptions` the rollouts ran with (``EvalOptions.to_dict``).
+        left_out: ``{task name: why}`` of the task set's tasks that were not evaluated (no demos).
     """
 
     taskset: str
@@ -80,6 +108,8 @@ class EvalResult:
     episodes: list[Episode] = field(default_factory=list)
     task_names: dict[int, str] = field(default_factory=dict)
     wall_s: float = 0.0
+    options: dict[str, Any] = field(default_factory=dict)
+    left_out: dict[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.episodes = sorted(self.episodes, key=lambda e: (e.task_id, e.init_index))
@@ -128,10 +158,11 @@ class EvalResult:
 
     def merge(self, other: EvalResult) -> EvalResult:
         """Both results' rollouts together; the same (task, init state) twice is an error."""
-        if (other.taskset, other.checkpoint, other.strategy) != (
+        if (other.taskset, other.checkpoint, other.strategy, other.options) != (
             self.taskset,
             self.checkpoint,
             self.strategy,
+            self.options,
         ):
             raise CapfloorError(
                 "cannot merge evaluations of different checkpoints, task sets or strategies "
@@ -150,6 +181,8 @@ class EvalResult:
             self.episodes + other.episodes,
             {**self.task_names, **other.task_names},
             self.wall_s + other.wall_s,
+            dict(self.options),
+            {**self.left_out, **other.left_out},
         )
 
     def to_json(self) -> dict[str, Any]:
@@ -158,6 +191,8 @@ class EvalResult:
             "taskset": self.taskset,
             "checkpoint": self.checkpoint,
             "strategy": self.strategy,
+            "options": self.options,
+            "left_out": self.left_out,
             "overall": self.overall,
             "ci95": [lo, hi],
             "n_rollouts": self.n_rollouts,
@@ -180,6 +215,8 @@ class EvalResult:
             episodes=[Episode(**e) for e in data["episodes"]],
             task_names={int(k): v for k, v in data.get("task_names", {}).items()},
             wall_s=float(data.get("wall_s", 0.0)),
+            options=dict(data.get("options") or {}),
+            left_out=dict(data.get("left_out") or {}),
         )
 
     def save(self, path: str | Path) -> Path:
@@ -205,8 +242,18 @@ def max_live_envs(taskset) -> int | None:
 _WORKER: dict[str, Any] = {}
 
 
-def _worker_init(checkpoint: str, taskset_name: str, strategy: str, video_dir: str | None) -> None:
-    """Runs once in each spawned worker: one torch thread, load the policy and the task set."""
+def _worker_init(
+    checkpoint: str,
+    taskset_name: str,
+    strategy: str,
+    video_dir: str | None,
+    policy_ids: list[int] | None = None,
+    executor_kwargs: dict[str, Any] | None = None,
+) -> None:
+    """Runs once in each spawned worker: one torch thread, load the policy and the task set.
+
+    ``policy_ids[i]`` is the embedding row task ``i`` runs with (default: ``tasks[i].task_id``).
+    """
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     os.environ.setdefault("MKL_NUM_THREADS", "1")
     import torch
@@ -218,6 +265,8 @@ def _worker_init(checkpoint: str, taskset_name: str, strategy: str, video_dir: s
     _WORKER["taskset"] = get_taskset(taskset_name)
     _WORKER["envs"] = {}
     _WORKER["strategy"] = strategy
+    _WORKER["policy_ids"] = list(policy_ids) if policy_ids is not None else None
+    _WORKER["executor_kwargs"] = dict(executor_kwargs or {})
     _WORKER["video_dir"] = Path(video_dir) if video_dir else None
     if checkpoint == EXPERT:
         _WORKER["policy"] = None
@@ -282,8 +331,11 @@ def _run_episode(job: tuple[int, int]) -> Episode:
         from minerva_models import make_executor
 
         # Seeding per episode makes a rollout independent of which worker runs it and of what ran before.
-        actor = make_executor(w["strategy"], w["policy"], seed=1_000_003 * task_id + init_index)
-        actor.reset(task_id)
+        actor = make_executor(
+            w["strategy"], w["policy"], seed=1_000_003 * task_id + init_index, **w["executor_kwargs"]
+        )
+        ids = w["policy_ids"]
+        actor.reset(task.task_id if ids is None else ids[task_id])
     if w["policy"] is not None and w["data_resolution"]:
         h = obs[image_key(taskset.views[0])].shape[0]
         if h != w["data_resolution"]:
@@ -312,22 +364,20 @@ def _run_episode(job: tuple[int, int]) -> Episode:
 # --- main side -----------------------------------------------------------------------------------
 
 
-def _check_checkpoint(checkpoint: str, taskset) -> None:
-    """The checkpoint must exist and know the task set's tasks under the same ids."""
-    from capfloor.data import normalize_instruction
-
+def _check_checkpoint(
+    checkpoint: str, taskset, options: EvalOptions
+) -> tuple[list[int | None], dict[str, str]]:
+    """The checkpoint must exist and fit the task set; returns :func:`policy_task_ids` (probe applied)."""
     path = Path(checkpoint)
     if not (path / "config.json").is_file():
         raise CapfloorError(
             f"checkpoint {checkpoint!r} not found (pass a checkpoint dir written by `capfloor train`)"
         )
-    from minerva_models import load_checkpoint
+    from minerva_models import MinervaError, load_checkpoint, make_executor
 
     policy, info = load_checkpoint(path)
     cfg = policy.config
     problems = []
-    if cfg.n_tasks != len(taskset.tasks):
-        problems.append(f"{cfg.n_tasks} task ids vs {len(taskset.tasks)} tasks")
     if tuple(cfg.views) != tuple(taskset.views):
         problems.append(f"views {list(cfg.views)} vs {list(taskset.views)}")
     if (cfg.state_dim, cfg.action_dim) != (taskset.state_dim, taskset.action_dim):
@@ -335,19 +385,23 @@ def _check_checkpoint(checkpoint: str, taskset) -> None:
             f"state/action dims {cfg.state_dim}/{cfg.action_dim} vs {taskset.state_dim}/{taskset.action_dim}"
         )
     task_map = {int(k): v for k, v in (info.task_map or {}).items()}
-    wrong = [
-        t.task_id
-        for t in taskset.tasks
-        if t.task_id in task_map
-        and normalize_instruction(task_map[t.task_id]) != normalize_instruction(t.instruction)
-    ]
-    if wrong:
-        problems.append(f"task ids {wrong[:5]} mean different instructions")
+    if not task_map:
+        n_ids = getattr(taskset, "n_task_ids", None) or len(taskset.tasks)
+        if cfg.n_tasks != n_ids:
+            problems.append(f"{cfg.n_tasks} task ids vs {n_ids} in the task set (and no task map)")
     if problems:
         raise CapfloorError(
             f"checkpoint {checkpoint} does not match task set {taskset.name!r}: {'; '.join(problems)} "
             "(evaluate on the task set it was trained on)"
         )
+    ids, left_out = policy_task_ids(taskset, cfg.n_tasks, task_map, (info.extra or {}).get("tasks_present"))
+    if options.permute_tasks is not None:
+        ids = permute_task_ids(ids, [t.suite for t in taskset.tasks], options.permute_tasks)
+    try:  # the knobs' values are checked by the executor itself, once, here
+        make_executor(options.strategy, policy, **options.executor_kwargs())
+    except MinervaError as exc:
+        raise CapfloorError(str(exc)) from None
+    return ids, left_out
 
 
 class Evaluator:
@@ -357,9 +411,10 @@ class Evaluator:
         checkpoint: a minerva_models checkpoint dir, or ``"expert"`` for the task set's scripted expert.
         taskset: task set name (or ``module:factory``); workers resolve it by name.
         workers: simulator processes (each one torch thread).
-        strategy: execution strategy name (``minerva_models.EXECUTORS``).
+        strategy: execution strategy name (``minerva_models.EXECUTORS``), when ``options`` is not given.
         video_dir: if set, every rollout is written there as an mp4 (views side by side).
         progress: show a rich progress bar.
+        options: the strategy, its knobs and the permutation probe (:class:`EvalOptions`).
     """
 
     def __init__(
@@ -370,6 +425,7 @@ class Evaluator:
         strategy: str = "temporal_ensembling",
         video_dir: str | Path | None = None,
         progress: bool = True,
+        options: EvalOptions | None = None,
     ):
         from capfloor.tasksets import get_taskset
 
@@ -378,20 +434,19 @@ class Evaluator:
         self.taskset_name = taskset
         self.taskset = get_taskset(taskset)
         self.checkpoint = str(checkpoint)
-        self.strategy = strategy if self.checkpoint != EXPERT else EXPERT
+        self.options = options if options is not None else EvalOptions(strategy=strategy)
+        self.strategy = self.options.strategy if self.checkpoint != EXPERT else EXPERT
         self.workers = workers
         self.progress = progress
+        self.policy_ids: list[int | None] | None = None
+        self.left_out: dict[str, str] = {}
         if self.checkpoint == EXPERT:
             if not callable(getattr(self.taskset, "make_expert", None)):
                 raise CapfloorError(
                     f"task set {self.taskset.name!r} has no scripted expert (evaluate a checkpoint)"
                 )
         else:
-            _check_checkpoint(self.checkpoint, self.taskset)
-            from minerva_models import EXECUTORS
-
-            if strategy not in EXECUTORS:
-                raise CapfloorError(f"unknown strategy {strategy!r} (valid: {', '.join(EXECUTORS)})")
+            self.policy_ids, self.left_out = _check_checkpoint(self.checkpoint, self.taskset, self.options)
         ok, why = self.taskset.available()
         if not ok:
             raise CapfloorError(f"task set {self.taskset.name!r} cannot run here: {why}")
@@ -400,11 +455,19 @@ class Evaluator:
         self._pool = multiprocessing.get_context("spawn").Pool(
             workers,
             initializer=_worker_init,
-            initargs=(self.checkpoint, taskset, strategy, str(video_dir) if video_dir else None),
+            initargs=(
+                self.checkpoint,
+                taskset,
+                self.options.strategy,
+                str(video_dir) if video_dir else None,
+                self.policy_ids,
+                self.options.executor_kwargs(),
+            ),
         )
 
     def run(self, init_indices: Sequence[int], tasks: Sequence[int] | None = None) -> EvalResult:
-        """Roll out every task in ``tasks`` (default: all) from each init state in ``init_indices``.
+        """Roll out every task in ``tasks`` (indices into the task set's ``tasks``; default: all but the
+        left-out ones) from each init state in ``init_indices``.
 
         Rollouts are handed to workers one at a time as they free up, so long and short tasks balance.
         """
@@ -417,6 +480,8 @@ class Evaluator:
             raise CapfloorError(
                 f"task ids {bad} out of range (task set {self.taskset.name!r} has {n_tasks} tasks)"
             )
+        if self.policy_ids is not None:
+            task_ids = [t for t in task_ids if self.policy_ids[t] is not None]
         inits = [int(i) for i in init_indices]
         limit = self.taskset.n_init_states
         if any(not 0 <= i < limit for i in inits):
@@ -453,8 +518,16 @@ class Evaluator:
                 rate = sum(e.success for e in episodes) / len(episodes)
                 bar.update(job, advance=1, rate=f"{rate:.1%}")
         names = {t: self.taskset.tasks[t].name for t in task_ids}
+        options = self.options.to_dict() if self.checkpoint != EXPERT else {}
         return EvalResult(
-            self.taskset.name, self.checkpoint, self.strategy, episodes, names, time.perf_counter() - start
+            self.taskset.name,
+            self.checkpoint,
+            self.strategy,
+            episodes,
+            names,
+            time.perf_counter() - start,
+            options,
+            dict(self.left_out),
         )
 
     def close(self) -> None:
@@ -487,9 +560,10 @@ def evaluate(
     tasks: Sequence[int] | None = None,
     video_dir: str | Path | None = None,
     progress: bool = True,
+    options: EvalOptions | None = None,
 ) -> EvalResult:
     """``episodes`` rollouts per task (init states ``0..episodes-1``) with a fresh worker pool."""
     if not isinstance(episodes, int) or episodes < 1:
         raise CapfloorError(f"episodes={episodes!r} must be an integer >= 1")
-    with Evaluator(checkpoint, taskset, workers, strategy, video_dir, progress) as ev:
+    with Evaluator(checkpoint, taskset, workers, strategy, video_dir, progress, options) as ev:
         return ev.run(range(episodes), tasks)

@@ -28,9 +28,10 @@ from typing import Any
 import numpy as np
 
 from capfloor.errors import CapfloorError
-from capfloor.search import FloorState, Group, TrialRecord, decide_floor, records_from_study, wilson_interval
+from capfloor.search import FloorState, Group, TrialRecord, decide_floor, records_from_study
 from capfloor.search.decision import same_budget
 from capfloor.search.multiknob import decoupled_knobs, multiknob_state
+from capfloor.stats import wilson_interval
 from capfloor.study import StudyConfig, study_from_dict
 
 __all__ = ["CurveFit", "FloorReport", "fit_curve", "build_report", "write_report", "print_report"]

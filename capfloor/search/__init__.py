@@ -18,8 +18,9 @@ from capfloor.search.decision import FloorState, Group, Proposal, TrialRecord, d
 from capfloor.search.entry import run_search, run_worker
 from capfloor.search.oracle import PAPER_CURVE, OracleBackend
 from capfloor.search.runner import Search
-from capfloor.search.statistics import Counts, SequentialTest, wilson_interval
+from capfloor.search.statistics import Counts, SequentialTest
 from capfloor.search.storage import check_task_list, open_storage, records_from_study
+from capfloor.stats import wilson_interval
 
 __all__ = [
     "PAPER_CURVE",

@@ -19,7 +19,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
-from capfloor.search.statistics import wilson_interval
+from capfloor.stats import wilson_interval
 from capfloor.study import StudyConfig
 
 __all__ = [

@@ -51,7 +51,7 @@ from capfloor.search.multiknob import (
     next_multiknob,
     verdict_constraint,
 )
-from capfloor.search.statistics import Counts, SequentialTest, wilson_interval
+from capfloor.search.statistics import Counts, SequentialTest
 from capfloor.search.storage import (
     ATTR_BACKEND,
     ATTR_CONFIG,
@@ -64,6 +64,7 @@ from capfloor.search.storage import (
     quiet_optuna,
     records_from_study,
 )
+from capfloor.stats import wilson_interval
 from capfloor.study import StudyConfig
 
 __all__ = ["INFEASIBLE_PENALTY", "Search"]

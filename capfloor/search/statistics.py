@@ -1,7 +1,8 @@
-"""The search's statistics: one Wilson interval, per-suite rollout counts and the sequential test.
+"""The search's statistics: per-suite rollout counts and the sequential test.
 
-:func:`wilson_interval` is the one interval capfloor reports (evaluation, search and report alike);
-:class:`SequentialTest` decides a candidate against the target from batches of rollouts.
+:class:`SequentialTest` decides a candidate against the target from batches of rollouts. Its
+interval is :func:`capfloor.stats.wilson_interval`, the one interval capfloor reports (evaluation,
+search, sweep and report alike).
 """
 
 from __future__ import annotations
@@ -12,25 +13,11 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy.stats import binomtest
 
+from capfloor.stats import wilson_interval
 from capfloor.study import StudyConfig
 
-__all__ = ["Counts", "SequentialTest", "stable_seed", "wilson_interval"]
-
-
-def wilson_interval(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
-    """Wilson score interval of ``k`` successes in ``n`` rollouts (scipy's ``binomtest``).
-
-    Unlike the normal approximation it stays inside [0, 1] and is sensible at ``k = 0`` or ``k = n``;
-    ``n = 0`` gives the uninformative ``(0, 1)``.
-    """
-    if n <= 0:
-        return 0.0, 1.0
-    if not 0 <= k <= n:
-        raise ValueError(f"wilson_interval needs 0 <= k <= n, got k={k}, n={n}")
-    ci = binomtest(int(k), int(n)).proportion_ci(confidence_level=confidence, method="wilson")
-    return max(0.0, float(ci.low)), min(1.0, float(ci.high))
+__all__ = ["Counts", "SequentialTest", "stable_seed"]
 
 
 @dataclass
