@@ -15,7 +15,19 @@ from torch import nn
 
 from minerva_models.config import MinervaConfig
 
-__all__ = ["VisionEncoder", "preprocess_images"]
+__all__ = ["VisionEncoder", "crop_offsets", "preprocess_images"]
+
+
+def crop_offsets(
+    b: int, v: int, margin: int, generator: torch.Generator | None, device: torch.device
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Random crop offsets (rows, columns), each int64 ``(B, 1, V, 1, 1, 1)`` in ``0..margin``: one per
+    (sample, view), shared across the T observation steps. Drawn from ``generator`` (or the global
+    RNG) on its device, then moved to ``device``."""
+    rng_dev = generator.device if generator is not None else device
+    oy = torch.randint(0, margin + 1, (b, 1, v, 1, 1, 1), generator=generator, device=rng_dev).to(device)
+    ox = torch.randint(0, margin + 1, (b, 1, v, 1, 1, 1), generator=generator, device=rng_dev).to(device)
+    return oy, ox
 
 
 def preprocess_images(
@@ -24,13 +36,16 @@ def preprocess_images(
     crop_size: int,
     random_crop: bool,
     generator: torch.Generator | None,
+    offsets: tuple[torch.Tensor, torch.Tensor] | None = None,
 ) -> torch.Tensor:
     """uint8 frames -> float crops in [0, 1], vectorised on the frames' device.
 
     ``(B, T, V, 3, H, W)`` uint8 (or float in [0, 255]) -> ``(B, T, V, 3, crop, crop)`` float32.
     Frames whose H x W differs from ``image_size`` are resized first (bilinear, antialiased). In
     training each (sample, view) gets one random crop offset, shared across its T observation steps
-    (the camera does not jump between consecutive frames); otherwise the centre crop.
+    (the camera does not jump between consecutive frames); otherwise the centre crop. ``offsets``
+    (from :func:`crop_offsets`) gives the random crop's offsets instead of drawing them here, so that a
+    compiled caller keeps every random draw outside its graph.
     """
     b, t, v, c, h, w = images.shape
     x = images
@@ -43,12 +58,11 @@ def preprocess_images(
     margin = image_size - crop_size
     if margin == 0:
         crop = x
-    elif random_crop:
-        dev = x.device
-        rng_dev = generator.device if generator is not None else dev
-        oy = torch.randint(0, margin + 1, (b, 1, v, 1, 1, 1), generator=generator, device=rng_dev).to(dev)
-        ox = torch.randint(0, margin + 1, (b, 1, v, 1, 1, 1), generator=generator, device=rng_dev).to(dev)
-        ar = torch.arange(crop_size, device=dev)
+    elif random_crop or offsets is not None:
+        if offsets is None:
+            offsets = crop_offsets(b, v, margin, generator, x.device)
+        oy, ox = offsets
+        ar = torch.arange(crop_size, device=x.device)
         rows = (oy + ar.view(1, 1, 1, 1, crop_size, 1)).expand(b, t, v, c, crop_size, image_size)
         crop = torch.gather(x, 4, rows)  # (B, T, V, 3, crop, W)
         cols = (ox + ar.view(1, 1, 1, 1, 1, crop_size)).expand(b, t, v, c, crop_size, crop_size)
@@ -59,15 +73,33 @@ def preprocess_images(
     return crop.float() * (1.0 / 255.0)
 
 
+def _fold_bn(conv: nn.Conv2d, bn: nn.BatchNorm2d) -> tuple[torch.Tensor, torch.Tensor]:
+    """``conv -> BatchNorm`` (eval statistics) as one conv's (weight, bias)."""
+    scale = torch.rsqrt(bn.running_var + bn.eps)
+    if bn.weight is not None:
+        scale = scale * bn.weight
+    bias = -bn.running_mean * scale
+    if bn.bias is not None:
+        bias = bias + bn.bias
+    if conv.bias is not None:
+        bias = bias + conv.bias * scale
+    return conv.weight * scale.view(-1, 1, 1, 1), bias
+
+
 class _FoldedBN:
     """Eval-mode fusion of ``conv -> BatchNorm`` into one conv's weight and bias, cached until the
-    parameters or running statistics change (tracked by tensor identity and version counter)."""
+    parameters or running statistics change (tracked by tensor identity and version counter).
+
+    Under ``torch.compile`` the fold is traced into the graph instead (a few tiny ops per layer that
+    the compiler fuses): the cache key reads data pointers, which tracing cannot."""
 
     def __init__(self) -> None:
         self._key: tuple | None = None
         self._value: tuple[torch.Tensor, torch.Tensor] | None = None
 
     def __call__(self, conv: nn.Conv2d, bn: nn.BatchNorm2d) -> tuple[torch.Tensor, torch.Tensor]:
+        if torch.compiler.is_compiling():
+            return _fold_bn(conv, bn)
         tensors = [
             t
             for t in (conv.weight, conv.bias, bn.weight, bn.bias, bn.running_mean, bn.running_var)
@@ -76,16 +108,7 @@ class _FoldedBN:
         key = tuple((t.data_ptr(), t._version, t.dtype) for t in tensors)
         if key != self._key:
             with torch.no_grad():
-                scale = torch.rsqrt(bn.running_var + bn.eps)
-                if bn.weight is not None:
-                    scale = scale * bn.weight
-                bias = -bn.running_mean * scale
-                if bn.bias is not None:
-                    bias = bias + bn.bias
-                if conv.bias is not None:
-                    bias = bias + conv.bias * scale
-                weight = conv.weight * scale.view(-1, 1, 1, 1)
-            self._key, self._value = key, (weight, bias)
+                self._key, self._value = key, _fold_bn(conv, bn)
         return self._value
 
 
@@ -119,26 +142,26 @@ class _FiLMResBlock(nn.Module):
         nn.init.zeros_(self.film.bias)
         self._folded = _FoldedBN()
 
-    def forward(self, x: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, cond: torch.Tensor, fold_bn: bool = False) -> torch.Tensor:
+        """``fold_bn``: eval-mode inference without autograd (see :class:`VisionEncoder`)."""
         gamma, beta = self.film(cond).unsqueeze(-1).unsqueeze(-1).chunk(2, dim=1)  # (N, C, 1, 1) each
-        if self.training or not torch.is_inference_mode_enabled():
+        if not fold_bn:
             h = torch.addcmul(beta, self.norm(self.dw(x)), 1.0 + gamma)
             return x + self.pw(F.silu(h))
-        # inference: BatchNorm folded into the depthwise conv, in-place activation and residual
+        # BatchNorm folded into the depthwise conv, in-place activation and residual
         h = torch.addcmul(beta, _conv(self.dw, x, *self._folded(self.dw, self.norm)), 1.0 + gamma)
         return _pointwise(self.pw, F.silu(h, inplace=True)).add_(x)
 
 
 class _ConvBNAct(nn.Sequential):
-    """``convs..., BatchNorm, SiLU``; in eval mode under ``torch.inference_mode`` (executors, bench) the
-    BatchNorm is folded into the last conv."""
+    """``convs..., BatchNorm, SiLU``; with ``fold_bn`` the BatchNorm is folded into the last conv."""
 
     def __init__(self, *convs: nn.Conv2d):
         super().__init__(*convs, nn.BatchNorm2d(convs[-1].out_channels), nn.SiLU())
         self._folded = _FoldedBN()
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if self.training or not torch.is_inference_mode_enabled():
+    def forward(self, x: torch.Tensor, fold_bn: bool = False) -> torch.Tensor:
+        if not fold_bn:
             return super().forward(x)
         *convs, bn, _ = list(self)
         for conv in convs[:-1]:
@@ -181,6 +204,10 @@ class VisionEncoder(nn.Module):
 
     All M*V images go through the CNN as one batch; the view axis selects the view embedding (added
     to the task embedding for FiLM) and the per-view linear projection.
+
+    ``fold_bn=True`` folds every BatchNorm into the conv before it and uses in-place activations:
+    valid only in eval mode with autograd off (the policy passes it under ``torch.inference_mode``).
+    The caller decides, not the module, so that a traced or compiled graph has no mode check in it.
     """
 
     def __init__(self, cfg: MinervaConfig):
@@ -199,7 +226,7 @@ class VisionEncoder(nn.Module):
         self.keypoints = _SpatialSoftmax(c_prev, cfg.n_keypoints)
         self.proj = nn.ModuleList(nn.Linear(2 * cfg.n_keypoints, cfg.view_feature_dim) for _ in cfg.views)
 
-    def forward(self, images: torch.Tensor, task_embed: torch.Tensor) -> torch.Tensor:
+    def forward(self, images: torch.Tensor, task_embed: torch.Tensor, fold_bn: bool = False) -> torch.Tensor:
         """images (M, V, 3, S, S) float in [0, 1]; task_embed (M, E) -> (M, V, F)."""
         m, v = images.shape[:2]
         cond = (task_embed[:, None, :] + self.view_embed[None]).reshape(m * v, -1)  # (M*V, E)
@@ -207,10 +234,10 @@ class VisionEncoder(nn.Module):
         x = (images.reshape(m * v, *images.shape[2:]) * 2.0 - 1.0).contiguous(
             memory_format=torch.channels_last
         )
-        x = self.stem(x)
+        x = self.stem(x, fold_bn)
         for down, blocks in zip(self.downs, self.stages, strict=True):
-            x = down(x)
+            x = x if isinstance(down, nn.Identity) else down(x, fold_bn)
             for block in blocks:
-                x = block(x, cond)
+                x = block(x, cond, fold_bn)
         kp = self.keypoints(x).reshape(m, v, -1)  # (M, V, 2K)
         return torch.stack([proj(kp[:, i]) for i, proj in enumerate(self.proj)], dim=1)  # (M, V, F)

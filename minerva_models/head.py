@@ -213,14 +213,42 @@ class FlowHead(nn.Module):
         alpha, beta = self._beta.to(device).unbind()
         return torch.distributions.Beta(alpha, beta).sample((n,)) * 0.999
 
-    def loss_terms(self, cond: torch.Tensor, actions: torch.Tensor) -> dict[str, torch.Tensor]:
-        """Draw (eps, tau) from the global RNG and form a_tau; returns prediction, target and the point
-        (x_tau, tau) the velocity was evaluated at (a teacher is evaluated at the same point)."""
-        b = actions.shape[0]
-        eps = torch.randn_like(actions)
-        tau = self.sample_tau(b, actions.device).to(actions.dtype)
+    def draw_loss_noise(self, b: int, device: torch.device) -> dict[str, torch.Tensor]:
+        """The training noise of a batch of ``b``, from the global RNG: ``eps`` (B, H, A), then ``tau`` (B,).
+
+        Drawn apart from :meth:`loss_terms` so that a compiled training step keeps every random draw
+        in eager code (the same numbers in the same order as an uncompiled step)."""
+        cfg = self.cfg
+        eps = torch.randn(b, cfg.chunk_size, cfg.action_dim, device=device)
+        return {"eps": eps, "tau": self.sample_tau(b, device)}
+
+    def loss_terms(
+        self, cond: torch.Tensor, actions: torch.Tensor, noise: dict[str, torch.Tensor] | None = None
+    ) -> dict[str, torch.Tensor]:
+        """Form a_tau from ``noise`` (:meth:`draw_loss_noise`; drawn here when None); returns prediction,
+        target and the point (x_tau, tau) the velocity was evaluated at (a teacher is evaluated at the
+        same point)."""
+        if noise is None:
+            noise = self.draw_loss_noise(actions.shape[0], actions.device)
+        eps = noise["eps"].to(actions.dtype)
+        tau = noise["tau"].to(actions.dtype)
         x_tau = tau[:, None, None] * actions + (1.0 - tau[:, None, None]) * eps
         return {"pred": self.velocity(x_tau, tau, cond), "target": actions - eps, "x_tau": x_tau, "tau": tau}
+
+    def initial_noise(
+        self,
+        b: int,
+        device: torch.device,
+        generator: torch.Generator | None = None,
+        temperature: float | None = None,
+    ) -> torch.Tensor:
+        """``temperature * eps`` (B, H, A) float32, drawn from ``generator`` (or the global RNG) on its
+        device; the starting point of :meth:`integrate`."""
+        cfg = self.cfg
+        temp = cfg.noise_temperature if temperature is None else float(temperature)
+        noise_device = generator.device if generator is not None else device
+        x = torch.randn((b, cfg.chunk_size, cfg.action_dim), generator=generator, device=noise_device)
+        return x.to(device) * temp
 
     def sample(
         self,
@@ -234,12 +262,25 @@ class FlowHead(nn.Module):
         ``inpaint(x1_hat, tau) -> x1_hat'`` (optional) edits the predicted clean chunk at each step
         (RTC-style soft inpainting); the velocity is then recomputed from the edited estimate.
         """
+        x0 = self.initial_noise(cond.shape[0], cond.device, generator, temperature)
+        if inpaint is not None:
+            return self._euler(cond, x0, inpaint)
+        return self.integrate(cond, x0)
+
+    def integrate(self, cond: torch.Tensor, x0: torch.Tensor) -> torch.Tensor:
+        """cond (B, C) + initial noise x0 (B, H, A) -> chunk (B, H, A): the flow_steps Euler steps, no
+        random draw (the graph that ``torch.compile`` and an ONNX export take)."""
+        return self._euler(cond, x0, None)
+
+    def _euler(
+        self,
+        cond: torch.Tensor,
+        x0: torch.Tensor,
+        inpaint: Callable[[torch.Tensor, float], torch.Tensor] | None,
+    ) -> torch.Tensor:
         cfg = self.cfg
-        temp = cfg.noise_temperature if temperature is None else float(temperature)
         b = cond.shape[0]
-        shape = (b, cfg.chunk_size, cfg.action_dim)
-        noise_device = generator.device if generator is not None else cond.device
-        x = torch.randn(shape, generator=generator, device=noise_device).to(cond.device, cond.dtype) * temp
+        x = x0.to(cond.dtype)
         dt = 1.0 / cfg.flow_steps
         ctx = self.net.context(cond)  # the conditioning is the same at every step
         taus = torch.arange(cfg.flow_steps, device=cond.device, dtype=torch.float32) * dt
@@ -267,8 +308,24 @@ class L1Head(nn.Module):
         """cond (B, C) -> normalised chunk (B, H, A)."""
         return self.net(self.queries[None].expand(cond.shape[0], -1, -1), cond)
 
-    def loss_terms(self, cond: torch.Tensor, actions: torch.Tensor) -> dict[str, torch.Tensor]:
+    def draw_loss_noise(self, b: int, device: torch.device) -> dict[str, torch.Tensor]:
+        """Regression draws no training noise (the same interface as :meth:`FlowHead.draw_loss_noise`)."""
+        return {}
+
+    def loss_terms(
+        self, cond: torch.Tensor, actions: torch.Tensor, noise: dict[str, torch.Tensor] | None = None
+    ) -> dict[str, torch.Tensor]:
         return {"pred": self.predict(cond), "target": actions}
+
+    def initial_noise(
+        self,
+        b: int,
+        device: torch.device,
+        generator: torch.Generator | None = None,
+        temperature: float | None = None,
+    ) -> None:
+        """Regression starts from no noise (:meth:`integrate` ignores ``x0``)."""
+        return None
 
     def sample(
         self,
@@ -278,6 +335,10 @@ class L1Head(nn.Module):
         inpaint: Callable[[torch.Tensor, float], torch.Tensor] | None = None,
     ) -> torch.Tensor:
         """Same interface as :meth:`FlowHead.sample`; regression is deterministic (no noise or inpainting)."""
+        return self.integrate(cond, None)
+
+    def integrate(self, cond: torch.Tensor, x0: torch.Tensor | None = None) -> torch.Tensor:
+        """Same interface as :meth:`FlowHead.integrate`: cond (B, C) -> chunk (B, H, A); ``x0`` unused."""
         return self.predict(cond)
 
 

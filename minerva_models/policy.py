@@ -36,7 +36,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from minerva_models.config import MinervaConfig
-from minerva_models.encoder import VisionEncoder, preprocess_images
+from minerva_models.encoder import VisionEncoder, crop_offsets, preprocess_images
 from minerva_models.errors import MinervaError
 from minerva_models.head import FlowHead, make_head
 
@@ -100,6 +100,34 @@ class MinervaPolicy(nn.Module):
     def device(self) -> torch.device:
         return self.state_mean.device
 
+    @property
+    def compiled(self) -> bool:
+        """Whether :meth:`compile_hot_paths` was called."""
+        return self.__dict__.get("_compiled", False)
+
+    def compile_hot_paths(self, **compile_options: Any) -> MinervaPolicy:
+        """Compile the training loss, the frame encoder and the chunk sampler with ``torch.compile``;
+        returns self. ``compile_options`` go to ``torch.compile`` (default ``dynamic=False``: the
+        batch shapes of a training run and of a control loop are fixed).
+
+        Only the tensor cores are compiled (``_loss_core``, ``_encode_frames_core``, ``_chunk_core``
+        and the head's ``integrate``, which the executors reach through ``head.sample``): input checks
+        and every random draw stay in eager code, so a compiled policy draws the same random numbers
+        as an eager one, and the module tree, the state-dict keys and checkpoints are unchanged. Each
+        path compiles at its first call, and again when a shape or the train/eval mode changes. A
+        compiled policy cannot be pickled or deep-copied: compile the copy instead.
+        """
+        if self.compiled:
+            return self
+        options = {"dynamic": False, **compile_options}
+        # instance attributes shadow the methods; nn.Module stores plain callables in __dict__
+        self._loss_core = torch.compile(self._loss_core, **options)
+        self._encode_frames_core = torch.compile(self._encode_frames_core, **options)
+        self._chunk_core = torch.compile(self._chunk_core, **options)
+        self.head.integrate = torch.compile(self.head.integrate, **options)
+        self._compiled = True
+        return self
+
     def set_normalization(self, stats: Mapping[str, Mapping[str, Any]]) -> None:
         """Store dataset statistics: ``{"observation.state": {"mean", "std"}, "action": {"min", "max"}}``.
 
@@ -147,10 +175,22 @@ class MinervaPolicy(nn.Module):
         T may be any number of steps (1 for the newest frame of an incremental control loop).
         """
         images = self._check_images(images)
-        crops = preprocess_images(
-            images, self.config.image_size, self.config.crop_size, self.training, generator
-        )
-        return self._encode_crops(crops, self._task_tensor(task_index, images.shape[0]))
+        task = self._task_tensor(task_index, images.shape[0])
+        offsets = self._draw_crop_offsets(images.shape[0], generator)
+        return self._encode_frames_core(images, task, offsets, self._fold_bn())
+
+    def _encode_frames_core(
+        self,
+        images: torch.Tensor,
+        task: torch.Tensor,
+        offsets: tuple[torch.Tensor, torch.Tensor] | None,
+        fold_bn: bool,
+    ) -> torch.Tensor:
+        """Checked frames (B, T, V, 3, H, W) + task (B,) -> (B, T, V, F): no checks, no random draws
+        (what :meth:`compile_hot_paths` compiles)."""
+        cfg = self.config
+        crops = preprocess_images(images, cfg.image_size, cfg.crop_size, False, None, offsets)
+        return self._encode_crops(crops, task, fold_bn)
 
     def conditioning(
         self, features: torch.Tensor, state: torch.Tensor, task_index: torch.Tensor
@@ -163,10 +203,14 @@ class MinervaPolicy(nn.Module):
                 f"got {t} feature steps and {state.shape[1]} state steps, config.n_obs_steps="
                 f"{cfg.n_obs_steps} (pass exactly n_obs_steps observation steps)"
             )
+        return self._conditioning(features, state, self._task_tensor(task_index, b))
+
+    def _conditioning(self, features: torch.Tensor, state: torch.Tensor, task: torch.Tensor) -> torch.Tensor:
+        """:meth:`conditioning` of a checked task (B,) long tensor on the policy's device."""
         s = self.state_mlp(self.normalize_state(state.to(self.state_mean.dtype)))  # (B, T, S)
         per_step = torch.cat([features.flatten(2), s.to(features.dtype)], dim=-1)  # (B, T, V*F + S)
-        task = self.task_embed(self._task_tensor(task_index, b))
-        return torch.cat([per_step.flatten(1), task.to(per_step.dtype)], dim=-1)  # (B, cond_dim)
+        task_e = self.task_embed(task)
+        return torch.cat([per_step.flatten(1), task_e.to(per_step.dtype)], dim=-1)  # (B, cond_dim)
 
     @torch.no_grad()
     def predict_chunk_from_features(
@@ -179,8 +223,17 @@ class MinervaPolicy(nn.Module):
     ) -> torch.Tensor:
         """Cached features (B, T, V, F) + raw state (B, T, sd) -> raw action chunk (B, H, action_dim)."""
         state = torch.as_tensor(state, dtype=torch.float32, device=self.device)
-        cond = self.conditioning(features, state, task_index)
-        return self.unnormalize_action(self.head.sample(cond, generator=generator, temperature=temperature))
+        task = self._task_tensor(task_index, features.shape[0])
+        x0 = self.head.initial_noise(features.shape[0], self.device, generator, temperature)
+        return self._chunk_core(features, state, task, x0)
+
+    def _chunk_core(
+        self, features: torch.Tensor, state: torch.Tensor, task: torch.Tensor, x0: torch.Tensor | None
+    ) -> torch.Tensor:
+        """features (B, T, V, F) + float state (B, T, sd) + checked task (B,) + the head's initial noise
+        -> raw chunk (B, H, A): no checks, no random draws (what :meth:`compile_hot_paths` compiles)."""
+        cond = self._conditioning(features, state, task)
+        return self.unnormalize_action(self.head.integrate(cond, x0))
 
     @torch.no_grad()
     def predict_chunk(
@@ -244,12 +297,56 @@ class MinervaPolicy(nn.Module):
         weight = torch.ones(b, device=self.device)
         if batch.get("loss_weight") is not None:
             weight = batch["loss_weight"].to(self.device, torch.float32).reshape(b)
+        progress = None
+        if self.progress is not None and batch.get("progress") is not None:
+            progress = batch["progress"].to(self.device, torch.float32).reshape(b)
+        same_norm = True
+        if teacher is not None:
+            same_norm = self._check_teacher(teacher)
+        # every random draw of the step, in a fixed order (crop offsets, the head's noise, a flow
+        # teacher's initial noise), happens here in eager code: a compiled core then sees the same
+        # numbers as the eager one
+        noise = {
+            "offsets": self._draw_crop_offsets(b, None),
+            "head": self.head.draw_loss_noise(b, self.device),
+        }
+        if teacher is not None and cfg.head == "l1":
+            noise["teacher_x0"] = teacher.head.initial_noise(b, self.device)
+        inputs = {
+            "images": images,
+            "state": state,
+            "actions": actions,
+            "task": task,
+            "valid": valid,
+            "weight": weight,
+            "progress": progress,
+        }
+        losses = self._loss_core(inputs, noise, teacher, same_norm, float(distill_weight))
+        return {
+            "loss": losses["loss"],
+            "action_loss": float(losses["action_loss"].detach()),
+            "distill_loss": float(losses["distill_loss"].detach()),
+            "progress_loss": float(losses["progress_loss"].detach()),
+        }
 
-        crops = preprocess_images(images, cfg.image_size, cfg.crop_size, self.training, None)
+    def _loss_core(
+        self,
+        inputs: dict[str, torch.Tensor | None],
+        noise: dict[str, Any],
+        teacher: MinervaPolicy | None,
+        teacher_same_norm: bool,
+        distill_weight: float,
+    ) -> dict[str, torch.Tensor]:
+        """The loss of checked batch tensors and pre-drawn noise (see :meth:`compute_loss`), as tensors:
+        no checks, no random draws, no host syncs (what :meth:`compile_hot_paths` compiles)."""
+        cfg = self.config
+        images, state, task = inputs["images"], inputs["state"], inputs["task"]
+        valid, weight = inputs["valid"], inputs["weight"]
+        crops = preprocess_images(images, cfg.image_size, cfg.crop_size, False, None, noise["offsets"])
         features = self._encode_crops(crops, task)
-        cond = self.conditioning(features, state, task)
-        target_actions = self.normalize_action(actions)
-        terms = self.head.loss_terms(cond, target_actions)
+        cond = self._conditioning(features, state, task)
+        target_actions = self.normalize_action(inputs["actions"])
+        terms = self.head.loss_terms(cond, target_actions, noise["head"])
         pred = terms["pred"].float()
         if cfg.head == "flow":
             err = (pred - terms["target"].float()).pow(2)
@@ -260,26 +357,54 @@ class MinervaPolicy(nn.Module):
 
         distill_loss = torch.zeros((), device=self.device)
         if teacher is not None:
-            distill_loss = self._distill(teacher, images, crops, state, task, terms, pred, valid, weight)
-            loss = loss + float(distill_weight) * distill_loss
+            distill_loss = self._distill(
+                teacher, teacher_same_norm, images, crops, state, task, terms, pred, valid, weight, noise
+            )
+            loss = loss + distill_weight * distill_loss
 
         progress_loss = torch.zeros((), device=self.device)
-        if self.progress is not None and batch.get("progress") is not None:
-            progress = batch["progress"].to(self.device, torch.float32).reshape(b)
+        if inputs["progress"] is not None:
             p = torch.sigmoid(self.progress(cond).float()).squeeze(-1)
-            progress_loss = F.mse_loss(p, progress)
+            progress_loss = F.mse_loss(p, inputs["progress"])
             loss = loss + cfg.progress_weight * progress_loss
-
         return {
             "loss": loss,
-            "action_loss": float(action_loss.detach()),
-            "distill_loss": float(distill_loss.detach()),
-            "progress_loss": float(progress_loss.detach()),
+            "action_loss": action_loss,
+            "distill_loss": distill_loss,
+            "progress_loss": progress_loss,
         }
+
+    def _check_teacher(self, teacher: MinervaPolicy) -> bool:
+        """Refuse a teacher that cannot be distilled from; returns whether its action normalisation
+        equals the student's."""
+        cfg, tcfg = self.config, teacher.config
+        for name in ("views", "n_obs_steps", "chunk_size", "state_dim", "action_dim"):
+            if getattr(cfg, name) != getattr(tcfg, name):
+                raise MinervaError(
+                    f"teacher {name}={getattr(tcfg, name)!r} differs from the student's "
+                    f"{getattr(cfg, name)!r} (distil from a teacher trained on the same data layout)"
+                )
+        same_norm = bool(
+            torch.equal(teacher.action_min, self.action_min)
+            and torch.equal(teacher.action_max, self.action_max)
+        )
+        if cfg.head == "flow":
+            if not isinstance(teacher.head, FlowHead):
+                raise MinervaError(
+                    "velocity distillation needs a flow teacher, got head='l1' (use a flow teacher, or "
+                    "an l1 student)"
+                )
+            if not same_norm:
+                raise MinervaError(
+                    "teacher and student action normalisation differ (velocity distillation compares "
+                    "normalised velocities; set the student's stats from the same dataset)"
+                )
+        return same_norm
 
     def _distill(
         self,
         teacher: MinervaPolicy,
+        same_norm: bool,
         images: torch.Tensor,
         crops: torch.Tensor,
         state: torch.Tensor,
@@ -288,41 +413,20 @@ class MinervaPolicy(nn.Module):
         pred: torch.Tensor,
         valid: torch.Tensor,
         weight: torch.Tensor,
+        noise: dict[str, Any],
     ) -> torch.Tensor:
         cfg, tcfg = self.config, teacher.config
-        for name in ("views", "n_obs_steps", "chunk_size", "state_dim", "action_dim"):
-            if getattr(cfg, name) != getattr(tcfg, name):
-                raise MinervaError(
-                    f"teacher {name}={getattr(tcfg, name)!r} differs from the student's "
-                    f"{getattr(cfg, name)!r} (distil from a teacher trained on the same data layout)"
-                )
         with torch.no_grad():
             if (tcfg.image_size, tcfg.crop_size) == (cfg.image_size, cfg.crop_size):
                 t_crops = crops  # the same view of the observation the student saw
             else:
                 t_crops = preprocess_images(images, tcfg.image_size, tcfg.crop_size, False, None)
-            t_cond = teacher.conditioning(teacher._encode_crops(t_crops, task), state, task)
+            t_cond = teacher._conditioning(teacher._encode_crops(t_crops, task), state, task)
             if cfg.head == "flow":
-                if not isinstance(teacher.head, FlowHead):
-                    raise MinervaError(
-                        "velocity distillation needs a flow teacher, got head='l1' (use a flow teacher, or "
-                        "an l1 student)"
-                    )
-                if not (
-                    torch.equal(teacher.action_min, self.action_min)
-                    and torch.equal(teacher.action_max, self.action_max)
-                ):
-                    raise MinervaError(
-                        "teacher and student action normalisation differ (velocity distillation compares "
-                        "normalised velocities; set the student's stats from the same dataset)"
-                    )
                 t_target = teacher.head.velocity(terms["x_tau"], terms["tau"], t_cond).float()
             else:
-                t_chunk = teacher.head.sample(t_cond)
-                if not (
-                    torch.equal(teacher.action_min, self.action_min)
-                    and torch.equal(teacher.action_max, self.action_max)
-                ):  # re-express the teacher's chunk in the student's normalised units
+                t_chunk = teacher.head.integrate(t_cond, noise.get("teacher_x0"))
+                if not same_norm:  # re-express the teacher's chunk in the student's normalised units
                     t_chunk = self.normalize_action(teacher.unnormalize_action(t_chunk))
                 t_target = t_chunk.float()
         if cfg.head == "flow":
@@ -331,13 +435,27 @@ class MinervaPolicy(nn.Module):
             err = (pred - t_target).abs()
         return _masked_mean(err, valid, weight)
 
-    def _encode_crops(self, crops: torch.Tensor, task: torch.Tensor) -> torch.Tensor:
+    def _encode_crops(self, crops: torch.Tensor, task: torch.Tensor, fold_bn: bool = False) -> torch.Tensor:
         """(B, T, V, 3, S, S) float crops -> (B, T, V, F)."""
         b, t = crops.shape[:2]
         task_e = self.task_embed(task)  # (B, E)
         task_e = task_e[:, None, :].expand(b, t, -1).reshape(b * t, -1)
-        feats = self.encoder(crops.reshape(b * t, *crops.shape[2:]), task_e)  # (B*T, V, F)
+        feats = self.encoder(crops.reshape(b * t, *crops.shape[2:]), task_e, fold_bn)  # (B*T, V, F)
         return feats.reshape(b, t, *feats.shape[1:])
+
+    def _fold_bn(self) -> bool:
+        """Fold BatchNorms into the convs: eval mode under ``torch.inference_mode`` (executors, bench),
+        where no statistic updates and no gradients can be missed."""
+        return not self.training and torch.is_inference_mode_enabled()
+
+    def _draw_crop_offsets(
+        self, b: int, generator: torch.Generator | None
+    ) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """The random crop's offsets in train mode (see :func:`crop_offsets`); None (centre crop) in eval."""
+        margin = self.config.image_size - self.config.crop_size
+        if not self.training or margin == 0:
+            return None
+        return crop_offsets(b, self.config.n_views, margin, generator, self.device)
 
     def _check_images(self, images: torch.Tensor) -> torch.Tensor:
         images = torch.as_tensor(images)
