@@ -1,12 +1,24 @@
-"""Training throughput (samples/s) and the share of step time spent waiting for data.
+"""Training throughput (samples/s): today's training step against the adopted one, or whole runs.
 
-Trains a preset for a few steps on a tabletop demo dataset at the tabletop resolution (images 72,
-crops 64) and at the LIBERO resolution (images 144, crops 128, from tabletop demos rendered at 128 px:
-``--libero-dataset``, or two per task recorded into a temporary directory), for each torch thread
-count asked for. The first ``--skip`` steps (allocator and cache warm-up) are excluded. Prints one
-JSON object.
+``--compare`` (the issue-17 measurement) times training steps of each variant in ONE process,
+interleaved round by round (the same data, threads and machine load for every variant), at the
+tabletop resolution (images 72, crops 64) and at the LIBERO resolution (images 144, crops 128):
 
+- ``before``: the step as capfloor trained before issue 17 (eager, AdamW's default for-loop).
+- ``after``: the step ``capfloor train`` takes by default now (fused AdamW).
+- ``compile`` (with ``--with-compile``): the step with :meth:`MinervaPolicy.compile_hot_paths`,
+  the ``--compile`` option; its compile time is reported apart (minutes on a loaded 2-core CPU).
+
+Each variant's rate is the median over rounds of ``batch * steps / seconds``; ``speedup`` is
+``after / before``. Batches are assembled before timing (the data path is measured without
+``--compare``: ``data_wait_share``). Without ``--dataset`` it records a small tabletop dataset itself
+(two demos per task, at 64 px and at 128 px). Prints one JSON object::
+
+    .venv/bin/python benchmarks/train_throughput.py --compare
     .venv/bin/python benchmarks/train_throughput.py --dataset data/tabletop --steps 30 --threads 1,2
+
+Without ``--compare``: whole ``capfloor.train.train`` runs of ``--steps`` steps per resolution and
+thread count (data loading and logging included).
 """
 
 from __future__ import annotations
@@ -14,6 +26,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -24,6 +37,7 @@ from capfloor.tasksets import get_taskset
 from capfloor.train import TrainConfig, build_model_config, train
 
 RESOLUTIONS = {"tabletop": (72, 64), "libero": (144, 128)}
+CAMERA_RESOLUTIONS = {"tabletop": 64, "libero": 128}
 
 
 def _measure(args, name: str, dataset: str, image_size: int, crop_size: int, threads: int) -> dict:
@@ -68,36 +82,139 @@ def _measure(args, name: str, dataset: str, image_size: int, crop_size: int, thr
     }
 
 
+def _step_fn(policy, fused_adamw: bool):
+    """One optimiser step as ``capfloor.train.train`` takes it (loss, backward, clip at 10, AdamW)."""
+    optimizer = torch.optim.AdamW(
+        policy.parameters(), lr=1e-4, weight_decay=1e-4, **({"fused": True} if fused_adamw else {})
+    )
+
+    def step(batch) -> float:
+        out = policy.compute_loss(batch)
+        value = float(out["loss"].detach())
+        optimizer.zero_grad(set_to_none=True)
+        out["loss"].backward()
+        torch.nn.utils.clip_grad_norm_(policy.parameters(), 10.0)
+        optimizer.step()
+        return value
+
+    return step
+
+
+def _compare(args, name: str, dataset: str, image_size: int, crop_size: int, threads: int) -> dict:
+    from capfloor.data import WindowSampler, load_demos
+    from capfloor.train import _to_device
+    from minerva_models import MinervaPolicy
+
+    ts = get_taskset(args.tasks)
+    model = build_model_config(args.model, ts, head=args.head).replace(
+        image_size=image_size, crop_size=crop_size
+    )
+    torch.set_num_threads(threads)
+    data = load_demos(dataset, ts, image_size, progress=False, crop_size=crop_size)
+    sampler = WindowSampler(data, model.n_obs_steps, model.chunk_size, args.batch_size, seed=0)
+    device = torch.device("cpu")
+    batches = [_to_device(sampler.batch(i), device) for i in range(args.steps)]
+
+    def policy():
+        p = MinervaPolicy(model, seed=0)
+        p.set_normalization(data.stats)
+        return p.train()
+
+    variants = {
+        "before": _step_fn(policy(), fused_adamw=False),
+        "after": _step_fn(policy(), fused_adamw=True),
+    }
+    compile_s = None
+    if args.with_compile:
+        variants["compile"] = _step_fn(policy().compile_hot_paths(), fused_adamw=True)
+        t0 = time.perf_counter()
+        variants["compile"](batches[0])
+        compile_s = time.perf_counter() - t0
+    for fn in variants.values():  # warm-up: allocator, oneDNN primitive caches
+        for batch in batches[:2]:
+            fn(batch)
+    rates: dict[str, list[float]] = {k: [] for k in variants}
+    cpu_ms: dict[str, list[float]] = {k: [] for k in variants}
+    load0 = os.getloadavg()[0]
+    for _ in range(args.rounds):
+        for key, fn in variants.items():
+            t0, c0 = time.perf_counter(), time.thread_time()
+            for batch in batches:
+                fn(batch)
+            wall = time.perf_counter() - t0
+            rates[key].append(args.batch_size * len(batches) / wall)
+            cpu_ms[key].append(1e3 * (time.thread_time() - c0) / len(batches))
+    out = {
+        "resolution": name,
+        "image_size": image_size,
+        "crop_size": crop_size,
+        "threads": threads,
+        "batch_size": args.batch_size,
+        "steps_per_round": len(batches),
+        "rounds": args.rounds,
+    }
+    for key in variants:
+        out[key] = {
+            "samples_per_s": round(statistics.median(rates[key]), 2),
+            "samples_per_s_rounds": [round(r, 2) for r in rates[key]],
+            # CPU time of the calling thread: robust to other processes, but without worker threads
+            "main_thread_cpu_ms_per_step": round(statistics.median(cpu_ms[key]), 2),
+        }
+    out["speedup"] = round(out["after"]["samples_per_s"] / out["before"]["samples_per_s"], 3)
+    if args.with_compile:
+        out["compile"]["first_step_s_incl_compile"] = round(compile_s, 1)
+        out["compile_speedup"] = round(out["compile"]["samples_per_s"] / out["before"]["samples_per_s"], 3)
+    out.update({"load_avg_before": round(load0, 2), "load_avg_after": round(os.getloadavg()[0], 2)})
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--dataset", required=True, help="tabletop demo dataset (capfloor demos)")
+    parser.add_argument("--compare", action="store_true", help="time before/after steps in one process")
+    parser.add_argument("--dataset", help="tabletop demo dataset (default: record 2 demos per task)")
     parser.add_argument("--tasks", default="tabletop")
     parser.add_argument("--model", default="minerva-0.5m")
     parser.add_argument("--head", default="l1")
-    parser.add_argument("--batch-size", type=int, default=128)
-    parser.add_argument("--steps", type=int, default=30)
+    parser.add_argument("--batch-size", type=int, default=None, help="default: 32 with --compare, else 128")
+    parser.add_argument(
+        "--steps", type=int, default=None, help="default: 4 per round with --compare, else 30"
+    )
+    parser.add_argument("--rounds", type=int, default=5, help="--compare: interleaved rounds per variant")
+    parser.add_argument("--with-compile", action="store_true", help="--compare: also time --compile")
     parser.add_argument("--skip", type=int, default=5, help="warm-up steps left out of the rates")
-    parser.add_argument("--threads", default="1,2", help="torch intra-op thread counts to try")
+    parser.add_argument("--threads", default=None, help="torch thread counts (default: 2 with --compare)")
     parser.add_argument("--resolutions", default="tabletop,libero")
     parser.add_argument(
         "--libero-dataset",
         help="demos rendered at 128 px or more for the LIBERO resolution (default: record 2 per task)",
     )
     args = parser.parse_args()
+    args.batch_size = args.batch_size or (32 if args.compare else 128)
+    args.steps = args.steps or (4 if args.compare else 30)
+    args.threads = args.threads or ("2" if args.compare else "1,2")
+    names = args.resolutions.split(",")
     runs = []
     with tempfile.TemporaryDirectory() as tmp:
         datasets = {"tabletop": args.dataset, "libero": args.libero_dataset}
-        if "libero" in args.resolutions.split(",") and not args.libero_dataset:
-            # The trainer refuses frames smaller than the crop, so LIBERO-sized inputs need demos
-            # rendered at LIBERO's camera size; a few per task are enough for a throughput measurement.
-            from capfloor.demos import record_demos
+        for name in names:
+            if datasets[name] is None:
+                # The trainer refuses frames smaller than the crop, so each resolution needs demos
+                # rendered at its camera size; a few per task are enough for a throughput measurement.
+                from capfloor.demos import record_demos
 
-            datasets["libero"] = str(Path(tmp) / "demos128")
-            record_demos(get_taskset(args.tasks), datasets["libero"], 2, resolution=128, progress=False)
-        for name in args.resolutions.split(","):
+                datasets[name] = str(Path(tmp) / f"demos{CAMERA_RESOLUTIONS[name]}")
+                record_demos(
+                    get_taskset(args.tasks),
+                    datasets[name],
+                    2,
+                    resolution=CAMERA_RESOLUTIONS[name],
+                    progress=False,
+                )
+        measure = _compare if args.compare else _measure
+        for name in names:
             image_size, crop_size = RESOLUTIONS[name]
             for threads in (int(t) for t in args.threads.split(",")):
-                runs.append(_measure(args, name, datasets[name], image_size, crop_size, threads))
+                runs.append(measure(args, name, datasets[name], image_size, crop_size, threads))
     out = {
         "benchmark": "train_throughput",
         "model": args.model,
@@ -108,6 +225,9 @@ def main() -> None:
         "cuda": torch.cuda.is_available(),
         "runs": runs,
     }
+    if args.compare:  # the issue's keys, for the first run (tabletop resolution, first thread count)
+        first = runs[0]
+        out.update({"before": first["before"], "after": first["after"], "speedup": first["speedup"]})
     print(json.dumps(out, indent=1))
 
 

@@ -258,8 +258,11 @@ def bench(
     image_size: int | None = None,
     crop_size: int | None = None,
     tune: bool = True,
+    compile_model: bool = False,
 ) -> dict[str, Any]:
-    """Build or load ``spec`` (preset name or checkpoint dir) and measure it."""
+    """Build or load ``spec`` (preset name or checkpoint dir) and measure it; ``compile_model`` runs the
+    encoder and head through ``torch.compile`` (:meth:`MinervaPolicy.compile_hot_paths`), compiled
+    during the warm-up steps."""
     tuned = (
         tune_process()
         if tune
@@ -270,7 +273,9 @@ def bench(
 
     rss0 = _rss_mb()
     policy, source = resolve_policy(spec, head, image_size, crop_size)
-    out = {"policy": source}
+    if compile_model:
+        policy.compile_hot_paths()
+    out = {"policy": source, "compiled": compile_model}
     out.update(bench_policy(policy, threads, device, steps, warmup, rss_before_mb=rss0))
     out.update({"load_avg_before": round(load_before, 2), "load_avg_after": round(os.getloadavg()[0], 2)})
     out.update(tuned)

@@ -185,6 +185,9 @@ def train_command(
     checkpoint_every: int = typer.Option(1000, "--checkpoint-every", help="Steps between checkpoints."),
     out: str = typer.Option(..., "--out", help="Run directory (rerun the same command to resume)."),
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
+    compile_model: bool = typer.Option(
+        False, "--compile/--no-compile", help="torch.compile the loss and backward (compiles first)."
+    ),
 ):
     """Train a MINERVA policy on a task set's demos; resumes if --out holds an unfinished run."""
     from capfloor.tasksets import get_taskset
@@ -204,6 +207,7 @@ def train_command(
         checkpoint_every=checkpoint_every,
         device=device,
         view_map=_parse_view_map(view_map),
+        compile=compile_model,
     )
     _run_training(cfg, out, quiet)
 
@@ -390,6 +394,9 @@ def bench_command(
     tune: bool = typer.Option(
         True, "--tune/--no-tune", help="OpenMP wait policy by machine load + malloc thresholds."
     ),
+    compile_model: bool = typer.Option(
+        False, "--compile/--no-compile", help="torch.compile the encoder and head (compiled in warm-up)."
+    ),
 ):
     """Parameter counts, latency per control step and per chunk, and memory of one policy."""
     import json
@@ -399,6 +406,14 @@ def bench_command(
     if head is not None and head not in ("l1", "flow"):
         raise CapfloorError(f"--head must be l1 or flow, got {head!r}")
     result = bench(
-        policy, head, threads, device, steps, image_size=image_size, crop_size=crop_size, tune=tune
+        policy,
+        head,
+        threads,
+        device,
+        steps,
+        image_size=image_size,
+        crop_size=crop_size,
+        tune=tune,
+        compile_model=compile_model,
     )
     typer.echo(json.dumps(result) if as_json else format_result(result))

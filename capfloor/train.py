@@ -1,6 +1,6 @@
 """Train one MINERVA policy on a task set's demonstrations (the paper's recipe, resumable).
 
-AdamW with linear warm-up and cosine decay, a fixed step budget, per-suite loss weights (long-horizon
+AdamW (fused) with linear warm-up and cosine decay, a fixed step budget, per-suite loss weights (long-horizon
 suites 3x for sub-1M models, as in the paper), the progress auxiliary loss, an optional frozen
 teacher for distillation, bf16 autocast on CUDA and gradient clipping.
 
@@ -52,7 +52,7 @@ __all__ = [
 STATE_FORMAT = 1
 LONG_SUITE_WEIGHT = 3.0
 # Fields that may change between a run and its resume without changing what is computed.
-_RESUME_FREE_FIELDS = ("checkpoint_every", "log_every", "device")
+_RESUME_FREE_FIELDS = ("checkpoint_every", "log_every", "device", "compile")
 
 
 @dataclass
@@ -81,6 +81,11 @@ class TrainConfig:
         device: ``"auto"`` (CUDA if available, else CPU), ``"cpu"``, ``"cuda"`` or ``"cuda:N"``.
         log_every: steps between log lines and progress-bar updates.
         view_map: ``{dataset view: our view}`` for datasets whose camera names the aliases miss.
+        compile: run the loss and its backward through ``torch.compile``
+            (:meth:`MinervaPolicy.compile_hot_paths`): the same random draws and the same loss up to
+            float rounding, checkpoints unchanged. Off by default: measured on a shared 2-core CPU
+            (``benchmarks/train_throughput.py --compare``) it trained only 1.1-1.3x faster after a
+            compile of many minutes that every new model width pays again.
     """
 
     tasks: str
@@ -101,6 +106,7 @@ class TrainConfig:
     device: str = "auto"
     log_every: int = 50
     view_map: dict[str, str] | None = None
+    compile: bool = False
 
     def __post_init__(self) -> None:
         for name in ("steps", "batch_size", "checkpoint_every", "log_every"):
@@ -136,6 +142,8 @@ class TrainConfig:
                 raise CapfloorError(
                     f"TrainConfig.suite_weights has non-positive weights {bad} (use numbers > 0)"
                 )
+        if not isinstance(self.compile, bool):
+            raise CapfloorError(f"TrainConfig.compile={self.compile!r} must be true or false")
         if not (self.device in ("auto", "cpu", "cuda") or self.device.startswith("cuda:")):
             raise CapfloorError(f"TrainConfig.device={self.device!r} must be auto, cpu, cuda or cuda:N")
         if self.teacher is not None and not (Path(self.teacher) / "config.json").is_file():
@@ -479,6 +487,8 @@ def train(cfg: TrainConfig, out_dir: Path, progress: bool = True) -> Path:
     policy.set_normalization(data.stats)
     policy.to(device).train()
     n_params = count_parameters(policy)["total"]
+    if cfg.compile:
+        policy.compile_hot_paths()  # compiles at the first step; state-dict keys stay those of policy
 
     weights = cfg.suite_weights
     if weights is None:
@@ -489,7 +499,9 @@ def train(cfg: TrainConfig, out_dir: Path, progress: bool = True) -> Path:
         frame_weight = per_task[data.task_id]
     teacher = _load_teacher(cfg.teacher, model_cfg, task_map, device) if cfg.teacher else None
 
-    optimizer = torch.optim.AdamW(policy.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    # fused: one kernel for all parameters instead of ~10 small ops per tensor; the same AdamW update up
+    # to float rounding (measured: the 0.54M preset's optimiser step 27 -> 4.5 ms on one CPU thread)
+    optimizer = torch.optim.AdamW(policy.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, fused=True)
     start_step, elapsed, samples_done = 0, 0.0, 0
     if resuming:
         meta = _load_state(out_dir, policy, optimizer, device)
@@ -516,6 +528,7 @@ def train(cfg: TrainConfig, out_dir: Path, progress: bool = True) -> Path:
                 "episodes": data.n_episodes,
                 "device": str(device),
                 "suite_weights": weights,
+                "compile": cfg.compile,
             }
         )
 
