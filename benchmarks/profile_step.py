@@ -50,11 +50,14 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--head", default="l1", choices=["l1", "flow"])
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--steps", type=int, default=50)
+    parser.add_argument("--compile", action="store_true", help="torch.compile the encoder and head")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
 
     policy, _ = resolve_policy(args.preset, head=args.head)
     policy.eval()
+    if args.compile:  # per-layer stages below stay eager; the step, encode and head are compiled
+        policy.compile_hot_paths()
     cfg, enc = policy.config, policy.encoder
     rng = np.random.default_rng(0)
     s = cfg.image_size
@@ -84,17 +87,18 @@ def main(argv: list[str] | None = None) -> dict:
             memory_format=torch.channels_last
         )
         cond = (policy.task_embed(task)[:, None] + enc.view_embed[None]).reshape(x.shape[0], -1)
-        stages["encoder.stem"] = _cpu_ms(lambda: enc.stem(x), n)
-        h = enc.stem(x)
+        # fold_bn=True: the BatchNorm-folded path that encode_frames takes under inference_mode
+        stages["encoder.stem"] = _cpu_ms(lambda: enc.stem(x, True), n)
+        h = enc.stem(x, True)
         for i, (down, blocks) in enumerate(zip(enc.downs, enc.stages, strict=True)):
             if i > 0:
-                stages[f"encoder.stage{i + 1}.downsample"] = _cpu_ms(lambda d=down, z=h: d(z), n)
-            h = down(h)
+                stages[f"encoder.stage{i + 1}.downsample"] = _cpu_ms(lambda d=down, z=h: d(z, True), n)
+                h = down(h, True)
             for j, block in enumerate(blocks):
                 stages[f"encoder.stage{i + 1}.block{j + 1} {tuple(h.shape[1:])}"] = _cpu_ms(
-                    lambda b=block, z=h: b(z, cond), n
+                    lambda b=block, z=h: b(z, cond, True), n
                 )
-                h = block(h, cond)
+                h = block(h, cond, True)
         stages["encoder.keypoints"] = _cpu_ms(lambda: enc.keypoints(h), n)
         with profile(activities=[ProfilerActivity.CPU]) as prof:
             for _ in range(n):
@@ -114,6 +118,7 @@ def main(argv: list[str] | None = None) -> dict:
         "preset": args.preset,
         "head": args.head,
         "threads": args.threads,
+        "compiled": args.compile,
         **tuned,
         "stages_cpu_ms": stages,
     }

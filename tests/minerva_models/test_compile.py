@@ -13,11 +13,13 @@ from _minerva_tiny import STATS, tiny_batch, tiny_config
 
 from minerva_models import MinervaPolicy, load_checkpoint, save_checkpoint
 
+# the presets' two variants in the default suite; the other head designs only in the slow one
+# (tracing takes ~10 s a variant here, several times that on a loaded machine)
 VARIANTS = [
     dict(head="flow"),
     dict(head="l1"),
-    dict(head="flow", token_mixer="attention", adaln="per_block"),
-    dict(head="l1", conditioning="concat"),
+    pytest.param(dict(head="flow", token_mixer="attention", adaln="per_block"), marks=pytest.mark.slow),
+    pytest.param(dict(head="l1", conditioning="concat"), marks=pytest.mark.slow),
 ]
 
 
@@ -44,7 +46,7 @@ def _core_args(policy: MinervaPolicy, batch: dict) -> tuple:
     return captured["args"]
 
 
-@pytest.mark.parametrize("variant", VARIANTS, ids=lambda v: "-".join(v.values()))
+@pytest.mark.parametrize("variant", VARIANTS, ids=["flow", "l1", "flow-attention-per_block", "l1-concat"])
 def test_hot_paths_trace_without_graph_breaks(variant):
     policy = _policy(variant)
     batch = tiny_batch(policy.config)
