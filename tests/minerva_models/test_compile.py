@@ -1,8 +1,8 @@
 """``torch.compile`` on the policy's hot paths: no graph breaks, the eager results, unchanged checkpoints.
 
-Tracing alone (``torch._dynamo.explain``, the ``aot_eager`` backend, which runs AOTAutograd's forward
-and backward graphs without generating code) takes seconds; a real inductor compile takes minutes on
-a shared 2-core CPU, so that test is ``slow``.
+Tracing alone (``torch._dynamo.explain``) takes seconds and is in the default suite. The ``aot_eager``
+backend (AOTAutograd's forward and backward graphs, run without generated code) took 3-6 minutes a
+test on the loaded 2-core machine, and a real inductor compile longer, so those tests are ``slow``.
 """
 
 from __future__ import annotations
@@ -89,6 +89,7 @@ def _train_and_infer(policy: MinervaPolicy, batch: dict) -> dict:
     return {"losses": losses, "grads": grads, "feats": feats, "chunk": chunk}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("head", ["flow", "l1"])
 def test_compiled_training_and_inference_match_eager(head):
     """fullgraph=True: a graph break would raise. aot_eager runs the traced forward and backward graphs,
