@@ -107,7 +107,9 @@ def test_compiled_training_and_inference_match_eager(head):
 
 def test_compiled_policy_saves_and_loads_like_an_eager_one(tmp_path):
     batch = tiny_batch(tiny_config(head="l1"))
-    policy = _policy({"head": "l1"}).compile_hot_paths(backend="aot_eager", fullgraph=True)
+    # backend="eager": dynamo traces and runs the captured graph (what could touch the module tree)
+    # without AOTAutograd's minutes-long compile here
+    policy = _policy({"head": "l1"}).compile_hot_paths(backend="eager", fullgraph=True)
     policy.compute_loss(batch)["loss"].backward()
     assert list(policy.state_dict()) == list(_policy({"head": "l1"}).state_dict())
     save_checkpoint(tmp_path / "ckpt", policy, task_map={0: "a", 1: "b", 2: "c"})
