@@ -135,6 +135,7 @@ def test_long_horizon_suites_weigh_3x_below_1m_parameters():
         ({"lr": -1.0}, "lr=-1.0"),
         ({"suite_weights": {"long": 0}}, "suite_weights"),
         ({"device": "tpu"}, "device='tpu'"),
+        ({"compile": "yes"}, "compile='yes'"),
         ({"teacher": "no/such/ckpt"}, "teacher checkpoint 'no/such/ckpt' not found"),
     ],
 )
