@@ -10,8 +10,9 @@ tabletop resolution (images 72, crops 64) and at the LIBERO resolution (images 1
   the ``--compile`` option; its compile time is reported apart (minutes on a loaded 2-core CPU).
 
 Each variant's rate is the median over rounds of ``batch * steps / seconds``; ``speedup`` is
-``after / before``. Batches are assembled before timing (the data path is measured without
-``--compare``: ``data_wait_share``). Without ``--dataset`` it records a small tabletop dataset itself
+``after / before`` (``cpu_speedup``: the same ratio of the main thread's CPU time per step).
+Batches are assembled before timing (the data path is measured without ``--compare``:
+``data_wait_share``). Without ``--dataset`` it records a small tabletop dataset itself
 (two demos per task, at 64 px and at 128 px). Prints one JSON object::
 
     .venv/bin/python benchmarks/train_throughput.py --compare
@@ -161,6 +162,11 @@ def _compare(args, name: str, dataset: str, image_size: int, crop_size: int, thr
             "main_thread_cpu_ms_per_step": round(statistics.median(cpu_ms[key]), 2),
         }
     out["speedup"] = round(out["after"]["samples_per_s"] / out["before"]["samples_per_s"], 3)
+    # the main thread's CPU time per step does not count time the OS gave to other processes: on a
+    # shared machine it is the steadier ratio (exact at one thread; worker threads not counted)
+    out["cpu_speedup"] = round(
+        out["before"]["main_thread_cpu_ms_per_step"] / out["after"]["main_thread_cpu_ms_per_step"], 3
+    )
     if args.with_compile:
         out["compile"]["first_step_s_incl_compile"] = round(compile_s, 1)
         out["compile_speedup"] = round(out["compile"]["samples_per_s"] / out["before"]["samples_per_s"], 3)
