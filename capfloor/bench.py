@@ -35,7 +35,16 @@ from typing import Any
 
 from capfloor.errors import CapfloorError
 
-__all__ = ["bench", "bench_policy", "resolve_policy", "tune_process", "format_result"]
+__all__ = [
+    "RUNTIMES",
+    "bench",
+    "bench_policy",
+    "floor_latency",
+    "format_result",
+    "make_runtime",
+    "resolve_policy",
+    "tune_process",
+]
 
 _M_TRIM_THRESHOLD = -1
 _M_MMAP_THRESHOLD = -3
@@ -92,6 +101,34 @@ def resolve_policy(
     return MinervaPolicy(get_preset(spec, **overrides), seed=0), f"preset {spec}"
 
 
+def _torch_runtime(policy, threads: int, onnx_dir: Path | None):
+    return policy
+
+
+def _onnx_runtime(policy, threads: int, onnx_dir: Path | None):
+    """The policy exported to ONNX (into ``onnx_dir``, or a temporary directory) and run by ONNX Runtime."""
+    import tempfile
+
+    from capfloor.export import export_onnx_policy
+    from minerva_models.onnx_policy import OnnxPolicy
+
+    if onnx_dir is None or not (onnx_dir / "manifest.json").is_file():
+        target = onnx_dir or Path(tempfile.mkdtemp(prefix="capfloor-onnx-")) / "onnx"
+        onnx_dir = export_onnx_policy(policy, target)
+    return OnnxPolicy(onnx_dir, threads=threads)
+
+
+# runtime name -> (torch policy, threads, ONNX export dir or None) -> what the executors drive
+RUNTIMES = {"torch": _torch_runtime, "onnx": _onnx_runtime}
+
+
+def make_runtime(runtime: str, policy, threads: int = 1, onnx_dir: str | Path | None = None):
+    """``policy`` (a MinervaPolicy) as run by ``runtime`` (:data:`RUNTIMES`)."""
+    if runtime not in RUNTIMES:
+        raise CapfloorError(f"unknown runtime {runtime!r} (choose one of {', '.join(RUNTIMES)})")
+    return RUNTIMES[runtime](policy, threads, None if onnx_dir is None else Path(onnx_dir))
+
+
 def _rss_mb() -> float:
     try:
         with open("/proc/self/statm") as f:
@@ -133,8 +170,13 @@ def bench_policy(
     warmup: int = 10,
     seed: int = 0,
     rss_before_mb: float | None = None,
+    runtime: str = "torch",
+    onnx_dir: str | Path | None = None,
 ) -> dict[str, Any]:
-    """Measure ``policy`` (see the module docstring); returns the result dict."""
+    """Measure ``policy`` run by ``runtime`` (see the module docstring); returns the result dict.
+
+    ``onnx_dir``: an existing ONNX export of ``policy`` to time (runtime ``onnx``; default: export
+    into a temporary directory first)."""
     import numpy as np
     import torch
 
@@ -148,11 +190,19 @@ def bench_policy(
         raise CapfloorError("CUDA is not available on this machine (use --device cpu)")
     if device not in ("cpu", "cuda"):
         raise CapfloorError(f"--device must be cpu or cuda, got {device!r}")
+    if runtime not in RUNTIMES:
+        raise CapfloorError(f"unknown runtime {runtime!r} (choose one of {', '.join(RUNTIMES)})")
+    if runtime != "torch" and device != "cpu":
+        raise CapfloorError(f"--runtime {runtime} runs on the CPU (use --device cpu)")
     torch.set_num_threads(threads)
     rss0 = _rss_mb() if rss_before_mb is None else rss_before_mb
     cfg = policy.config
     policy = policy.to(device).eval()
     counts = count_parameters(policy)
+    weights_mb = sum(p.numel() * p.element_size() for p in policy.parameters()) / 2**20
+    if runtime != "torch":  # the export's own memory is not the runtime's
+        policy = make_runtime(runtime, policy, threads, onnx_dir)
+        rss0 = max(rss0, _rss_mb())
     if device == "cuda":
         torch.cuda.reset_peak_memory_stats()
 
@@ -206,7 +256,6 @@ def bench_policy(
         peak = torch.cuda.max_memory_allocated() / 2**20
     else:  # resident memory sampled after steps; freed activations stay resident, so this is the peak
         peak = max(0.0, max(r["rss"] for r in results.values()) - rss0)
-    weights_mb = sum(p.numel() * p.element_size() for p in policy.parameters()) / 2**20
     out: dict[str, Any] = {
         "params_total": counts["total"],
         "params_vision": counts["vision"],
@@ -240,6 +289,7 @@ def bench_policy(
             "chunk_size": cfg.chunk_size,
             "threads": threads,
             "device": device,
+            "runtime": runtime,
             "steps": steps,
             "torch": torch.__version__,
             "peak_mem_kind": "cuda max_memory_allocated" if device == "cuda" else "process RSS increase",
@@ -258,8 +308,9 @@ def bench(
     image_size: int | None = None,
     crop_size: int | None = None,
     tune: bool = True,
+    runtime: str = "torch",
 ) -> dict[str, Any]:
-    """Build or load ``spec`` (preset name or checkpoint dir) and measure it."""
+    """Build or load ``spec`` (preset name or checkpoint dir) and measure it, run by ``runtime``."""
     tuned = (
         tune_process()
         if tune
@@ -271,10 +322,61 @@ def bench(
     rss0 = _rss_mb()
     policy, source = resolve_policy(spec, head, image_size, crop_size)
     out = {"policy": source}
-    out.update(bench_policy(policy, threads, device, steps, warmup, rss_before_mb=rss0))
+    out.update(bench_policy(policy, threads, device, steps, warmup, rss_before_mb=rss0, runtime=runtime))
     out.update({"load_avg_before": round(load_before, 2), "load_avg_after": round(os.getloadavg()[0], 2)})
     out.update(tuned)
     return out
+
+
+def floor_latency(
+    checkpoint_dir: str | Path,
+    out_dir: str | Path,
+    threads: tuple[int, ...] = (1, 2),
+    steps: int = 100,
+    warmup: int = 10,
+) -> dict[str, Any]:
+    """What a search's floor checkpoint costs to run: export it to ONNX into ``out_dir/onnx`` and time
+    one control step (temporal ensembling, incremental encoding) with PyTorch and ONNX Runtime at each
+    thread count, side by side in this process.
+
+    Returns ``{"checkpoint", "onnx_export", "threads", "steps", "params_total", "head",
+    "ms_per_control_step": {runtime: {str(threads): ms}}, "cpu_ms_per_control_step": (same shape),
+    "onnx_speedup": {str(threads): torch ms / onnx ms}, "load_avg_before", "load_avg_after",
+    "omp_wait_policy"}``. A process that imported torch before keeps its OpenMP wait policy.
+    """
+    from capfloor.export import export_onnx
+
+    tuned = tune_process()
+    from minerva_models import load_checkpoint
+
+    checkpoint_dir, out_dir = Path(checkpoint_dir), Path(out_dir)
+    if not checkpoint_dir.is_dir():
+        raise CapfloorError(f"floor checkpoint {str(checkpoint_dir)!r} is not a directory (train it first)")
+    onnx_dir = export_onnx(checkpoint_dir, out_dir / "onnx")
+    policy, _ = load_checkpoint(checkpoint_dir)
+    load_before = os.getloadavg()[0]
+    ms: dict[str, dict[str, float]] = {}
+    cpu_ms: dict[str, dict[str, float]] = {}
+    result: dict[str, Any] = {}
+    for n in threads:
+        for runtime in ("torch", "onnx"):  # interleaved, so a change of machine load hits both
+            result = bench_policy(policy, n, "cpu", steps, warmup, runtime=runtime, onnx_dir=onnx_dir)
+            ms.setdefault(runtime, {})[str(n)] = result["ms_per_control_step"]
+            cpu_ms.setdefault(runtime, {})[str(n)] = result["cpu_ms_per_control_step"]
+    return {
+        "checkpoint": str(checkpoint_dir),
+        "onnx_export": str(onnx_dir),
+        "threads": list(threads),
+        "steps": steps,
+        "params_total": result.get("params_total"),
+        "head": policy.config.head,
+        "ms_per_control_step": ms,
+        "cpu_ms_per_control_step": cpu_ms,
+        "onnx_speedup": {k: round(ms["torch"][k] / ms["onnx"][k], 3) for k in ms["torch"]},
+        "load_avg_before": round(load_before, 2),
+        "load_avg_after": round(os.getloadavg()[0], 2),
+        "omp_wait_policy": tuned["omp_wait_policy"],
+    }
 
 
 def format_result(result: dict[str, Any]) -> str:
@@ -282,7 +384,7 @@ def format_result(result: dict[str, Any]) -> str:
     r = result
     lines = [
         f"{r['policy']} ({r['head']} head, {r['views']} views, {r['crop_size']} px crops, "
-        f"{r['threads']} threads, {r['device']})",
+        f"{r['threads']} threads, {r['device']}, {r.get('runtime', 'torch')} runtime)",
         f"  params  total {r['params_total']:,}  vision {r['params_vision']:,}  head {r['params_head']:,}"
         f"  (progress head {r['params_progress_training_only']:,}, training only)",
         f"  control step (temporal ensembling, replan every step): {r['ms_per_control_step']:.2f} ms"

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -50,7 +51,33 @@ __all__ = [
     "RTCExecutor",
     "make_executor",
     "rtc_prefix_weights",
+    "SoftInpaint",
 ]
+
+
+# what an executor calls on its policy; ``head.sample(cond, generator=, temperature=, inpaint=)`` too
+_POLICY_INTERFACE = (
+    "config",
+    "device",
+    "eval",
+    "encode_frames",
+    "conditioning",
+    "head",
+    "unnormalize_action",
+)
+
+
+@dataclass(frozen=True)
+class SoftInpaint:
+    """RTC's edit of the predicted clean chunk, ``x1_hat + weight * (target - x1_hat)``, held as data
+    rather than a closure so that a runtime whose Euler loop lives inside an exported graph can feed
+    ``target`` and ``weight`` to it."""
+
+    target: torch.Tensor  # (B, H, A) normalised
+    weight: torch.Tensor  # (1, H, 1)
+
+    def __call__(self, x1_hat: torch.Tensor, tau: float) -> torch.Tensor:
+        return x1_hat + self.weight * (self.target - x1_hat)
 
 
 class TemporalEnsembler:
@@ -93,7 +120,8 @@ class Executor:
         seed: int | None = None,
         temperature: float | None = None,
     ):
-        if not isinstance(policy, MinervaPolicy):
+        # duck typing: a MinervaPolicy, or a runtime with its interface (minerva_models.onnx_policy)
+        if not isinstance(policy, MinervaPolicy) and not all(hasattr(policy, m) for m in _POLICY_INTERFACE):
             raise MinervaError(f"executors need a MinervaPolicy, got {type(policy).__name__}")
         if self.needs_flow and policy.config.head != "flow":
             raise MinervaError(
@@ -342,11 +370,7 @@ class RTCExecutor(_HorizonExecutor):
         target = torch.cat([prev, prev[:, -1:].expand(-1, h - prev.shape[1], -1)], dim=1)  # (B, H, A)
         w = rtc_prefix_weights(h, self.horizon, self.delay).to(target)
         w = (w * (torch.arange(h, device=target.device) < prev.shape[1])).mul(self.guidance)[None, :, None]
-
-        def inpaint(x1_hat: torch.Tensor, tau: float) -> torch.Tensor:
-            return x1_hat + w * (target - x1_hat)
-
-        return self._predict_normalized(inpaint=inpaint)
+        return self._predict_normalized(inpaint=SoftInpaint(target, w))
 
 
 EXECUTORS: dict[str, type[Executor]] = {

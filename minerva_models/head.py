@@ -228,18 +228,23 @@ class FlowHead(nn.Module):
         generator: torch.Generator | None = None,
         temperature: float | None = None,
         inpaint: Callable[[torch.Tensor, float], torch.Tensor] | None = None,
+        noise: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """Euler-integrate from ``temperature * eps`` to a chunk (B, H, A).
 
         ``inpaint(x1_hat, tau) -> x1_hat'`` (optional) edits the predicted clean chunk at each step
         (RTC-style soft inpainting); the velocity is then recomputed from the edited estimate.
+        ``noise`` (B, H, A), when given, is the initial ``eps`` instead of a draw from ``generator``
+        (an exported graph takes it as an input: ONNX has no torch RNG).
         """
         cfg = self.cfg
         temp = cfg.noise_temperature if temperature is None else float(temperature)
         b = cond.shape[0]
         shape = (b, cfg.chunk_size, cfg.action_dim)
-        noise_device = generator.device if generator is not None else cond.device
-        x = torch.randn(shape, generator=generator, device=noise_device).to(cond.device, cond.dtype) * temp
+        if noise is None:
+            noise_device = generator.device if generator is not None else cond.device
+            noise = torch.randn(shape, generator=generator, device=noise_device)
+        x = noise.to(cond.device, cond.dtype) * temp
         dt = 1.0 / cfg.flow_steps
         ctx = self.net.context(cond)  # the conditioning is the same at every step
         taus = torch.arange(cfg.flow_steps, device=cond.device, dtype=torch.float32) * dt
@@ -276,6 +281,7 @@ class L1Head(nn.Module):
         generator: torch.Generator | None = None,
         temperature: float | None = None,
         inpaint: Callable[[torch.Tensor, float], torch.Tensor] | None = None,
+        noise: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """Same interface as :meth:`FlowHead.sample`; regression is deterministic (no noise or inpainting)."""
         return self.predict(cond)

@@ -352,8 +352,9 @@ class MinervaPolicy(nn.Module):
         task = torch.as_tensor(task_index, dtype=torch.long)
         if task.ndim == 0:
             task = task.expand(b)
-        if (
+        if (  # a traced graph (torch.export, torch.compile) cannot branch on values: checked by the caller
             task.device.type == "cpu"
+            and not torch.compiler.is_compiling()
             and task.numel()
             and (task.min() < 0 or task.max() >= self.config.n_tasks)
         ):
