@@ -268,6 +268,7 @@ def eval_command(
     episodes: int = typer.Option(50, "--episodes", help="Rollouts per task (init states 0..N-1)."),
     workers: int = typer.Option(1, "--workers", help="Parallel simulator processes."),
     strategy: str = typer.Option("temporal_ensembling", "--strategy", help="Execution strategy."),
+    runtime: str = typer.Option("torch", "--runtime", help="torch, or onnx (exported, ONNX Runtime)."),
     video: str = typer.Option(None, "--video", help="Write an mp4 of every rollout into this directory."),
     out: str = typer.Option(None, "--out", help="JSON result path (default: beside the checkpoint)."),
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
@@ -280,7 +281,9 @@ def eval_command(
 
     from capfloor.evaluate import EXPERT, evaluate
 
-    result = evaluate(checkpoint, tasks, episodes, workers, strategy, video_dir=video, progress=not quiet)
+    result = evaluate(
+        checkpoint, tasks, episodes, workers, strategy, video_dir=video, progress=not quiet, runtime=runtime
+    )
     name = f"eval_{tasks.replace(':', '_')}.json"
     default = Path(f"expert_{name}") if checkpoint == EXPERT else Path(checkpoint).parent / name
     path = result.save(Path(out) if out else default)
@@ -390,6 +393,7 @@ def bench_command(
     tune: bool = typer.Option(
         True, "--tune/--no-tune", help="OpenMP wait policy by machine load + malloc thresholds."
     ),
+    runtime: str = typer.Option("torch", "--runtime", help="torch, or onnx (exported, ONNX Runtime)."),
 ):
     """Parameter counts, latency per control step and per chunk, and memory of one policy."""
     import json
@@ -399,6 +403,29 @@ def bench_command(
     if head is not None and head not in ("l1", "flow"):
         raise CapfloorError(f"--head must be l1 or flow, got {head!r}")
     result = bench(
-        policy, head, threads, device, steps, image_size=image_size, crop_size=crop_size, tune=tune
+        policy,
+        head,
+        threads,
+        device,
+        steps,
+        image_size=image_size,
+        crop_size=crop_size,
+        tune=tune,
+        runtime=runtime,
     )
     typer.echo(json.dumps(result) if as_json else format_result(result))
+
+
+# --- export (deployment owner) ---
+
+
+@app.command("export")
+def export_command(
+    checkpoint: str = typer.Argument(..., help="Checkpoint dir written by `capfloor train`."),
+    fmt: str = typer.Option("onnx", "--format", help="Export format (onnx)."),
+    out: str = typer.Option(..., "--out", help="Directory to write (replaced if it exists)."),
+):
+    """Write a checkpoint as a deployable artefact (onnx: two graphs and a manifest for ONNX Runtime)."""
+    from capfloor.export import export
+
+    typer.echo(f"wrote {export(checkpoint, fmt, out)}")

@@ -222,8 +222,11 @@ def max_live_envs(taskset) -> int | None:
 _WORKER: dict[str, Any] = {}
 
 
-def _worker_init(checkpoint: str, taskset_name: str, strategy: str, video_dir: str | None) -> None:
-    """Runs once in each spawned worker: one torch thread, load the policy and the task set."""
+def _worker_init(
+    checkpoint: str, taskset_name: str, strategy: str, video_dir: str | None, onnx_dir: str | None = None
+) -> None:
+    """Runs once in each spawned worker: one torch thread, load the policy and the task set
+    (``onnx_dir``: run the checkpoint's ONNX export there with ONNX Runtime, one thread)."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     os.environ.setdefault("MKL_NUM_THREADS", "1")
     import torch
@@ -244,6 +247,10 @@ def _worker_init(checkpoint: str, taskset_name: str, strategy: str, video_dir: s
 
         policy, info = load_checkpoint(checkpoint)
         policy.eval()
+        if onnx_dir is not None:
+            from minerva_models.onnx_policy import OnnxPolicy
+
+            policy = OnnxPolicy(onnx_dir, threads=1)
         _WORKER["policy"] = policy
         _WORKER["data_resolution"] = (info.extra or {}).get("data_resolution")
 
@@ -377,6 +384,8 @@ class Evaluator:
         strategy: execution strategy name (``minerva_models.EXECUTORS``).
         video_dir: if set, every rollout is written there as an mp4 (views side by side).
         progress: show a rich progress bar.
+        runtime: ``torch``, or ``onnx``: the checkpoint is exported to ONNX once (into a temporary
+            directory removed at :meth:`close`) and every worker runs it with ONNX Runtime.
     """
 
     def __init__(
@@ -387,8 +396,13 @@ class Evaluator:
         strategy: str = "temporal_ensembling",
         video_dir: str | Path | None = None,
         progress: bool = True,
+        runtime: str = "torch",
     ):
         from capfloor.tasksets import get_taskset
+
+        if runtime not in ("torch", "onnx"):
+            raise CapfloorError(f"unknown runtime {runtime!r} (choose torch or onnx)")
+        self._onnx_tmp: str | None = None
 
         if not isinstance(workers, int) or workers < 1:
             raise CapfloorError(f"workers={workers!r} must be an integer >= 1")
@@ -412,12 +426,20 @@ class Evaluator:
         ok, why = self.taskset.available()
         if not ok:
             raise CapfloorError(f"task set {self.taskset.name!r} cannot run here: {why}")
+        onnx_dir = None
+        if runtime == "onnx" and self.checkpoint != EXPERT:
+            import tempfile
+
+            from capfloor.export import export_onnx
+
+            self._onnx_tmp = tempfile.mkdtemp(prefix="capfloor-eval-onnx-")
+            onnx_dir = str(export_onnx(Path(self.checkpoint), Path(self._onnx_tmp) / "onnx"))
         import multiprocessing
 
         self._pool = multiprocessing.get_context("spawn").Pool(
             workers,
             initializer=_worker_init,
-            initargs=(self.checkpoint, taskset, strategy, str(video_dir) if video_dir else None),
+            initargs=(self.checkpoint, taskset, strategy, str(video_dir) if video_dir else None, onnx_dir),
         )
 
     def run(self, init_indices: Sequence[int], tasks: Sequence[int] | None = None) -> EvalResult:
@@ -479,6 +501,11 @@ class Evaluator:
             self._pool.close()
             self._pool.join()
             self._pool = None
+        if getattr(self, "_onnx_tmp", None):
+            import shutil
+
+            shutil.rmtree(self._onnx_tmp, ignore_errors=True)
+            self._onnx_tmp = None
 
     def __enter__(self) -> Evaluator:
         return self
@@ -504,9 +531,10 @@ def evaluate(
     tasks: Sequence[int] | None = None,
     video_dir: str | Path | None = None,
     progress: bool = True,
+    runtime: str = "torch",
 ) -> EvalResult:
     """``episodes`` rollouts per task (init states ``0..episodes-1``) with a fresh worker pool."""
     if not isinstance(episodes, int) or episodes < 1:
         raise CapfloorError(f"episodes={episodes!r} must be an integer >= 1")
-    with Evaluator(checkpoint, taskset, workers, strategy, video_dir, progress) as ev:
+    with Evaluator(checkpoint, taskset, workers, strategy, video_dir, progress, runtime) as ev:
         return ev.run(range(episodes), tasks)
