@@ -335,7 +335,8 @@ def floor_latency(
     steps: int = 100,
     warmup: int = 10,
 ) -> dict[str, Any]:
-    """What a search's floor checkpoint costs to run: export it to ONNX into ``out_dir/onnx`` and time
+    """What a search's floor checkpoint costs to run: export it to ONNX into ``out_dir/onnx`` (unless
+    an export of the same weights is there already) and time
     one control step (temporal ensembling, incremental encoding) with PyTorch and ONNX Runtime at each
     thread count, side by side in this process.
 
@@ -344,7 +345,7 @@ def floor_latency(
     "onnx_speedup": {str(threads): torch ms / onnx ms}, "load_avg_before", "load_avg_after",
     "omp_wait_policy"}``. A process that imported torch before keeps its OpenMP wait policy.
     """
-    from capfloor.export import export_onnx
+    from capfloor.export import export_onnx, onnx_export_is_current
 
     tuned = tune_process()
     from minerva_models import load_checkpoint
@@ -352,7 +353,9 @@ def floor_latency(
     checkpoint_dir, out_dir = Path(checkpoint_dir), Path(out_dir)
     if not checkpoint_dir.is_dir():
         raise CapfloorError(f"floor checkpoint {str(checkpoint_dir)!r} is not a directory (train it first)")
-    onnx_dir = export_onnx(checkpoint_dir, out_dir / "onnx")
+    onnx_dir = out_dir / "onnx"
+    if not onnx_export_is_current(checkpoint_dir, onnx_dir):  # a report run again does not re-export
+        export_onnx(checkpoint_dir, onnx_dir)
     policy, _ = load_checkpoint(checkpoint_dir)
     load_before = os.getloadavg()[0]
     ms: dict[str, dict[str, float]] = {}

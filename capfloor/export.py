@@ -29,7 +29,9 @@ __all__ = [
     "export",
     "export_onnx",
     "export_onnx_policy",
+    "onnx_export_is_current",
     "register_export_format",
+    "weights_digest",
 ]
 
 ONNX_OPSET = 18  # the dynamo exporter's own opset in torch 2.10; ONNX Runtime >= 1.14 runs it
@@ -143,8 +145,12 @@ def export_onnx_policy(
     out: str | Path,
     task_map: dict[int, str] | None = None,
     extra: dict[str, Any] | None = None,
+    weights_sha256: str | None = None,
 ) -> Path:
-    """Write ``policy``'s ONNX graphs and ``manifest.json`` into ``out`` (replacing an earlier export)."""
+    """Write ``policy``'s ONNX graphs and ``manifest.json`` into ``out`` (replacing an earlier export).
+
+    ``weights_sha256``: the digest of the checkpoint file the policy came from (:func:`weights_digest`),
+    recorded so that :func:`onnx_export_is_current` can tell a stale export from a current one."""
     import torch
 
     from minerva_models.onnx_policy import MANIFEST, MANIFEST_VERSION
@@ -189,6 +195,7 @@ def export_onnx_policy(
             "tasks": {str(int(k)): str(val) for k, val in (task_map or {}).items()},
             "graphs": graphs,
             "checkpoint_extra": extra,
+            "weights_sha256": weights_sha256,
             "torch": torch.__version__,
         }
         (tmp / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
@@ -201,12 +208,36 @@ def export_onnx_policy(
     return out
 
 
+def weights_digest(checkpoint: Path) -> str:
+    """sha256 of a checkpoint's weights file: the manifest records which weights its graphs hold."""
+    import hashlib
+
+    return hashlib.sha256((Path(checkpoint) / "model.safetensors").read_bytes()).hexdigest()
+
+
+def onnx_export_is_current(checkpoint: Path, out: Path) -> bool:
+    """Whether ``out`` already holds an ONNX export of exactly these checkpoint weights."""
+    from minerva_models.onnx_policy import MANIFEST, MANIFEST_VERSION
+
+    try:
+        manifest = json.loads((Path(out) / MANIFEST).read_text())
+        return (
+            manifest.get("manifest_version") == MANIFEST_VERSION
+            and manifest.get("weights_sha256") == weights_digest(checkpoint)
+            and all((Path(out) / g["file"]).is_file() for g in manifest["graphs"].values())
+        )
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return False
+
+
 def export_onnx(checkpoint: Path, out: Path) -> Path:
     """The ``onnx`` format: load ``checkpoint`` (a one-line error on a bad one) and export it."""
     from minerva_models import load_checkpoint
 
     policy, info = load_checkpoint(checkpoint)
-    return export_onnx_policy(policy, out, task_map=info.task_map, extra=info.extra)
+    return export_onnx_policy(
+        policy, out, task_map=info.task_map, extra=info.extra, weights_sha256=weights_digest(checkpoint)
+    )
 
 
 register_export_format("onnx", export_onnx)

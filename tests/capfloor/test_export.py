@@ -1,0 +1,259 @@
+"""capfloor.export and minerva_models.onnx_policy: ONNX graphs that act as the PyTorch policy does.
+
+Each head is exported once per module (torch's dynamo exporter takes tens of seconds on 2 shared
+cores); the zero-initialised output layers get random weights first, so that the actions depend on
+the images, the state and the noise and a broken graph cannot pass by predicting a constant.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from capfloor.errors import CapfloorError
+from capfloor.export import EXPORT_FORMATS, ONNX_OPSET, export
+from minerva_models import MinervaConfig, MinervaError, MinervaPolicy, make_executor, save_checkpoint
+from minerva_models.onnx_policy import MANIFEST, OnnxPolicy
+
+TINY = dict(
+    image_size=36,
+    crop_size=32,
+    n_tasks=3,
+    chunk_size=8,
+    cnn_widths=(8, 8, 16, 16),
+    cnn_blocks=(1, 1, 1, 1),
+    n_keypoints=8,
+    view_feature_dim=8,
+    task_embed_dim=8,
+    state_hidden_dim=8,
+    head_width=16,
+    head_depth=2,  # the exporter's time grows with the graph: 10 Euler steps x 2 blocks
+    time_embed_dim=8,
+    flow_steps=10,  # the deployed number of Euler steps, all unrolled into the graph
+)
+STATS = {
+    "observation.state": {"mean": [1.0] * 8, "std": [3.0] * 8},
+    "action": {"min": [-2.0] * 7, "max": [2.0] * 7},
+}
+TASKS = {0: "pick up the red block", 1: "open the drawer", 2: "push the button"}
+
+
+def _policy(head: str) -> MinervaPolicy:
+    policy = MinervaPolicy(MinervaConfig(head=head, **TINY), seed=0)
+    policy.set_normalization(STATS)
+    g = torch.Generator().manual_seed(1)
+    with torch.no_grad():
+        for p in policy.parameters():
+            if not p.any():  # AdaLN-Zero, FiLM and the output layer start at zero
+                p.copy_(torch.randn(p.shape, generator=g) * 0.3)
+        for m in policy.modules():  # eval-mode BatchNorm statistics that are not the identity
+            if isinstance(m, torch.nn.BatchNorm2d):
+                m.running_mean.copy_(torch.randn(m.running_mean.shape, generator=g) * 0.1)
+                m.running_var.copy_(torch.rand(m.running_var.shape, generator=g) + 0.5)
+    return policy.eval()
+
+
+_EXPORTS: dict[str, tuple] = {}
+
+
+def _exported(head: str, tmp_path_factory) -> tuple:
+    """(torch policy, checkpoint dir, ONNX export dir), exported once per head for the module."""
+    if head not in _EXPORTS:
+        root = tmp_path_factory.mktemp(f"export_{head}")
+        policy = _policy(head)
+        ckpt = save_checkpoint(root / "ck", policy, task_map=TASKS, extra={"data_resolution": 36})
+        _EXPORTS[head] = (policy, ckpt, export(ckpt, "onnx", root / "onnx"))
+    return _EXPORTS[head]
+
+
+@pytest.fixture(scope="module", params=["l1", "flow"])
+def exported(request, tmp_path_factory):
+    return _exported(request.param, tmp_path_factory)
+
+
+@pytest.fixture(scope="module")
+def exported_l1(tmp_path_factory):
+    return _exported("l1", tmp_path_factory)
+
+
+def _observations(cfg, n: int, seed: int = 0, batch: int | None = None):
+    """Random frames whose content drifts step to step (and a drifting state), as a camera's would."""
+    rng = np.random.default_rng(seed)
+    lead = () if batch is None else (batch,)
+    base = {v: rng.integers(0, 256, (*lead, cfg.image_size, cfg.image_size, 3)) for v in cfg.views}
+    for t in range(n):
+        obs = {
+            f"observation.images.{v}": np.clip(
+                base[v] + rng.integers(-40, 41, base[v].shape) + 3 * t, 0, 255
+            ).astype(np.uint8)
+            for v in cfg.views
+        }
+        obs["observation.state"] = (rng.normal(size=(*lead, cfg.state_dim)) + 0.05 * t).astype(np.float32)
+        yield obs
+
+
+def _rollout_pair(policy, onnx_policy, strategy: str, steps: int, task, batch=None, **kwargs):
+    """Actions (steps, ..., A) of the same executor driving each runtime on the same observations."""
+    torch_ex = make_executor(strategy, policy, seed=7, **kwargs)
+    onnx_ex = make_executor(strategy, onnx_policy, seed=7, **kwargs)
+    torch_ex.reset(task)
+    onnx_ex.reset(task)
+    a, b = [], []
+    for obs in _observations(policy.config, steps, batch=batch):
+        a.append(torch_ex.act(obs))
+        b.append(onnx_ex.act(obs))
+    return np.stack(a), np.stack(b)
+
+
+def test_onnx_actions_match_pytorch_over_200_control_steps(exported):
+    policy, _, out = exported
+    onnx_policy = OnnxPolicy(out, threads=1)
+    torch_actions, onnx_actions = _rollout_pair(policy, onnx_policy, "temporal_ensembling", 200, task=1)
+    assert torch_actions.shape == (200, 7)
+    assert np.abs(torch_actions - onnx_actions).max() <= 1e-4
+    assert torch_actions.std(axis=0).min() > 1e-3  # the actions follow the observations
+
+
+def test_every_strategy_and_a_batch_of_envs_match_pytorch(exported):
+    policy, _, out = exported
+    onnx_policy = OnnxPolicy(out, threads=1)
+    strategies = [("chunking", {"horizon": 4})]
+    if policy.config.head == "flow":
+        strategies += [("bid", {"horizon": 4, "n_candidates": 3}), ("rtc", {"horizon": 4})]
+    for strategy, kwargs in strategies:
+        a, b = _rollout_pair(policy, onnx_policy, strategy, 24, task=np.array([0, 2]), batch=2, **kwargs)
+        assert a.shape == (24, 2, 7)
+        assert np.abs(a - b).max() <= 1e-4, strategy
+    # non-incremental encoding (the whole history every step) goes through the same graph
+    a, b = _rollout_pair(policy, onnx_policy, "temporal_ensembling", 10, task=0, incremental=False)
+    assert np.abs(a - b).max() <= 1e-4
+
+
+def test_manifest_describes_the_graphs_and_the_normalisation(exported):
+    policy, ckpt, out = exported
+    manifest = json.loads((out / MANIFEST).read_text())
+    assert manifest["opset"] == ONNX_OPSET and manifest["manifest_version"] == 1
+    assert MinervaConfig.from_dict(manifest["config"]) == policy.config
+    assert manifest["views"] == list(policy.config.views)
+    assert manifest["normalization"] == policy.get_normalization()
+    assert manifest["state_names"] == [f"state_{i}" for i in range(8)]  # no dataset to name them
+    assert len(manifest["action_names"]) == 7
+    assert manifest["tasks"] == {str(k): v for k, v in TASKS.items()}
+    assert manifest["checkpoint_extra"] == {"data_resolution": 36}
+    inputs = manifest["graphs"]["chunk"]["inputs"]
+    expected = ["features", "state", "task_index"]
+    if policy.config.head == "flow":
+        expected += ["noise", "inpaint_target", "inpaint_weight"]
+    assert inputs == expected
+    for graph in manifest["graphs"].values():
+        assert (out / graph["file"]).is_file()
+    # the graphs alone (raw state in, raw actions out) reproduce predict_chunk: normalisation is inside
+    import onnxruntime as ort
+
+    cfg = policy.config
+    g = torch.Generator().manual_seed(3)
+    images = torch.randint(0, 256, (2, cfg.n_obs_steps, 2, 3, 36, 36), generator=g, dtype=torch.uint8)
+    state = torch.randn(2, cfg.n_obs_steps, 8, generator=g) * 3 + 1
+    task = torch.tensor([2, 0])
+    encode = ort.InferenceSession(str(out / "encode.onnx"))
+    chunk = ort.InferenceSession(str(out / "chunk.onnx"))
+    (feats,) = encode.run(
+        None, {"images": images.flatten(0, 1).numpy(), "task_index": task.repeat_interleave(2).numpy()}
+    )
+    feeds = {
+        "features": feats.reshape(2, cfg.n_obs_steps, 2, -1),
+        "state": state.numpy(),
+        "task_index": task.numpy(),
+    }
+    if cfg.head == "flow":
+        shape = (2, cfg.chunk_size, 7)
+        feeds["noise"] = np.zeros(shape, np.float32)
+        feeds["inpaint_target"] = feeds["inpaint_weight"] = np.zeros(shape, np.float32)
+    raw, _ = chunk.run(None, feeds)
+    with torch.inference_mode():
+        expected_chunk = policy.predict_chunk(images, state, task, temperature=0.0)
+    assert np.abs(raw - expected_chunk.numpy()).max() <= 1e-4
+
+
+def test_bad_exports_and_bad_export_dirs_give_one_line_errors(exported, tmp_path):
+    _, ckpt, out = exported
+    bad = tmp_path / "old"
+    bad.mkdir()
+    for name in ("model.safetensors", "stats.json", "tasks.json"):
+        (bad / name).write_bytes((ckpt / name).read_bytes())
+    meta = json.loads((ckpt / "config.json").read_text())
+    (bad / "config.json").write_text(json.dumps({**meta, "format_version": 99}))
+    manifest = json.loads((out / MANIFEST).read_text())
+    stale = tmp_path / "stale"
+    stale.mkdir()
+    (stale / MANIFEST).write_text(json.dumps({**manifest, "manifest_version": 0}))
+    cases = [
+        (lambda: export(tmp_path / "missing", "onnx", tmp_path / "o"), CapfloorError, "is not a directory"),
+        (lambda: export(bad, "onnx", tmp_path / "o"), MinervaError, "format_version=99"),
+        (lambda: export(ckpt, "tflite", tmp_path / "o"), CapfloorError, "unknown export format 'tflite'"),
+        (lambda: OnnxPolicy(tmp_path), MinervaError, "has no manifest.json"),
+        (lambda: OnnxPolicy(stale), MinervaError, "manifest_version=0"),
+        (lambda: OnnxPolicy(out, threads=0), MinervaError, "threads=0"),
+    ]
+    for call, kind, match in cases:
+        with pytest.raises(kind, match=match) as err:
+            call()
+        assert "\n" not in str(err.value)
+    assert not (tmp_path / "o").exists()
+    assert "onnx" in EXPORT_FORMATS
+    onnx_policy = OnnxPolicy(out)
+    with pytest.raises(MinervaError, match="ONNX encoder takes"):
+        onnx_policy.encode_frames(torch.zeros(1, 1, 2, 3, 40, 40, dtype=torch.uint8), torch.tensor([0]))
+    with pytest.raises(MinervaError, match="task index"):
+        onnx_policy.encode_frames(torch.zeros(1, 1, 2, 3, 36, 36, dtype=torch.uint8), torch.tensor([3]))
+
+
+def test_cli_export_reports_a_missing_checkpoint_on_one_line(tmp_path, capsys, monkeypatch):
+    from capfloor import cli
+
+    monkeypatch.setattr(
+        "sys.argv", ["capfloor", "export", str(tmp_path / "nope"), "--out", str(tmp_path / "o")]
+    )
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main()
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: checkpoint") and "is not a directory" in err and "\n" not in err
+
+
+def test_bench_times_the_onnx_runtime_under_the_same_keys(exported):
+    from capfloor.bench import bench_policy
+
+    policy, _, out = exported
+    torch_result = bench_policy(policy, threads=1, steps=3, warmup=1)
+    onnx_result = bench_policy(policy, threads=1, steps=3, warmup=1, runtime="onnx", onnx_dir=out)
+    assert set(onnx_result) == set(torch_result)
+    assert (onnx_result["runtime"], torch_result["runtime"]) == ("onnx", "torch")
+    assert onnx_result["params_total"] == torch_result["params_total"]
+    assert onnx_result["ms_per_control_step"] > 0 and onnx_result["ms_head"] > 0
+    with pytest.raises(CapfloorError, match="unknown runtime"):
+        bench_policy(policy, threads=1, steps=1, runtime="tensorrt")
+
+
+def test_floor_latency_exports_and_times_both_runtimes(exported_l1, tmp_path):
+    import shutil
+
+    from capfloor.bench import floor_latency
+    from capfloor.export import onnx_export_is_current
+
+    _, ckpt, out = exported_l1
+    assert onnx_export_is_current(ckpt, out) and not onnx_export_is_current(ckpt, tmp_path)
+    # the module's export of these weights stands in for the one floor_latency would write (tens of
+    # seconds of tracing), and is kept as it is
+    shutil.copytree(out, tmp_path / "report" / "onnx")
+    result = floor_latency(ckpt, tmp_path / "report", threads=(1, 2), steps=2, warmup=1)
+    assert result["onnx_export"] == str(tmp_path / "report" / "onnx")
+    assert (tmp_path / "report" / "onnx" / MANIFEST).read_text() == (out / MANIFEST).read_text()
+    for runtime in ("torch", "onnx"):
+        assert set(result["ms_per_control_step"][runtime]) == {"1", "2"}
+        assert all(v > 0 for v in result["ms_per_control_step"][runtime].values())
+    assert set(result["onnx_speedup"]) == {"1", "2"} and result["head"] == "l1"
+    assert json.loads(json.dumps(result)) == result
