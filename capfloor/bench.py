@@ -26,6 +26,7 @@ controller owns its CPU: set ``OMP_WAIT_POLICY=ACTIVE`` there.
 from __future__ import annotations
 
 import ctypes
+import json
 import os
 import statistics
 import sys
@@ -172,11 +173,13 @@ def bench_policy(
     rss_before_mb: float | None = None,
     runtime: str = "torch",
     onnx_dir: str | Path | None = None,
+    frame_size: int | None = None,
 ) -> dict[str, Any]:
     """Measure ``policy`` run by ``runtime`` (see the module docstring); returns the result dict.
 
     ``onnx_dir``: an existing ONNX export of ``policy`` to time (runtime ``onnx``; default: export
-    into a temporary directory first)."""
+    into a temporary directory first). ``frame_size``: the camera frames' pixels (default: what the
+    runtime takes, i.e. an ONNX export's ``input_size``, else ``config.image_size``)."""
     import numpy as np
     import torch
 
@@ -214,7 +217,7 @@ def bench_policy(
             return None
 
     rng = np.random.default_rng(seed)
-    s = cfg.image_size
+    s = frame_size or getattr(policy, "input_size", cfg.image_size)
     frames = [
         {f"observation.images.{v}": rng.integers(0, 256, (s, s, 3), dtype=np.uint8) for v in cfg.views}
         for _ in range(8)
@@ -357,13 +360,17 @@ def floor_latency(
     if not onnx_export_is_current(checkpoint_dir, onnx_dir):  # a report run again does not re-export
         export_onnx(checkpoint_dir, onnx_dir)
     policy, _ = load_checkpoint(checkpoint_dir)
+    # both runtimes see frames at the camera's resolution (the export's input size)
+    frame_size = json.loads((onnx_dir / "manifest.json").read_text())["input_size"]
     load_before = os.getloadavg()[0]
     ms: dict[str, dict[str, float]] = {}
     cpu_ms: dict[str, dict[str, float]] = {}
     result: dict[str, Any] = {}
     for n in threads:
         for runtime in ("torch", "onnx"):  # interleaved, so a change of machine load hits both
-            result = bench_policy(policy, n, "cpu", steps, warmup, runtime=runtime, onnx_dir=onnx_dir)
+            result = bench_policy(
+                policy, n, "cpu", steps, warmup, runtime=runtime, onnx_dir=onnx_dir, frame_size=frame_size
+            )
             ms.setdefault(runtime, {})[str(n)] = result["ms_per_control_step"]
             cpu_ms.setdefault(runtime, {})[str(n)] = result["cpu_ms_per_control_step"]
     return {
@@ -373,6 +380,7 @@ def floor_latency(
         "steps": steps,
         "params_total": result.get("params_total"),
         "head": policy.config.head,
+        "frame_size": frame_size,
         "ms_per_control_step": ms,
         "cpu_ms_per_control_step": cpu_ms,
         "onnx_speedup": {k: round(ms["torch"][k] / ms["onnx"][k], 3) for k in ms["torch"]},

@@ -146,11 +146,15 @@ def export_onnx_policy(
     task_map: dict[int, str] | None = None,
     extra: dict[str, Any] | None = None,
     weights_sha256: str | None = None,
+    input_size: int | None = None,
 ) -> Path:
     """Write ``policy``'s ONNX graphs and ``manifest.json`` into ``out`` (replacing an earlier export).
 
     ``weights_sha256``: the digest of the checkpoint file the policy came from (:func:`weights_digest`),
-    recorded so that :func:`onnx_export_is_current` can tell a stale export from a current one."""
+    recorded so that :func:`onnx_export_is_current` can tell a stale export from a current one.
+    ``input_size``: the frame size the encode graph takes (default: the training data's camera
+    resolution, ``extra["data_resolution"]``, else ``config.image_size``); frames at another size than
+    ``image_size`` are resized inside the graph, as :func:`preprocess_images` resizes them."""
     import torch
 
     from minerva_models.onnx_policy import MANIFEST, MANIFEST_VERSION
@@ -158,6 +162,7 @@ def export_onnx_policy(
 
     extra = dict(extra or {})
     cfg = policy.config
+    size = int(input_size or extra.get("data_resolution") or cfg.image_size)
     policy = policy.to("cpu").eval()
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -165,8 +170,8 @@ def export_onnx_policy(
     try:
         encode, chunk = _graphs(policy)
         b = 2  # traced batch; the batch axis is dynamic
-        s, t, v, f = cfg.image_size, cfg.n_obs_steps, cfg.n_views, cfg.view_feature_dim
-        images = torch.randint(0, 256, (b, v, 3, s, s), dtype=torch.uint8)
+        t, v, f = cfg.n_obs_steps, cfg.n_views, cfg.view_feature_dim
+        images = torch.randint(0, 256, (b, v, 3, size, size), dtype=torch.uint8)
         task = torch.zeros(b, dtype=torch.long)
         feats = torch.randn(b, t, v, f)
         state = torch.randn(b, t, cfg.state_dim)
@@ -189,6 +194,7 @@ def export_onnx_policy(
             "config": cfg.to_dict(),
             "views": list(cfg.views),
             "image_size": cfg.image_size,
+            "input_size": size,
             "state_names": _feature_names(extra, OBS_STATE, cfg.state_dim, "state"),
             "action_names": _feature_names(extra, ACTION, cfg.action_dim, "action"),
             "normalization": policy.get_normalization(),

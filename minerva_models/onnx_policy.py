@@ -4,7 +4,8 @@ An export directory (written by ``capfloor export CKPT --format onnx``) holds tw
 manifest; normalisation is inside the graphs, so a deployment needs nothing but ONNX Runtime::
 
     encode.onnx   images uint8 (N, V, 3, S, S) + task_index int64 (N,) -> features (N, V, F)
-                  (S = config.image_size; centre crop and /255 inside)
+                  (S = manifest["input_size"], the camera's resolution; resize to
+                  config.image_size, centre crop and /255 inside)
     chunk.onnx    features (B, T, V, F) + raw state (B, T, state_dim) + task_index (B,)
                   [flow: + noise (B, H, A), the initial x = temperature * eps, and
                   inpaint_target, inpaint_weight (B, H, A), RTC's pull of each Euler step's
@@ -117,6 +118,7 @@ class OnnxPolicy:
         self.path = path
         self.manifest = manifest
         self.config = MinervaConfig.from_dict(manifest["config"])
+        self.input_size = int(manifest.get("input_size", self.config.image_size))  # frames the encoder takes
         self.threads = threads
         opts = session_options(threads, spinning)
         self._sessions = {}
@@ -158,11 +160,11 @@ class OnnxPolicy:
         """uint8 frames ``(B, T, V, 3, S, S)`` -> features ``(B, T, V, F)``; the graph sees B*T frames."""
         cfg = self.config
         images = torch.as_tensor(images)
-        s = cfg.image_size
+        s = self.input_size
         if images.ndim != 6 or tuple(images.shape[2:]) != (cfg.n_views, 3, s, s):
             raise MinervaError(
                 f"images have shape {tuple(images.shape)}, the ONNX encoder takes (B, T, {cfg.n_views}, 3, "
-                f"{s}, {s}) uint8 (render at the policy's image_size, views in the order {list(cfg.views)})"
+                f"{s}, {s}) uint8 (render at the export's input_size, views in the order {list(cfg.views)})"
             )
         b, t = images.shape[:2]
         task = self._task_array(task_index, b)

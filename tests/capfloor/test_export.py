@@ -64,7 +64,9 @@ def _exported(head: str, tmp_path_factory) -> tuple:
     if head not in _EXPORTS:
         root = tmp_path_factory.mktemp(f"export_{head}")
         policy = _policy(head)
-        ckpt = save_checkpoint(root / "ck", policy, task_map=TASKS, extra={"data_resolution": 36})
+        # l1: a 32 px camera, resized to the 36 px image_size inside the graph; flow: 36 px frames
+        extra = {"data_resolution": 32 if head == "l1" else 36}
+        ckpt = save_checkpoint(root / "ck", policy, task_map=TASKS, extra=extra)
         _EXPORTS[head] = (policy, ckpt, export(ckpt, "onnx", root / "onnx"))
     return _EXPORTS[head]
 
@@ -79,11 +81,11 @@ def exported_l1(tmp_path_factory):
     return _exported("l1", tmp_path_factory)
 
 
-def _observations(cfg, n: int, seed: int = 0, batch: int | None = None):
+def _observations(cfg, size: int, n: int, seed: int = 0, batch: int | None = None):
     """Random frames whose content drifts step to step (and a drifting state), as a camera's would."""
     rng = np.random.default_rng(seed)
     lead = () if batch is None else (batch,)
-    base = {v: rng.integers(0, 256, (*lead, cfg.image_size, cfg.image_size, 3)) for v in cfg.views}
+    base = {v: rng.integers(0, 256, (*lead, size, size, 3)) for v in cfg.views}
     for t in range(n):
         obs = {
             f"observation.images.{v}": np.clip(
@@ -102,7 +104,7 @@ def _rollout_pair(policy, onnx_policy, strategy: str, steps: int, task, batch=No
     torch_ex.reset(task)
     onnx_ex.reset(task)
     a, b = [], []
-    for obs in _observations(policy.config, steps, batch=batch):
+    for obs in _observations(policy.config, onnx_policy.input_size, steps, batch=batch):
         a.append(torch_ex.act(obs))
         b.append(onnx_ex.act(obs))
     return np.stack(a), np.stack(b)
@@ -142,7 +144,8 @@ def test_manifest_describes_the_graphs_and_the_normalisation(exported):
     assert manifest["state_names"] == [f"state_{i}" for i in range(8)]  # no dataset to name them
     assert len(manifest["action_names"]) == 7
     assert manifest["tasks"] == {str(k): v for k, v in TASKS.items()}
-    assert manifest["checkpoint_extra"] == {"data_resolution": 36}
+    size = 32 if policy.config.head == "l1" else 36
+    assert manifest["checkpoint_extra"] == {"data_resolution": size} and manifest["input_size"] == size
     inputs = manifest["graphs"]["chunk"]["inputs"]
     expected = ["features", "state", "task_index"]
     if policy.config.head == "flow":
@@ -155,7 +158,7 @@ def test_manifest_describes_the_graphs_and_the_normalisation(exported):
 
     cfg = policy.config
     g = torch.Generator().manual_seed(3)
-    images = torch.randint(0, 256, (2, cfg.n_obs_steps, 2, 3, 36, 36), generator=g, dtype=torch.uint8)
+    images = torch.randint(0, 256, (2, cfg.n_obs_steps, 2, 3, size, size), generator=g, dtype=torch.uint8)
     state = torch.randn(2, cfg.n_obs_steps, 8, generator=g) * 3 + 1
     task = torch.tensor([2, 0])
     encode = ort.InferenceSession(str(out / "encode.onnx"))
@@ -207,8 +210,9 @@ def test_bad_exports_and_bad_export_dirs_give_one_line_errors(exported, tmp_path
     onnx_policy = OnnxPolicy(out)
     with pytest.raises(MinervaError, match="ONNX encoder takes"):
         onnx_policy.encode_frames(torch.zeros(1, 1, 2, 3, 40, 40, dtype=torch.uint8), torch.tensor([0]))
+    s = onnx_policy.input_size
     with pytest.raises(MinervaError, match="task index"):
-        onnx_policy.encode_frames(torch.zeros(1, 1, 2, 3, 36, 36, dtype=torch.uint8), torch.tensor([3]))
+        onnx_policy.encode_frames(torch.zeros(1, 1, 2, 3, s, s, dtype=torch.uint8), torch.tensor([3]))
 
 
 def test_cli_export_reports_a_missing_checkpoint_on_one_line(tmp_path, capsys, monkeypatch):
