@@ -2,7 +2,10 @@
 
 Each head is exported once per module (torch's dynamo exporter takes tens of seconds on 2 shared
 cores); the zero-initialised output layers get random weights first, so that the actions depend on
-the images, the state and the noise and a broken graph cannot pass by predicting a constant.
+the images, the state and the noise and a broken graph cannot pass by predicting a constant. The l1
+policy is shaped for the tabletop task set and is also rolled out in its simulator under both
+runtimes; ``benchmarks/onnx_rollouts.py`` does that for a trained checkpoint on all 50 init states of
+every task.
 """
 
 from __future__ import annotations
@@ -30,10 +33,11 @@ TINY = dict(
     task_embed_dim=8,
     state_hidden_dim=8,
     head_width=16,
-    head_depth=2,  # the exporter's time grows with the graph: 10 Euler steps x 2 blocks
+    head_depth=2,
     time_embed_dim=8,
-    flow_steps=10,  # the deployed number of Euler steps, all unrolled into the graph
+    flow_steps=3,  # unrolled like the deployed 10; the exporter's time grows with the graph
 )
+TABLETOP = "tabletop_spatial"
 STATS = {
     "observation.state": {"mean": [1.0] * 8, "std": [3.0] * 8},
     "action": {"min": [-2.0] * 7, "max": [2.0] * 7},
@@ -41,8 +45,8 @@ STATS = {
 TASKS = {0: "pick up the red block", 1: "open the drawer", 2: "push the button"}
 
 
-def _policy(head: str) -> MinervaPolicy:
-    policy = MinervaPolicy(MinervaConfig(head=head, **TINY), seed=0)
+def _policy(head: str, **overrides) -> MinervaPolicy:
+    policy = MinervaPolicy(MinervaConfig(head=head, **{**TINY, **overrides}), seed=0)
     policy.set_normalization(STATS)
     g = torch.Generator().manual_seed(1)
     with torch.no_grad():
@@ -63,10 +67,17 @@ def _exported(head: str, tmp_path_factory) -> tuple:
     """(torch policy, checkpoint dir, ONNX export dir), exported once per head for the module."""
     if head not in _EXPORTS:
         root = tmp_path_factory.mktemp(f"export_{head}")
-        policy = _policy(head)
-        # l1: a 32 px camera, resized to the 36 px image_size inside the graph; flow: 36 px frames
-        extra = {"data_resolution": 32 if head == "l1" else 36}
-        ckpt = save_checkpoint(root / "ck", policy, task_map=TASKS, extra=extra)
+        if head == "l1":  # shaped for the tabletop task set: a 64 px camera, resized to 72 in the graph
+            from capfloor.tasksets import get_taskset
+            from capfloor.train import default_image_sizes
+
+            ts = get_taskset(TABLETOP)
+            image_size, crop_size = default_image_sizes(ts.resolution)
+            policy = _policy(head, n_tasks=len(ts.tasks), image_size=image_size, crop_size=crop_size)
+            task_map, extra = {t.task_id: t.instruction for t in ts.tasks}, {"data_resolution": ts.resolution}
+        else:
+            policy, task_map, extra = _policy(head), TASKS, {"data_resolution": TINY["image_size"]}
+        ckpt = save_checkpoint(root / "ck", policy, task_map=task_map, extra=extra)
         _EXPORTS[head] = (policy, ckpt, export(ckpt, "onnx", root / "onnx"))
     return _EXPORTS[head]
 
@@ -143,8 +154,8 @@ def test_manifest_describes_the_graphs_and_the_normalisation(exported):
     assert manifest["normalization"] == policy.get_normalization()
     assert manifest["state_names"] == [f"state_{i}" for i in range(8)]  # no dataset to name them
     assert len(manifest["action_names"]) == 7
-    assert manifest["tasks"] == {str(k): v for k, v in TASKS.items()}
-    size = 32 if policy.config.head == "l1" else 36
+    assert manifest["tasks"] == json.loads((ckpt / "tasks.json").read_text())
+    size = 64 if policy.config.head == "l1" else 36
     assert manifest["checkpoint_extra"] == {"data_resolution": size} and manifest["input_size"] == size
     inputs = manifest["graphs"]["chunk"]["inputs"]
     expected = ["features", "state", "task_index"]
@@ -212,7 +223,7 @@ def test_bad_exports_and_bad_export_dirs_give_one_line_errors(exported, tmp_path
         onnx_policy.encode_frames(torch.zeros(1, 1, 2, 3, 40, 40, dtype=torch.uint8), torch.tensor([0]))
     s = onnx_policy.input_size
     with pytest.raises(MinervaError, match="task index"):
-        onnx_policy.encode_frames(torch.zeros(1, 1, 2, 3, s, s, dtype=torch.uint8), torch.tensor([3]))
+        onnx_policy.encode_frames(torch.zeros(1, 1, 2, 3, s, s, dtype=torch.uint8), torch.tensor([99]))
 
 
 def test_cli_export_reports_a_missing_checkpoint_on_one_line(tmp_path, capsys, monkeypatch):
@@ -261,3 +272,51 @@ def test_floor_latency_exports_and_times_both_runtimes(exported_l1, tmp_path):
         assert all(v > 0 for v in result["ms_per_control_step"][runtime].values())
     assert set(result["onnx_speedup"]) == {"1", "2"} and result["head"] == "l1"
     assert json.loads(json.dumps(result)) == result
+
+
+def test_onnx_actions_on_rendered_tabletop_frames_match_pytorch(exported_l1):
+    from capfloor.tasksets import get_taskset
+    from minerva_models import load_checkpoint
+
+    _, ckpt, out = exported_l1
+    ts = get_taskset(TABLETOP)
+    policy, _ = load_checkpoint(ckpt)
+    onnx_policy = OnnxPolicy(out, threads=1)
+    for task_id, init in ((0, 0), (3, 7)):
+        task = ts.tasks[task_id]
+        env = ts.make_env(task)
+        try:
+            obs = env.reset(init)
+            torch_ex = make_executor("temporal_ensembling", policy, seed=11)
+            onnx_ex = make_executor("temporal_ensembling", onnx_policy, seed=11)
+            torch_ex.reset(task_id)
+            onnx_ex.reset(task_id)
+            worst, actions = 0.0, []
+            for _ in range(task.max_steps):
+                a, b = torch_ex.act(obs), onnx_ex.act(obs)
+                worst = max(worst, float(np.abs(a - b).max()))
+                actions.append(a)
+                obs, success, done = env.step(np.asarray(a, dtype=np.float32))
+                if success or done:
+                    break
+        finally:
+            env.close()
+        assert worst <= 1e-4, (task_id, init, worst)
+        assert np.std(actions, axis=0).max() > 1e-3  # the policy reacts to what it sees
+
+
+def test_evaluation_workers_give_the_same_episodes_under_both_runtimes(exported_l1):
+    from capfloor import evaluate as ev
+
+    _, ckpt, out = exported_l1
+    episodes = {}
+    for runtime, onnx_dir in (("torch", None), ("onnx", str(out))):
+        ev._worker_init(str(ckpt), TABLETOP, "temporal_ensembling", None, onnx_dir)
+        try:
+            assert isinstance(ev._WORKER["policy"], OnnxPolicy) == (runtime == "onnx")
+            episodes[runtime] = [ev._run_episode(job) for job in ((1, 0), (2, 5))]
+        finally:
+            for env in ev._WORKER["envs"].values():
+                env.close()
+            ev._WORKER.clear()
+    assert episodes["onnx"] == episodes["torch"]
