@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import shutil
 import tempfile
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -121,17 +122,19 @@ def _export_graph(module, args: tuple, graph: dict[str, Any], directory: Path) -
 
     dim = torch.export.Dim("batch", min=1, max=4096)
     try:
-        program = torch.onnx.export(
-            module,
-            args,
-            input_names=graph["inputs"],
-            output_names=graph["outputs"],
-            dynamic_shapes={name: {0: dim} for name in graph["inputs"]},
-            opset_version=ONNX_OPSET,
-            dynamo=True,
-            external_data=False,
-            verbose=False,
-        )
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the exporter's deprecation and axis-naming chatter
+            program = torch.onnx.export(
+                module,
+                args,
+                input_names=graph["inputs"],
+                output_names=graph["outputs"],
+                dynamic_shapes={name: {0: dim} for name in graph["inputs"]},
+                opset_version=ONNX_OPSET,
+                dynamo=True,
+                external_data=False,
+                verbose=False,
+            )
     except Exception as exc:  # noqa: BLE001 - the exporter raises many types; one line for the user
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise CapfloorError(
