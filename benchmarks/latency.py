@@ -122,7 +122,9 @@ def main(argv: list[str] | None = None) -> dict:
                         ms[runtime] = r["ms_per_control_step"]
                         print(
                             f"{name} {head} {runtime} {threads}t: {r['ms_per_control_step']:.2f} ms/step "
-                            f"(encode {r['ms_encode_newest_frame']:.2f}, head {r['ms_head']:.2f}; "
+                            f"(cpu {r['cpu_ms_per_control_step']:.2f}, "
+                            f"encode {r['ms_encode_newest_frame']:.2f}, "
+                            f"head {r['ms_head']:.2f}; "
                             f"load {row['load_avg_before']})",
                             file=sys.stderr,
                         )
