@@ -300,6 +300,7 @@ def eval_command(
     permute_tasks: str = typer.Option(
         None, "--permute-tasks", help="Probe: rotate, first, or a seed (task-id mapping rewritten)."
     ),
+    runtime: str = typer.Option("torch", "--runtime", help="torch, or onnx (exported, ONNX Runtime)."),
     video: str = typer.Option(None, "--video", help="Write an mp4 of every rollout into this directory."),
     out: str = typer.Option(None, "--out", help="JSON result path (default: beside the checkpoint)."),
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
@@ -317,7 +318,14 @@ def eval_command(
     # a lerobot pretrained_model dir is converted first, its task ids matched to the task set's
     with capfloor_checkpoint(checkpoint, tasks) as ckpt:
         result = evaluate(
-            ckpt, tasks, episodes, workers, video_dir=video, progress=not quiet, options=options
+            ckpt,
+            tasks,
+            episodes,
+            workers,
+            video_dir=video,
+            progress=not quiet,
+            options=options,
+            runtime=runtime,
         )
     name = f"eval_{tasks.replace(':', '_')}.json"
     default = Path(f"expert_{name}") if checkpoint == EXPERT else Path(checkpoint).parent / name
@@ -475,6 +483,7 @@ def bench_command(
     compile_model: bool = typer.Option(
         False, "--compile/--no-compile", help="torch.compile the encoder and head (compiled in warm-up)."
     ),
+    runtime: str = typer.Option("torch", "--runtime", help="torch, or onnx (exported, ONNX Runtime)."),
 ):
     """Parameter counts, latency per control step and per chunk, and memory of one policy."""
     import json
@@ -493,6 +502,7 @@ def bench_command(
         crop_size=crop_size,
         tune=tune,
         compile_model=compile_model,
+        runtime=runtime,
     )
     typer.echo(json.dumps(result) if as_json else format_result(result))
 
@@ -503,13 +513,17 @@ def bench_command(
 @app.command("export")
 def export_command(
     checkpoint: str = typer.Argument(..., help="Checkpoint dir written by `capfloor train`."),
-    fmt: str = typer.Option(..., "--format", help="Target format: lerobot (a pretrained_model dir)."),
-    out: str = typer.Option(..., "--out", help="Output directory."),
+    fmt: str = typer.Option(
+        "onnx",
+        "--format",
+        help="onnx (two graphs + a manifest, for ONNX Runtime) or lerobot (a pretrained_model dir).",
+    ),
+    out: str = typer.Option(..., "--out", help="Directory to write (replaced if it exists)."),
 ):
-    """Write a checkpoint in another runtime's format."""
-    from capfloor.export import export_checkpoint
+    """Write a checkpoint as a deployable artefact: ONNX graphs, or a lerobot pretrained_model dir."""
+    from capfloor.export import export
 
-    typer.echo(f"wrote {export_checkpoint(checkpoint, fmt, out)}")
+    typer.echo(f"wrote {export(checkpoint, fmt, out)}")
 
 
 @app.command("import")

@@ -249,8 +249,10 @@ def _worker_init(
     video_dir: str | None,
     policy_ids: list[int] | None = None,
     executor_kwargs: dict[str, Any] | None = None,
+    onnx_dir: str | None = None,
 ) -> None:
-    """Runs once in each spawned worker: one torch thread, load the policy and the task set.
+    """Runs once in each spawned worker: one torch thread, load the policy and the task set
+    (``onnx_dir``: run the checkpoint's ONNX export there with ONNX Runtime, one thread).
 
     ``policy_ids[i]`` is the embedding row task ``i`` runs with (default: ``tasks[i].task_id``).
     """
@@ -276,6 +278,10 @@ def _worker_init(
 
         policy, info = load_checkpoint(checkpoint)
         policy.eval()
+        if onnx_dir is not None:
+            from minerva_models.onnx_policy import OnnxPolicy
+
+            policy = OnnxPolicy(onnx_dir, threads=1)
         _WORKER["policy"] = policy
         _WORKER["data_resolution"] = (info.extra or {}).get("data_resolution")
 
@@ -415,6 +421,8 @@ class Evaluator:
         video_dir: if set, every rollout is written there as an mp4 (views side by side).
         progress: show a rich progress bar.
         options: the strategy, its knobs and the permutation probe (:class:`EvalOptions`).
+        runtime: ``torch``, or ``onnx``: the checkpoint is exported to ONNX once (into a temporary
+            directory removed at :meth:`close`) and every worker runs it with ONNX Runtime.
     """
 
     def __init__(
@@ -426,8 +434,13 @@ class Evaluator:
         video_dir: str | Path | None = None,
         progress: bool = True,
         options: EvalOptions | None = None,
+        runtime: str = "torch",
     ):
         from capfloor.tasksets import get_taskset
+
+        if runtime not in ("torch", "onnx"):
+            raise CapfloorError(f"unknown runtime {runtime!r} (choose torch or onnx)")
+        self._onnx_tmp: str | None = None
 
         if not isinstance(workers, int) or workers < 1:
             raise CapfloorError(f"workers={workers!r} must be an integer >= 1")
@@ -450,6 +463,14 @@ class Evaluator:
         ok, why = self.taskset.available()
         if not ok:
             raise CapfloorError(f"task set {self.taskset.name!r} cannot run here: {why}")
+        onnx_dir = None
+        if runtime == "onnx" and self.checkpoint != EXPERT:
+            import tempfile
+
+            from capfloor.export import export_onnx
+
+            self._onnx_tmp = tempfile.mkdtemp(prefix="capfloor-eval-onnx-")
+            onnx_dir = str(export_onnx(Path(self.checkpoint), Path(self._onnx_tmp) / "onnx"))
         import multiprocessing
 
         self._pool = multiprocessing.get_context("spawn").Pool(
@@ -462,6 +483,7 @@ class Evaluator:
                 str(video_dir) if video_dir else None,
                 self.policy_ids,
                 self.options.executor_kwargs(),
+                onnx_dir,
             ),
         )
 
@@ -535,6 +557,11 @@ class Evaluator:
             self._pool.close()
             self._pool.join()
             self._pool = None
+        if getattr(self, "_onnx_tmp", None):
+            import shutil
+
+            shutil.rmtree(self._onnx_tmp, ignore_errors=True)
+            self._onnx_tmp = None
 
     def __enter__(self) -> Evaluator:
         return self
@@ -561,9 +588,10 @@ def evaluate(
     video_dir: str | Path | None = None,
     progress: bool = True,
     options: EvalOptions | None = None,
+    runtime: str = "torch",
 ) -> EvalResult:
     """``episodes`` rollouts per task (init states ``0..episodes-1``) with a fresh worker pool."""
     if not isinstance(episodes, int) or episodes < 1:
         raise CapfloorError(f"episodes={episodes!r} must be an integer >= 1")
-    with Evaluator(checkpoint, taskset, workers, strategy, video_dir, progress, options) as ev:
+    with Evaluator(checkpoint, taskset, workers, strategy, video_dir, progress, options, runtime) as ev:
         return ev.run(range(episodes), tasks)

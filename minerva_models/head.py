@@ -256,13 +256,20 @@ class FlowHead(nn.Module):
         generator: torch.Generator | None = None,
         temperature: float | None = None,
         inpaint: Callable[[torch.Tensor, float], torch.Tensor] | None = None,
+        noise: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """Euler-integrate from ``temperature * eps`` to a chunk (B, H, A).
 
         ``inpaint(x1_hat, tau) -> x1_hat'`` (optional) edits the predicted clean chunk at each step
         (RTC-style soft inpainting); the velocity is then recomputed from the edited estimate.
+        ``noise`` (B, H, A), when given, is the initial ``eps`` instead of a draw from ``generator``
+        (an exported graph takes it as an input: ONNX has no torch RNG).
         """
-        x0 = self.initial_noise(cond.shape[0], cond.device, generator, temperature)
+        if noise is None:
+            x0 = self.initial_noise(cond.shape[0], cond.device, generator, temperature)
+        else:
+            temp = self.cfg.noise_temperature if temperature is None else float(temperature)
+            x0 = noise.to(cond.device) * temp
         if inpaint is not None:
             return self._euler(cond, x0, inpaint)
         return self.integrate(cond, x0)
@@ -333,6 +340,7 @@ class L1Head(nn.Module):
         generator: torch.Generator | None = None,
         temperature: float | None = None,
         inpaint: Callable[[torch.Tensor, float], torch.Tensor] | None = None,
+        noise: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """Same interface as :meth:`FlowHead.sample`; regression is deterministic (no noise or inpainting)."""
         return self.integrate(cond, None)
