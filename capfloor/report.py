@@ -213,7 +213,7 @@ def _budget_check(
     if cfg.decision.budget_check == 0:
         reason = "off (decision.budget_check: 0)"
     elif state.lo is None:
-        reason = "nothing below the floor to retrain" if state.floor is not None else "no floor"
+        reason = "nothing below the floor to retrain" if state.floor is not None else "no candidate yet"
     elif state.check_budget is None:
         reason = "the bracket is not closed"
     elif state.kind == "unchecked":
@@ -283,19 +283,23 @@ def _kind_line(rep: FloorReport) -> str:
     """The floor's kind, with the evidence: both results of the budget check."""
     bc = rep.budget_check or {}
     fail, check = bc.get("fail"), bc.get("check")
+    which = "the largest failure below it" if rep.floor is not None else "the largest candidate"
+    what = "floor kind" if rep.floor is not None else "no floor"
     if rep.floor_kind == "budget_bound":
+        moves = "the floor moves" if rep.floor is not None else "the target is in reach"
         return (
-            f"floor kind: budget-bound: the largest failure below it, {_m(fail['params'])}, scored "
+            f"{what}: budget-bound: {which}, {_m(fail['params'])}, scored "
             f"{_result(fail)} and passes at {bc['multiple']:g}x the steps: {_result(check)}; "
-            "the floor moves with the training budget"
+            f"{moves} with the training budget"
         )
     if rep.floor_kind == "capacity_bound":
         return (
-            f"floor kind: capacity-bound up to {bc['multiple']:g}x the steps: the largest failure below "
-            f"it, {_m(fail['params'])}, scored {_result(fail)} and still fails at {bc['multiple']:g}x: "
+            f"{what}: capacity-bound up to {bc['multiple']:g}x the steps: {which}, "
+            f"{_m(fail['params'])}, scored {_result(fail)} and still fails at {bc['multiple']:g}x: "
             f"{_result(check)}"
         )
-    return f"floor kind: unchecked (budget check {bc.get('not_run') or 'not run'})"
+    what = "floor kind" if rep.floor is not None else "no floor"
+    return f"{what}: unchecked (budget check {bc.get('not_run') or 'not run'})"
 
 
 def _seed_lines(rep: FloorReport) -> list[str]:

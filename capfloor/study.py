@@ -153,8 +153,9 @@ class DecisionConfig:
             included), ``--trials``; a budget check adds at most ``seeds`` trainings.
         budget_check: once the bracket closes at the study's training budget ``B``, the largest
             failing candidate below the floor is retrained at ``budget_check x B`` steps (same seeds
-            protocol): a pass there makes the floor budget-bound, a failure capacity-bound up to that
-            budget. 0 turns the check off (the floor is then unchecked).
+            protocol): a pass there, more than ``2 x indifference`` above its result at ``B``, makes
+            the floor budget-bound, anything else capacity-bound up to that budget. 0 turns the check
+            off (the floor is then unchecked).
         budget_doublings: after a budget-bound check, search the bracket again at the larger budget
             (and check that floor) up to this many times; 0 only reports the kind.
     """

@@ -1,6 +1,6 @@
 # The embedded quick study: `capfloor search` with no arguments. Sized for a 2-core CPU: small
-# trainings, small evaluation batches, a coarse bracket, one extra seed (a run took 51 minutes pinned
-# to one core, demos included). At this budget (1,500 steps of batch 32, 20 demos per task) the 0.54M
+# trainings, small evaluation batches, a coarse bracket, one extra seed, a budget check at 2x the
+# steps (a run before the check took 51 minutes pinned to one core, demos included). At this budget (1,500 steps of batch 32, 20 demos per task) the 0.54M
 # preset scored 55% over the 20 tasks and the 0.034M 0% (one init state per task each, measured
 # here, task-set version 1), so the quick target is 30%; the paper's 95% needs a GPU-scale budget
 # (studies/libero.yaml).
@@ -28,5 +28,12 @@ decision:
   indifference: 0.1         # SPRT tells 20% from 40%: a few batches of 20 rollouts decide
   seeds: 2
   resolution: 2.0
-  max_trainings: 8
+  max_trainings: 7          # 8 before the budget check; the bracket closes in 6 (2 anchors, 2 cuts, 2 seeds)
+  # Is the floor a property of the size or of these 1,500 steps? The largest failure below it is
+  # retrained at 3,000 steps (same seeds protocol). Estimated cost on 2 cores: one 3,000-step training
+  # of a ~0.24M candidate plus its 20-100 rollouts, ~6 min, when it still fails (capacity-bound); two
+  # of them when it passes (budget-bound, the likely kind at this budget), ~12 min. With one training
+  # fewer (~4 min) make demo is estimated at 40-46 min against 37 before the check (not yet measured).
+  budget_check: 2.0
+  budget_doublings: 0       # 1: search the bracket again at 3,000 steps when budget-bound (~+30 min)
 seed: 0

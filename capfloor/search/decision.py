@@ -6,8 +6,10 @@ axis first, then bisection of the bracket, then confirmation seeds once the brac
 ``resolution``. A pass below a larger failing size is a lucky evaluation and is ignored.
 
 The budget check: once the bracket closes at budget ``B`` (the study's training steps), the largest
-failing candidate below the floor is retrained at ``budget_check x B`` under the same seeds protocol.
-If it passes there the floor is ``budget_bound`` (and with ``budget_doublings`` left, the bracket is
+failing candidate below the floor (with no floor, the largest candidate of the space) is retrained
+at ``budget_check x B`` under the same seeds protocol.
+If it passes there, by more than the indifference zone's width above its result at ``B``, the
+floor is ``budget_bound`` (and with ``budget_doublings`` left, the bracket is
 searched again at the larger budget, whose floor is checked the same way); if it still fails it is
 ``capacity_bound``; with the check off or impossible (nothing below the floor) it is ``unchecked``.
 Groups and the bracket are per budget: a pass at ``2B`` does not move the floor at ``B``.
@@ -173,8 +175,10 @@ def decide_floor(records: Sequence[TrialRecord], cfg: StudyConfig) -> FloorState
 
     See :func:`decide_bracket` for one budget. The check of a closed bracket is decided like any
     candidate under the seeds protocol: a pass needs all ``seeds`` (pooled); a failure is final unless
-    it is a single seed inside the indifference zone. The state is ``done`` once the last bracket is
-    done and its check decided (or not possible).
+    it is a single seed inside the indifference zone. A pass makes the floor budget-bound only with a
+    :func:`real_gain` over the failure (looked at after every check training, then once more on full
+    evaluations of all seeds at both budgets). The state is ``done`` once the last bracket is done and
+    its check decided (or not possible).
     """
     d = cfg.decision
     # One Group object per (candidate, budget), shared by every level, the check and ``all_groups``.
@@ -193,18 +197,23 @@ def decide_floor(records: Sequence[TrialRecord], cfg: StudyConfig) -> FloorState
         levels.append(state)
         state.levels = levels
         state.all_groups = all_groups
-        if not state.done or d.budget_check == 0 or state.lo is None or state.hi is None:
+        # With no floor (nothing in the space passes), the largest candidate is the one checked: is
+        # the target out of the space's reach, or only of the budget's?
+        if not state.done or d.budget_check == 0 or state.lo is None:
             return state
         state.check_budget = budget * d.budget_check
         state.check = _find(at(state.check_budget), state.lo.knobs)
         verdict = _check_verdict(state.check, cfg)
-        if verdict is None or (verdict == "pass" and not (state.lo.confirmed or d.seeds <= 1)):
-            # A pass is compared with the failure at this budget on equal terms: all its seeds, each
-            # evaluated in full (a failure the sequential test stopped early is biased low).
+        if state.check is not None:
+            if not real_gain(state.lo, state.check, cfg, full=False):
+                verdict = "fail"  # pass or fail, no further above the failure than noise takes it
+            elif verdict == "pass" and not (state.lo.confirmed or d.seeds <= 1):
+                verdict = None  # compare on equal terms: the failure's seeds too, each evaluated in full
+            elif verdict == "pass" and not real_gain(state.lo, state.check, cfg):
+                verdict = "fail"
+        if verdict is None:
             state.done, state.reason = False, "budget check"
             return state
-        if verdict == "pass" and not real_gain(state.lo, state.check, cfg):
-            verdict = "fail"
         if verdict == "fail":
             state.kind = "capacity_bound"
             return state
@@ -227,21 +236,27 @@ def _check_verdict(group: Group | None, cfg: StudyConfig) -> str | None:
     return None if _needs_confirmation(group, cfg) else "fail"
 
 
-def real_gain(before: Group, after: Group, cfg: StudyConfig) -> bool:
-    """Whether ``after`` (the larger budget) beats ``before`` by more than the indifference zone, and
-    significantly (one-sided Fisher exact test at ``decision.alpha``).
+def real_gain(before: Group, after: Group, cfg: StudyConfig, full: bool = True) -> bool:
+    """Whether ``after`` (the larger budget) beats ``before`` by more than the width of the
+    indifference zone (``2 x indifference``), and significantly (one-sided Fisher exact test at
+    ``decision.alpha``).
 
     The checked candidate was picked for failing just below the target: inside the zone it passes or
-    fails on noise alone, and that pass would call a capacity floor budget-bound. Only trainings that
-    ran the whole evaluation count when there are any (early stops, SPRT or hopeless, are biased).
+    fails on noise alone (seeds, rollouts, the sequential test's early stops), and that pass would call
+    a capacity floor budget-bound; a move across the whole zone is what the study cares about. With
+    ``full``, only trainings that ran the whole evaluation count when there are any (early stops,
+    SPRT or hopeless, are biased); without, every rollout so far (the quick look after each check).
     """
-    k0, n0 = _full_counts(before)
-    k1, n1 = _full_counts(after)
+    k0, n0 = _full_counts(before) if full else _all_counts(before)
+    k1, n1 = _full_counts(after) if full else _all_counts(after)
     if n0 == 0 or n1 == 0:
         return False
-    return (
-        k1 / n1 - k0 / n0 > cfg.decision.indifference and budget_gain_p(k0, n0, k1, n1) < cfg.decision.alpha
-    )
+    gain = k1 / n1 - k0 / n0
+    return gain > 2 * cfg.decision.indifference and budget_gain_p(k0, n0, k1, n1) < cfg.decision.alpha
+
+
+def _all_counts(group: Group) -> tuple[int, int]:
+    return sum(r.successes for r in group.records), sum(r.rollouts for r in group.records)
 
 
 def _full_counts(group: Group) -> tuple[int, int]:

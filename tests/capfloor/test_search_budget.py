@@ -92,3 +92,17 @@ def test_bad_budget_check_settings_are_one_line_errors(field, value, match):
     with pytest.raises(CapfloorError, match=match) as info:
         study_from_dict(data, source="bad.yaml")
     assert "\n" not in str(info.value) and str(info.value).startswith("bad.yaml:")
+
+
+def test_with_no_floor_the_largest_candidate_is_checked(tmp_path):
+    # 1,500 steps: nothing reaches 70% (9.66M: 65%); at 3,000 steps the largest candidate does.
+    short = _search(
+        tmp_path / "a", _study("out-of-budget", 0.7, seed=3), OracleBackend(steps=1500, oracle_seed=3)
+    )
+    state = short.work()
+    assert state.done and state.floor is None and "no candidate" in state.reason
+    assert state.kind == "budget_bound" and state.check.knobs == state.lo.knobs
+    assert state.lo.params == max(g.params for g in state.groups)
+    # Trained out, 99.9% is beyond every size: capacity-bound.
+    out = _search(tmp_path / "b", _study("out-of-reach", 0.999, seed=3), OracleBackend(oracle_seed=3)).work()
+    assert out.done and out.floor is None and out.kind == "capacity_bound"
