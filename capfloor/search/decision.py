@@ -115,8 +115,8 @@ class FloorState:
     kind: str = "unchecked"
     check: Group | None = None
     check_budget: float | None = None
-    levels: list[FloorState] = field(default_factory=list)
-    all_groups: list[Group] = field(default_factory=list)
+    levels: list[FloorState] = field(default_factory=list, repr=False)  # includes this state
+    all_groups: list[Group] = field(default_factory=list, repr=False)
 
     @property
     def floor(self) -> Group | None:
