@@ -372,6 +372,9 @@ def search_command(
     backend: str = typer.Option(
         "train_eval", "--backend", hidden=True, help="train_eval, oracle, or a JSON backend spec (tests)."
     ),
+    bench: bool = typer.Option(
+        True, "--bench/--no-bench", help="Export the floor to ONNX and measure its CPU latency at the end."
+    ),
 ):
     """Find the smallest MINERVA policy meeting --target; rerun the same command to resume."""
     from pathlib import Path
@@ -395,7 +398,7 @@ def search_command(
     )
     out = Path(run_dir) if run_dir else Path("runs") / cfg.name
     spec = json.loads(backend) if backend.startswith("{") else {"kind": backend}
-    run_search(cfg, run_dir=out, storage=storage, workers=workers, backend_spec=spec)
+    run_search(cfg, run_dir=out, storage=storage, workers=workers, backend_spec=spec, bench_floor=bench)
     report_run(out, storage=storage, console=Console())
 
 

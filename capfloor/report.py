@@ -104,6 +104,7 @@ class FloorReport:
     seed_spread: dict[str, Any] | None = None
     budgets: list[dict[str, Any]] = field(default_factory=list)
     multiknob: dict[str, Any] | None = None  # MultiKnobState.summary(), where the space has decoupled knobs
+    latency: dict[str, Any] | None = None  # capfloor.bench.floor_latency of the floor, once measured
 
 
 def _role(g: Group, state: FloorState) -> str:
@@ -347,6 +348,7 @@ def to_markdown(rep: FloorReport) -> str:
         "",
         *[f"- {line}" for line in _seed_lines(rep)],
         *[f"- {line}" for line in (rep.multiknob or {}).get("lines", [])],
+        *[f"- {line}" for line in _latency_lines(rep)],
         "",
         f"Status: {rep.status}. {rep.trainings} trainings, {rep.rollouts} rollouts.",
         "",
@@ -413,6 +415,8 @@ def print_report(rep: FloorReport, console: Any = None) -> None:
         console.print(line, style="yellow" if "WIDER" in line else None)
     for line in (rep.multiknob or {}).get("lines", []):
         console.print(line, style="bold")
+    for line in _latency_lines(rep):
+        console.print(line)
 
 
 def plot_scaling(rep: FloorReport, path: Path) -> None:
@@ -529,10 +533,30 @@ def load_run(run_dir: Path, storage: str | None = None) -> tuple[StudyConfig, li
     return cfg, records_from_study(study)
 
 
+def _latency_lines(rep: FloorReport) -> list[str]:
+    """The floor's deployment cost, from ``floor/latency.json`` (written when the search ended)."""
+    lat = rep.latency
+    if not lat:
+        return []
+    ms = lat["ms_per_control_step"]
+    cells = ", ".join(
+        f"{runtime} {' / '.join(f'{ms[runtime][n]:.2f}' for n in sorted(ms[runtime]))} ms"
+        for runtime in sorted(ms)
+    )
+    threads = "/".join(sorted(next(iter(ms.values()))))
+    return [
+        f"latency per control step at {threads} threads: {cells} (load {lat['load_avg_before']:.1f}); "
+        f"ONNX export: {lat['onnx_export']}"
+    ]
+
+
 def report_run(run_dir: Path, storage: str | None = None, console: Any = None) -> FloorReport:
     """``capfloor report RUN_DIR``: print the table and write the report files."""
     cfg, records = load_run(run_dir, storage)
     rep = build_report(cfg, records)
+    latency = Path(run_dir) / "floor" / "latency.json"
+    if latency.is_file():
+        rep.latency = json.loads(latency.read_text())
     out = write_report(rep, run_dir)
     print_report(rep, console)
     if console is not None:

@@ -15,12 +15,13 @@ from capfloor.demos import default_demos_study, ensure_demos
 from capfloor.errors import CapfloorError
 from capfloor.progress import search_bar
 from capfloor.search.backends import TrainEvalBackend, make_backend
-from capfloor.search.decision import FloorState
+from capfloor.search.decision import FloorState, TrialRecord, decide_floor
+from capfloor.search.multiknob import decoupled_knobs, multiknob_state
 from capfloor.search.runner import Search
 from capfloor.search.storage import ATTR_BACKEND, ATTR_CONFIG, check_task_list, open_storage, quiet_optuna
 from capfloor.study import StudyConfig, study_from_dict
 
-__all__ = ["run_search", "run_worker"]
+__all__ = ["floor_checkpoint", "measure_floor_latency", "run_search", "run_worker"]
 
 
 def _worker_entry(
@@ -120,6 +121,7 @@ def run_search(
     workers: int = 1,
     backend_spec: dict[str, Any] | None = None,
     progress: bool = True,
+    bench_floor: bool = True,
 ) -> FloorState:
     """``capfloor search``: create or resume the study, run ``workers`` local workers, return the floor."""
     quiet_optuna()
@@ -183,4 +185,38 @@ def run_search(
                 )
             state = search.state()
         bar.refresh()
+    if bench_floor and backend_spec.get("kind") == "train_eval" and state.done:
+        measure_floor_latency(search.records(), cfg, run_dir)
     return state
+
+
+def floor_checkpoint(records: list[TrialRecord], cfg: StudyConfig, run_dir: Path) -> Path | None:
+    """The checkpoint of the floor the report names (the smallest confirmed pass of either phase), its
+    lowest training seed; None without a floor."""
+    floor = multiknob_state(records, cfg).floor if decoupled_knobs(cfg.space) else None
+    floor = floor if floor is not None else decide_floor(records, cfg).floor
+    if floor is None:
+        return None
+    for rec in sorted(floor.records, key=lambda r: r.seed):
+        ckpt = Path(run_dir) / "trials" / str(rec.key) / "train" / "checkpoint"
+        if (ckpt / "config.json").is_file():
+            return ckpt
+    return None
+
+
+def measure_floor_latency(
+    records: list[TrialRecord], cfg: StudyConfig, run_dir: Path, steps: int = 100, warmup: int = 10
+) -> Path | None:
+    """The deployable floor: its ONNX export and its CPU latency (PyTorch and ONNX Runtime, 1 and 2
+    threads) in ``run_dir/floor/``, ``latency.json`` beside the export, which the report shows."""
+    from capfloor.bench import floor_latency
+
+    ckpt = floor_checkpoint(records, cfg, run_dir)
+    if ckpt is None:
+        return None
+    out = Path(run_dir) / "floor"
+    print(f"measuring the floor's CPU latency ({ckpt}): ONNX export, then PyTorch and ONNX Runtime")
+    result = floor_latency(ckpt, out, steps=steps, warmup=warmup)
+    path = out / "latency.json"
+    path.write_text(json.dumps(result, indent=1))
+    return path

@@ -320,3 +320,45 @@ def test_evaluation_workers_give_the_same_episodes_under_both_runtimes(exported_
                 env.close()
             ev._WORKER.clear()
     assert episodes["onnx"] == episodes["torch"]
+
+
+def test_a_finished_search_reports_its_floors_latency_and_export(exported_l1, tmp_path):
+    import math
+    import shutil
+
+    from capfloor.report import report_run
+    from capfloor.search import PAPER_CURVE, OracleBackend, run_search
+    from capfloor.search.entry import floor_checkpoint, measure_floor_latency
+    from capfloor.study import EvalBudget, SpaceConfig, StudyConfig
+
+    _, ckpt, out = exported_l1
+    base = OracleBackend().base_params
+    width = (math.sqrt(PAPER_CURVE[0][0] / base), math.sqrt(PAPER_CURVE[-1][0] / base))
+    cfg = StudyConfig(
+        name="latency",
+        tasks="oracle",
+        target=0.9,
+        space=SpaceConfig(base="oracle", width=width),
+        eval=EvalBudget(batch_inits=5, max_inits=50),
+    )
+    run = tmp_path / "run"
+    state = run_search(cfg, run_dir=run, backend_spec={"kind": "oracle"}, progress=False)
+    assert state.done and state.floor is not None
+    from capfloor.report import load_run
+
+    _, records = load_run(run)
+    assert floor_checkpoint(records, cfg, run) is None  # the oracle trains no checkpoint
+    # the floor's seed-0 trial gets a real checkpoint (and its export, which would take tens of seconds)
+    first = min(state.floor.records, key=lambda r: r.seed)
+    shutil.copytree(ckpt, run / "trials" / first.key / "train" / "checkpoint")
+    shutil.copytree(out, run / "floor" / "onnx")
+    assert floor_checkpoint(records, cfg, run) == run / "trials" / first.key / "train" / "checkpoint"
+    path = measure_floor_latency(records, cfg, run, steps=2, warmup=1)
+    assert path == run / "floor" / "latency.json"
+    rep = report_run(run)
+    assert set(rep.latency["ms_per_control_step"]) == {"torch", "onnx"}
+    md = (run / "report" / "floor.md").read_text()
+    assert "latency per control step at 1/2 threads: onnx" in md and str(run / "floor" / "onnx") in md
+    assert json.loads((run / "report" / "floor.json").read_text())["latency"]["onnx_export"] == str(
+        run / "floor" / "onnx"
+    )
