@@ -319,6 +319,9 @@ def search_command(
     backend: str = typer.Option(
         "train_eval", "--backend", hidden=True, help="train_eval, oracle, or a JSON backend spec (tests)."
     ),
+    overrides: list[str] = typer.Option(
+        None, "--set", help="Override a study field, KEY=VALUE (repeatable): --set train.steps=300."
+    ),
 ):
     """Find the smallest MINERVA policy meeting --target; rerun the same command to resume."""
     from pathlib import Path
@@ -327,9 +330,11 @@ def search_command(
 
     from capfloor.report import report_run
     from capfloor.search import run_search
-    from capfloor.study import check_target, resolve_study
+    from capfloor.study import apply_overrides, check_target, resolve_study
 
     cfg = resolve_study(study, tasks)
+    if overrides:
+        cfg = apply_overrides(cfg, overrides)
     if target is not None:
         try:
             check_target(target)

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -36,6 +37,7 @@ __all__ = [
     "study_from_dict",
     "resolve_study",
     "check_target",
+    "apply_overrides",
     "STUDIES_DIR",
 ]
 
@@ -323,3 +325,69 @@ def resolve_study(study: str | None, tasks: str | None) -> StudyConfig:
         return load_study(tasks)
     template = "libero" if tasks.startswith("libero") else "tabletop"
     return load_study(template).with_overrides(tasks=tasks, name=safe)
+
+
+# TrainConfig fields a trial fills in itself (the task set and the scaled model), so no study sets them.
+_TRAIN_FIXED = ("tasks", "model")
+
+
+def apply_overrides(cfg: StudyConfig, assignments: Sequence[str]) -> StudyConfig:
+    """A copy of ``cfg`` with ``KEY=VALUE`` assignments applied (``capfloor search --set``).
+
+    ``KEY`` is a dotted field path (``train.steps``, ``eval.max_inits``, ``space.width``,
+    ``space.overrides.head``, ``target``); ``VALUE`` is read as YAML (``300``, ``[0.2, 1.0]``, ``l1``).
+    The result is built through the study dataclasses, so a bad key or value raises the same one-line
+    :class:`CapfloorError` as a bad study file; ``train.*`` keys must be ``TrainConfig`` fields. Lowering
+    ``eval.max_inits`` below ``eval.batch_inits`` lowers ``batch_inits`` too unless it is also set, so
+    ``--set eval.max_inits=1`` alone gives a one-init evaluation.
+    """
+    import yaml
+
+    data = cfg.to_dict()
+    keys = []
+    for text in assignments:
+        key, sep, raw = text.partition("=")
+        key = key.strip()
+        if not sep or not key or any(not part for part in key.split(".")):
+            raise CapfloorError(f"--set {text!r} (write KEY=VALUE, e.g. --set train.steps=300)")
+        try:
+            value = yaml.safe_load(raw) if raw.strip() else None
+        except yaml.YAMLError as exc:
+            raise CapfloorError(f"--set {text!r}: the value is not valid YAML (quote or fix it)") from exc
+        *parents, leaf = key.split(".")
+        node = data
+        for depth, part in enumerate(parents):
+            child = node.get(part) if isinstance(node, dict) else None
+            if child is None and isinstance(node, dict) and depth > 0:
+                child = node[part] = {}  # a mapping field left empty (space.overrides, train.suite_weights)
+            if not isinstance(child, dict):
+                where = ".".join(parents[: depth + 1])
+                raise CapfloorError(f"--set {text!r}: {where} is not a section (e.g. train, eval, space)")
+            node = child
+        node[leaf] = value
+        keys.append(key)
+    if "eval.max_inits" in keys and "eval.batch_inits" not in keys:
+        budget = data["eval"]
+        if isinstance(budget.get("max_inits"), int) and budget["max_inits"] >= 1:
+            budget["batch_inits"] = min(budget["batch_inits"], budget["max_inits"])
+    new = study_from_dict(data, source="--set")
+    _check_train(new, source="--set")
+    return new
+
+
+def _check_train(cfg: StudyConfig, source: str) -> None:
+    """Raise if ``cfg.train`` names a field ``TrainConfig`` lacks or holds a value it rejects."""
+    from capfloor.train import TrainConfig
+
+    valid = [f.name for f in dataclasses.fields(TrainConfig) if f.name not in _TRAIN_FIXED]
+    unknown = sorted(set(cfg.train) - set(valid))
+    if unknown:
+        raise CapfloorError(f"{source}: unknown field train.{unknown[0]} (valid: {', '.join(valid)})")
+    kwargs = {"dataset": None, **cfg.train}
+    try:
+        # The model is chosen per trial; TrainConfig validates every other field without it.
+        TrainConfig(tasks=cfg.tasks, model=None, **kwargs)
+    except (TypeError, ValueError) as exc:
+        raise CapfloorError(f"{source}: train: {exc}") from exc
+    except CapfloorError as exc:
+        raise CapfloorError(f"{source}: {exc}".replace("TrainConfig.", "train.")) from exc

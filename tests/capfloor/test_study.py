@@ -8,7 +8,7 @@ import sys
 import pytest
 
 from capfloor.errors import CapfloorError
-from capfloor.study import STUDIES_DIR, load_study, resolve_study, study_from_dict
+from capfloor.study import STUDIES_DIR, apply_overrides, load_study, resolve_study, study_from_dict
 
 
 def _one_line_error(tmp_path, text: str) -> str:
@@ -91,3 +91,53 @@ def test_cli_rejects_targets_outside_0_1():
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: target=") and "(0, 1]" in lines[0]
+
+
+def test_set_overrides_study_fields_through_the_dataclasses():
+    base = load_study("libero")
+    cfg = apply_overrides(
+        base,
+        ["train.steps=300", "eval.max_inits=1", "space.width=[0.2, 1.0]", "space.overrides.head=flow"],
+    )
+    assert cfg.train["steps"] == 300 and cfg.train["batch_size"] == base.train["batch_size"]
+    # one init per task: the batch follows the lowered cap unless it is set too
+    assert cfg.eval.max_inits == 1 and cfg.eval.batch_inits == 1
+    assert cfg.space.width == (0.2, 1.0) and cfg.space.overrides == {"head": "flow"}
+    assert base.train["steps"] == 100_000 and base.eval.max_inits == 50  # the loaded study is unchanged
+    assert apply_overrides(base, ["target=0.5", "seed=3"]).target == 0.5
+
+
+@pytest.mark.parametrize(
+    "assignment, expected",
+    [
+        ("train.stpes=300", "unknown field train.stpes"),
+        ("train.steps=0", "train.steps=0"),
+        ("train.lr=fast", "train.lr='fast'"),
+        ("eval.max_inits=0", "eval.max_inits=0"),
+        ("eval.widht=3", "unknown field eval.widht"),
+        ("space.width=[1.0, 0.1]", "space.width=[1.0, 0.1]"),
+        ("colour=red", "unknown field 'colour'"),
+        ("target=2", "target=2"),
+        ("train.steps", "write KEY=VALUE"),
+        ("target.x=1", "target is not a section"),
+        ("train.steps=[1", "not valid YAML"),
+    ],
+)
+def test_bad_set_overrides_give_one_line_errors(assignment, expected):
+    with pytest.raises(CapfloorError) as err:
+        apply_overrides(load_study("libero"), [assignment])
+    message = str(err.value)
+    assert "\n" not in message and expected in message, message
+
+
+def test_cli_search_rejects_a_bad_set_in_one_line():
+    proc = subprocess.run(
+        [sys.executable, "-c", "from capfloor.cli import main; main()", "search", "--tasks", "libero"]
+        + ["--set", "train.steps=300", "--set", "eval.max_inits=none_of_these"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: --set: eval.max_inits='none_of_these'"), lines
