@@ -88,6 +88,9 @@ def demos(
     resolution: int = typer.Option(None, "--resolution", help="Camera pixels (64 tabletop, 256 LIBERO)."),
     noise: float = typer.Option(None, "--noise", help="Std of the expert's action noise."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing --out."),
+    workers: int = typer.Option(
+        1, "--workers", help="LIBERO: suites recorded in parallel processes (rerun to resume a cut-off run)."
+    ),
 ):
     """Record scripted-expert demos as a LeRobot v3 dataset (video storage)."""
     from capfloor.demos import DEFAULT_EPISODES_PER_TASK, DEFAULT_NOISE, record_demos
@@ -100,14 +103,28 @@ def demos(
         if not isinstance(ts, TabletopTaskSet):
             raise CapfloorError(f"--suites applies to tabletop only (got task set {taskset!r})")
         ts = TabletopTaskSet(suites=suites, seed=ts.seed)
-    summary = record_demos(
-        ts,
-        out,
-        episodes_per_task=episodes_per_task or DEFAULT_EPISODES_PER_TASK,
-        resolution=resolution,
-        noise=DEFAULT_NOISE if noise is None else noise,
-        overwrite=overwrite,
-    )
+    if getattr(ts, "make_demo_source", None) is not None:
+        # hours of rendering: per-task parts that a rerun resumes (capfloor.demos_parts)
+        from capfloor.demos_parts import record_demos_in_parts
+
+        summary = record_demos_in_parts(
+            ts,
+            out,
+            episodes_per_task=episodes_per_task or DEFAULT_EPISODES_PER_TASK,
+            resolution=resolution,
+            noise=DEFAULT_NOISE if noise is None else noise,
+            workers=workers,
+            overwrite=overwrite,
+        )
+    else:
+        summary = record_demos(
+            ts,
+            out,
+            episodes_per_task=episodes_per_task or DEFAULT_EPISODES_PER_TASK,
+            resolution=resolution,
+            noise=DEFAULT_NOISE if noise is None else noise,
+            overwrite=overwrite,
+        )
     typer.echo(
         f"wrote {summary.episodes} episodes ({summary.frames} frames, {summary.attempts} attempts) "
         f"to {summary.root} in {summary.seconds:.0f} s"

@@ -267,10 +267,12 @@ def record_demos(
     vcodec: str = DEFAULT_VCODEC,
     overwrite: bool = False,
     progress: bool = True,
+    on_episode=None,
 ) -> DemoSummary:
     """Roll out ``taskset``'s scripted expert on demo init states and write the successful episodes.
 
     The env's ``reset_demo(i)`` (when it has one) gives init states disjoint from the evaluation ones.
+    ``on_episode()`` is called after each kept episode (a parent process's progress bar).
     """
     if getattr(taskset, "make_expert", None) is None and getattr(taskset, "make_demo_source", None) is None:
         raise CapfloorError(f"task set {taskset.name!r} has no scripted expert (record demos another way)")
@@ -335,6 +337,8 @@ def record_demos(
                     bar.update(
                         job, advance=1, name=task.name, rate=f"{summary.episodes}/{summary.attempts} ok"
                     )
+                    if on_episode is not None:
+                        on_episode()
             finally:
                 source.close()
             summary.per_task[task.name] = kept

@@ -14,18 +14,18 @@ import pytest
 from capfloor.tasksets import OBS_STATE, get_taskset, image_key, taskset_names
 
 taskset_names()  # register the built-in task sets in their own order before importing libero directly
-expert_module = importlib.import_module("capfloor.tasksets.libero_expert")
+scene_module = importlib.import_module("capfloor.tasksets.libero_scene")
 libero = pytest.mark.libero
 
 
 def test_yaw_error_treats_the_two_finger_directions_alike():
     x, y = np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
-    assert abs(expert_module._yaw_error(x, y)) == pytest.approx(np.pi / 2)  # either way round
-    assert expert_module._yaw_error(x, -x) == pytest.approx(0.0, abs=1e-12)
+    assert abs(scene_module.yaw_error(x, y)) == pytest.approx(np.pi / 2)  # either way round
+    assert scene_module.yaw_error(x, -x) == pytest.approx(0.0, abs=1e-12)
     diagonal = np.array([1.0, 1.0, 0.0]) / np.sqrt(2)
-    assert expert_module._yaw_error(x, diagonal) == pytest.approx(np.pi / 4)
-    assert expert_module._yaw_error(x, -diagonal) == pytest.approx(np.pi / 4)  # the same grasp, turned less
-    assert expert_module._yaw_error(-x, np.array([1.0, -1.0, 0.0]) / np.sqrt(2)) == pytest.approx(-np.pi / 4)
+    assert scene_module.yaw_error(x, diagonal) == pytest.approx(np.pi / 4)
+    assert scene_module.yaw_error(x, -diagonal) == pytest.approx(np.pi / 4)  # the same grasp, turned less
+    assert scene_module.yaw_error(-x, np.array([1.0, -1.0, 0.0]) / np.sqrt(2)) == pytest.approx(-np.pi / 4)
 
 
 def _run(env, expert, task) -> tuple[bool, int]:
@@ -63,9 +63,7 @@ def test_expert_solves_a_task_from_an_eval_and_a_demo_init_state(suite, task_ind
 
 
 @libero
-def test_expert_works_through_a_two_object_goal_and_refuses_a_knob():
-    from capfloor.errors import CapfloorError
-
+def test_expert_works_through_a_two_object_goal():
     ts = get_taskset("libero_10")
     task = ts.tasks[0]  # put both the alphabet soup and the tomato sauce in the basket
     env = ts.make_env(task, cameras=False)
@@ -81,12 +79,23 @@ def test_expert_works_through_a_two_object_goal_and_refuses_a_knob():
         assert all(problem._eval_predicate(s) for s in problem.parsed_problem["goal_state"])
     finally:
         env.close()
-    stove = ts.tasks[2]  # turn on the stove and put the moka pot on it
-    env = ts.make_env(stove, cameras=False)
+
+
+@libero
+def test_a_goal_predicate_the_expert_cannot_do_is_a_one_line_error_naming_it():
+    from capfloor.errors import CapfloorError
+
+    ts = get_taskset("libero_object")
+    env = ts.make_env(ts.tasks[0], cameras=False)
     try:
         env.reset(0)
-        with pytest.raises(CapfloorError, match="(?i)turnon"):
+        problem = env.raw_env.env
+        # a real scene with a goal predicate no LIBERO suite's expert skill covers
+        problem.parsed_problem["goal_state"] = [["stack", "alphabet_soup_1", "basket_1"]]
+        with pytest.raises(CapfloorError) as err:
             ts.make_expert(env).reset()
+        message = str(err.value)
+        assert "(stack alphabet_soup_1 basket_1)" in message and "\n" not in message
     finally:
         env.close()
 
