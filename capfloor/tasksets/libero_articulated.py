@@ -22,7 +22,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from capfloor.tasksets.libero_scene import FINGER_BELOW, MAX_OPENING, Articulation, Goal, Scene
+from capfloor.tasksets.libero_scene import (
+    FINGER_BELOW,
+    MAX_OPENING,
+    Articulation,
+    Goal,
+    Scene,
+    yaw_error,
+)
 
 __all__ = ["ArticulatedSkill"]
 
@@ -51,6 +58,9 @@ STUCK_MOVE = {"slide": 0.004, "hinge": 0.04}
 RETREAT = 0.06
 REACHED_TOL = {"slide": 0.005, "hinge": 0.1}  # short of the aimed joint value by at most this
 MAX_PHASE_STEPS = 80
+KNOB_RADIUS = 0.07  # a hinged part whose geoms all lie this close to a vertical axis is a knob
+TWIST_DEPTH = 0.012  # twist: pad centre this far under the grip's top
+TWIST_STEP = 0.3  # twist: the wanted closing axis leads the knob by at most this (rad)
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -71,8 +81,15 @@ class ArticulatedSkill:
         self.scene = scene
         self.goal = goal
         art = scene.articulation(goal)
-        # An opening drawer moves out of its cabinet, away from any face a finger could push.
-        self.mode = "pull" if art.kind == "slide" and goal.relation == "open" else "push"
+        # An opening drawer moves out of its cabinet, away from any face a finger could push; a small
+        # part turning about a vertical axis (a knob) is grasped and twisted.
+        if art.kind == "slide":
+            self.mode = "pull" if goal.relation == "open" else "push"
+        else:
+            rel = scene.d.geom_xpos[art.geoms] - art.anchor
+            radius = np.linalg.norm(rel - np.outer(rel @ art.axis, art.axis), axis=1).max()
+            knob = abs(art.axis[2]) > 0.9 and radius < KNOB_RADIUS
+            self.mode = "twist" if knob else "push"
         self.sign = art.sign
         self.attempt = 0
         self.done = False
@@ -103,7 +120,7 @@ class ArticulatedSkill:
         """Where the grip site goes now: on the handle (pull), or behind the lever point along its
         current motion at the push height (push); follows the part as it moves."""
         lever = self._to_world(art, self.lever_local)
-        if self.mode == "pull":
+        if self.mode in ("pull", "twist"):
             return lever
         motion = self._motion(art, lever)
         motion[2] = 0.0
@@ -112,9 +129,12 @@ class ArticulatedSkill:
         return point
 
     def _lever(self, art: Articulation) -> int:
-        """The moving body's geom to push or pull (see the module docstring)."""
+        """The moving body's geom to push, pull or twist (see the module docstring)."""
         s = self.scene
         centres = s.d.geom_xpos[art.geoms]
+        if self.mode == "twist":  # the knob's grip: its tallest part
+            tops = [c[2] + _support(s, g, UP) for g, c in zip(art.geoms, centres, strict=True)]
+            return int(art.geoms[int(np.argmax(tops))])
         if self.mode == "pull":
             direction = self._motion(art, centres.mean(axis=0))
             return int(art.geoms[int(np.argmax(centres @ direction))])
@@ -129,6 +149,33 @@ class ArticulatedSkill:
         score = np.where(tall, score, -np.inf)
         return int(art.geoms[int(np.argmax(score))])
 
+    def _twist_grasp(self, art: Articulation, lever: int) -> np.ndarray:
+        """Twist: the grasp point on the knob's grip (nearest its axis, pads under its top) and the
+        closing axis across the grip's narrow side, kept in the knob's frame."""
+        s = self.scene
+        rot = s.d.geom_xmat[lever].reshape(3, 3)
+        half = s.m.geom_aabb[lever][3:]
+        centre = s.d.geom_xpos[lever].copy()
+        horizontal = [k for k in np.argsort(np.abs(rot[2]))[:2]]  # the box axes nearest the table plane
+        narrow, long = sorted(horizontal, key=lambda k: half[k])
+        along = _unit(np.array([rot[0, long], rot[1, long], 0.0]))
+        across = _unit(np.array([rot[0, narrow], rot[1, narrow], 0.0]))
+        offset = float(np.clip((art.anchor - centre) @ along, -0.6 * half[long], 0.6 * half[long]))
+        top = centre[2] + _support(s, lever, UP)
+        point = centre + along * offset
+        point[2] = max(top - TWIST_DEPTH, centre[2])
+        self.closing_local = s.d.xmat[art.body].reshape(3, 3).T @ across
+        self.grip_width = 2 * _support(s, lever, across)
+        return point
+
+    def _twist_axis(self, art: Articulation) -> np.ndarray:
+        """The wanted closing axis: the grasped one turned on towards the goal by at most TWIST_STEP."""
+        s = self.scene
+        current = s.d.xmat[art.body].reshape(3, 3) @ self.closing_local
+        turn = float(np.clip(art.goal_qpos - art.qpos, -TWIST_STEP, TWIST_STEP)) * float(np.sign(art.axis[2]))
+        c, si = np.cos(turn), np.sin(turn)
+        return _unit(np.array([c * current[0] - si * current[1], si * current[0] + c * current[1], 0.0]))
+
     # --- phases ---
 
     def _start(self) -> None:
@@ -136,6 +183,8 @@ class ArticulatedSkill:
         art = self._art()
         lever = self._lever(art)
         centre = s.d.geom_xpos[lever].copy()
+        if self.mode == "twist":
+            centre = self._twist_grasp(art, lever)
         if self.mode == "push" and art.kind == "hinge":
             # The fingers' outer edge at the lever's tip: the most torque without reaching past it
             # (past a knob's pointer lies the stove's burner).
@@ -181,6 +230,10 @@ class ArticulatedSkill:
         """The predicate holds and the joint is at (or past) the aimed value."""
         return self.scene.holds(self.goal) and self.sign * (art.goal_qpos - art.qpos) <= REACHED_TOL[art.kind]
 
+    def _grasped_axis(self) -> np.ndarray:
+        art = self._art()
+        return _unit(self.scene.d.xmat[art.body].reshape(3, 3) @ self.closing_local)
+
     def _shape(self, width: float) -> float:
         """Gripper command that brings the open fingers to ``width`` (robosuite's PandaGripper integrates
         the command's sign into ``current_action``, -1 open to +1 closed)."""
@@ -193,10 +246,15 @@ class ArticulatedSkill:
         s = self.scene
         eef = s.eef()
         pull = self.mode == "pull"
+        twist = self.mode == "twist"
+        grasping = pull or twist
         approach = -self.motion0 if pull else DOWN
         closing = UP if pull else self.motion0
         # Pull: the fingers open only so far round the handle, the upper one clear of the part above.
         grip = self._shape(self.handle_width + PULL_OPENING_MARGIN) if pull else 1.0
+        if twist:
+            closing = self._twist_axis(self._art()) if self.phase == "move" else self._grasped_axis()
+            grip = self._shape(self.grip_width + PULL_OPENING_MARGIN)
         for _ in range(10):
             self.count += 1
             c = self.count
@@ -210,6 +268,8 @@ class ArticulatedSkill:
             if self.phase == "over":
                 start = point + self.motion0 * STANDOFF if pull else point
                 aligned = float(s.eef_mat()[:, 2] @ approach) > np.cos(ALIGN_TOL)
+                if twist:
+                    aligned = aligned and abs(yaw_error(s.closing_axis(), closing)) < ALIGN_TOL
                 if (np.linalg.norm(eef[:2] - start[:2]) < POS_TOL * 1.5 and aligned) or c > MAX_PHASE_STEPS:
                     self._enter("descend")
                     continue
@@ -217,7 +277,7 @@ class ArticulatedSkill:
             if self.phase == "descend":
                 start = point + self.motion0 * STANDOFF if pull else point
                 if np.linalg.norm(eef - start) < POS_TOL or c > MAX_PHASE_STEPS:
-                    self._enter("approach" if pull else "move")
+                    self._enter("approach" if pull else "close" if twist else "move")
                     continue
                 target = start.copy()
                 if np.linalg.norm(eef[:2] - start[:2]) > DESCEND_XY_TOL:
@@ -233,7 +293,7 @@ class ArticulatedSkill:
                     self.q_mark, self.mark_count = art.qpos, 0
                     self._enter("move")
                     continue
-                return point, approach, closing, 1.0
+                return point, approach, None if twist else closing, 1.0
             if self.phase == "move":
                 if self._reached(art):
                     self._enter("release")
@@ -242,22 +302,24 @@ class ArticulatedSkill:
                 if self._stuck(art) or (pull and np.linalg.norm(eef - point) > 0.04):
                     self._retry()
                     continue
+                if twist:
+                    return point, approach, self._twist_axis(art), 1.0
                 lead = self._motion(art, self._to_world(art, self.lever_local))
                 target = point + lead * (PULL_LEAD if pull else PUSH_LEAD)
                 return target, approach, closing, grip
             if self.phase == "release":
-                if c > OPEN_STEPS or not pull:
+                if c > OPEN_STEPS or not grasping:
                     self._enter("back")
                     continue
                 return eef, approach, None, -1.0
             if self.phase == "back":
-                back = (self.motion0 if pull else -self.motion0) * RETREAT
+                back = (self.motion0 if pull else np.zeros(3) if twist else -self.motion0) * RETREAT
                 if c > 20:
                     if self.done:
                         return eef + UP * RETREAT, approach, None, -1.0
                     self._start()
                     continue
-                return eef + back + (0 if pull else UP * 0.03), approach, None, -1.0
+                return eef + back + (0 if pull else UP * (RETREAT if twist else 0.03)), approach, None, -1.0
             raise AssertionError(f"unknown phase {self.phase}")
         return eef, approach, None, grip
 
