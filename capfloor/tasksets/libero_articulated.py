@@ -306,7 +306,7 @@ class ArticulatedSkill:
                     return point, approach, self._twist_axis(art), 1.0
                 lead = self._motion(art, self._to_world(art, self.lever_local))
                 target = point + lead * (PULL_LEAD if pull else PUSH_LEAD)
-                return target, approach, closing, grip
+                return target, approach, closing, 1.0
             if self.phase == "release":
                 if c > OPEN_STEPS or not grasping:
                     self._enter("back")
