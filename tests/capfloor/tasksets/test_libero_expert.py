@@ -82,6 +82,53 @@ def test_expert_works_through_a_two_object_goal():
 
 
 @libero
+@pytest.mark.parametrize(
+    "task_index, mode",
+    [
+        (0, "pull"),  # open the middle drawer of the cabinet: grasp the handle, pull along the slide
+        (7, "twist"),  # turn on the stove: grasp the knob's grip, turn it about its axis
+    ],
+)
+def test_expert_moves_the_joint_an_articulated_goal_reads(task_index, mode):
+    ts = get_taskset("libero_goal")
+    task = ts.tasks[task_index]
+    env = ts.make_env(task, cameras=False)
+    expert = ts.make_expert(env)
+    try:
+        env.reset(0)
+        problem = env.raw_env.env
+        (goal,) = problem.parsed_problem["goal_state"]
+        assert not problem._eval_predicate(goal)
+        success, steps = _run(env, expert, task)
+        assert success, f"eval init 0 of {task.name}: phases {expert.skill.history}"
+        assert expert.skill.mode == mode and steps < task.max_steps
+        art = expert.scene.articulation(expert.goal)
+        # the joint the predicate reads moved past LIBERO's threshold, read from the model and the object
+        assert problem._eval_predicate(goal) and abs(art.qpos) > 0.1
+    finally:
+        env.close()
+
+
+@libero
+def test_expert_chains_an_articulated_goal_with_a_placement():
+    ts = get_taskset("libero_10")
+    task = ts.tasks[2]  # turn on the stove and put the moka pot on it
+    env = ts.make_env(task, cameras=False)
+    expert = ts.make_expert(env)
+    try:
+        env.reset(0)
+        problem = env.raw_env.env
+        success, _ = _run(env, expert, task)
+        assert success, f"eval init 0 of {task.name}: phases {expert.history}"
+        assert [g.relation for g in expert.goals] == ["turnon", "on"]
+        # the knob first, then the pick and place of the pot
+        assert expert.history[0] == "turnon flat_stove_1" and "close" in expert.history[1:]
+        assert all(problem._eval_predicate(s) for s in problem.parsed_problem["goal_state"])
+    finally:
+        env.close()
+
+
+@libero
 def test_a_goal_predicate_the_expert_cannot_do_is_a_one_line_error_naming_it():
     from capfloor.errors import CapfloorError
 
