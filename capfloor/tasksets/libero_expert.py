@@ -214,7 +214,9 @@ class LiberoExpert:
             if self.phase == "over":
                 grasp = self._grasp_point()
                 yaw = abs(yaw_error(s.closing_axis(), self._grasp_axis()))
-                if (np.linalg.norm(eef[:2] - grasp[:2]) < 0.01 and yaw < YAW_TOL) or c > 80:
+                # after a drawer's front grasp the hand turns back to pointing down before it descends
+                down = float(s.eef_mat()[:, 2] @ _DOWN) > np.cos(YAW_TOL)
+                if (np.linalg.norm(eef[:2] - grasp[:2]) < 0.01 and yaw < YAW_TOL and down) or c > 80:
                     self._enter("descend")
                     continue
                 return np.array([grasp[0], grasp[1], self.pick_z]), self._grasp_axis(), self._shape()
