@@ -80,7 +80,7 @@ def _run_app() -> int | None:
 @app.command("demos")
 def demos(
     taskset: str = typer.Argument(
-        "tabletop", help="Task set with a scripted expert (tabletop, libero_object, libero_spatial)."
+        "tabletop", help="Task set with a scripted expert (tabletop, libero, libero_object, ...)."
     ),
     out: str = typer.Option(..., "--out", help="Directory of the new LeRobot dataset."),
     suites: list[str] = typer.Option(None, "--suites", help="Only these suites (repeatable)."),
