@@ -43,7 +43,7 @@ def _success_rates(ts, tasks, episodes: int, init: str, noise: float) -> dict:
                 env.reset(i) if init == "eval" else env.reset_demo(i)
                 try:
                     expert.reset()
-                except CapfloorError as err:  # a goal the expert does not handle (a drawer, a knob)
+                except CapfloorError as err:  # a goal predicate the expert cannot do
                     out[task.name] = {"unsupported": str(err)}
                     break
                 success, done, steps = False, False, 0
