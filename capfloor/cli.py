@@ -80,7 +80,7 @@ def _run_app() -> int | None:
 @app.command("demos")
 def demos(
     taskset: str = typer.Argument(
-        "tabletop", help="Task set with a scripted expert (tabletop, libero_object, libero_spatial)."
+        "tabletop", help="Task set with a scripted expert (tabletop, libero, libero_object, ...)."
     ),
     out: str = typer.Option(..., "--out", help="Directory of the new LeRobot dataset."),
     suites: list[str] = typer.Option(None, "--suites", help="Only these suites (repeatable)."),
@@ -88,6 +88,9 @@ def demos(
     resolution: int = typer.Option(None, "--resolution", help="Camera pixels (64 tabletop, 256 LIBERO)."),
     noise: float = typer.Option(None, "--noise", help="Std of the expert's action noise."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing --out."),
+    workers: int = typer.Option(
+        1, "--workers", help="LIBERO: suites recorded in parallel processes (rerun to resume a cut-off run)."
+    ),
 ):
     """Record scripted-expert demos as a LeRobot v3 dataset (video storage)."""
     from capfloor.demos import DEFAULT_EPISODES_PER_TASK, DEFAULT_NOISE, record_demos
@@ -100,14 +103,28 @@ def demos(
         if not isinstance(ts, TabletopTaskSet):
             raise CapfloorError(f"--suites applies to tabletop only (got task set {taskset!r})")
         ts = TabletopTaskSet(suites=suites, seed=ts.seed)
-    summary = record_demos(
-        ts,
-        out,
-        episodes_per_task=episodes_per_task or DEFAULT_EPISODES_PER_TASK,
-        resolution=resolution,
-        noise=DEFAULT_NOISE if noise is None else noise,
-        overwrite=overwrite,
-    )
+    if getattr(ts, "make_demo_source", None) is not None:
+        # hours of rendering: per-task parts that a rerun resumes (capfloor.demos_parts)
+        from capfloor.demos_parts import record_demos_in_parts
+
+        summary = record_demos_in_parts(
+            ts,
+            out,
+            episodes_per_task=episodes_per_task or DEFAULT_EPISODES_PER_TASK,
+            resolution=resolution,
+            noise=DEFAULT_NOISE if noise is None else noise,
+            workers=workers,
+            overwrite=overwrite,
+        )
+    else:
+        summary = record_demos(
+            ts,
+            out,
+            episodes_per_task=episodes_per_task or DEFAULT_EPISODES_PER_TASK,
+            resolution=resolution,
+            noise=DEFAULT_NOISE if noise is None else noise,
+            overwrite=overwrite,
+        )
     typer.echo(
         f"wrote {summary.episodes} episodes ({summary.frames} frames, {summary.attempts} attempts) "
         f"to {summary.root} in {summary.seconds:.0f} s"
@@ -375,6 +392,9 @@ def search_command(
     bench: bool = typer.Option(
         True, "--bench/--no-bench", help="Export the floor to ONNX and measure its CPU latency at the end."
     ),
+    overrides: list[str] = typer.Option(
+        None, "--set", help="Override a study field, KEY=VALUE (repeatable): --set train.steps=300."
+    ),
 ):
     """Find the smallest MINERVA policy meeting --target; rerun the same command to resume."""
     from pathlib import Path
@@ -383,9 +403,11 @@ def search_command(
 
     from capfloor.report import report_run
     from capfloor.search import run_search
-    from capfloor.study import check_target, resolve_study
+    from capfloor.study import apply_overrides, check_target, resolve_study
 
     cfg = resolve_study(study, tasks)
+    if overrides:
+        cfg = apply_overrides(cfg, overrides)
     if target is not None:
         try:
             check_target(target)

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -37,6 +38,7 @@ __all__ = [
     "resolve_study",
     "check_target",
     "indifference_for_target",
+    "apply_overrides",
     "STUDIES_DIR",
 ]
 
@@ -422,3 +424,50 @@ def resolve_study(study: str | None, tasks: str | None) -> StudyConfig:
         # (data/<name>, where `capfloor train` and `capfloor tasks` look too), never over the template's.
         train["dataset"] = f"data/{safe}"
     return template.with_overrides(tasks=tasks, name=safe, train=train)
+
+
+def apply_overrides(cfg: StudyConfig, assignments: Sequence[str]) -> StudyConfig:
+    """A copy of ``cfg`` with ``KEY=VALUE`` assignments applied (``capfloor search --set``).
+
+    ``KEY`` is a dotted field path (``train.steps``, ``eval.max_inits``, ``space.width``,
+    ``space.overrides.head``, ``target``); ``VALUE`` is read as YAML (``300``, ``[0.2, 1.0]``, ``l1``).
+    The result is built through the study dataclasses, so a bad key or value raises the same one-line
+    :class:`CapfloorError` as a bad study file; ``train.*`` keys must be ``TrainConfig`` fields. Lowering
+    ``eval.max_inits`` below ``eval.batch_inits`` lowers ``batch_inits`` too unless it is also set, so
+    ``--set eval.max_inits=1`` alone gives a one-init evaluation.
+    """
+    import yaml
+
+    data = cfg.to_dict()
+    keys = []
+    for text in assignments:
+        key, sep, raw = text.partition("=")
+        key = key.strip()
+        if not sep or not key or any(not part for part in key.split(".")):
+            raise CapfloorError(f"--set {text!r} (write KEY=VALUE, e.g. --set train.steps=300)")
+        try:
+            value = yaml.safe_load(raw) if raw.strip() else None
+        except yaml.YAMLError as exc:
+            raise CapfloorError(f"--set {text!r}: the value is not valid YAML (quote or fix it)") from exc
+        *parents, leaf = key.split(".")
+        node = data
+        for depth, part in enumerate(parents):
+            child = node.get(part) if isinstance(node, dict) else None
+            if child is None and isinstance(node, dict) and depth > 0:
+                child = node[part] = {}  # a mapping field left empty (space.overrides, train.suite_weights)
+            if not isinstance(child, dict):
+                where = ".".join(parents[: depth + 1])
+                raise CapfloorError(f"--set {text!r}: {where} is not a section (e.g. train, eval, space)")
+            node = child
+        node[leaf] = value
+        keys.append(key)
+    if "eval.max_inits" in keys and "eval.batch_inits" not in keys:
+        budget = data["eval"]
+        if isinstance(budget.get("max_inits"), int) and budget["max_inits"] >= 1:
+            budget["batch_inits"] = min(budget["batch_inits"], budget["max_inits"])
+    new = study_from_dict(data, source="--set")  # train.* is checked against TrainConfig there
+    if "target" in keys and "decision.indifference" not in keys and new.target != cfg.target:
+        # as for --target: the study's zone was chosen for the study's target
+        zone = indifference_for_target(cfg.decision.indifference, cfg.target, new.target)
+        new = dataclasses.replace(new, decision=dataclasses.replace(new.decision, indifference=zone))
+    return new
