@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from capfloor.errors import CapfloorError
+from capfloor.search.storage import pid_alive
 from capfloor.sweep_config import SweepConfig, SweepPlan, TrainingJob, build_plan, sweep_from_dict
 
 __all__ = ["ATTR_SWEEP", "run_sweep", "run_sweep_worker", "is_sweep_study", "load_sweep_results"]
@@ -63,16 +64,6 @@ def is_sweep_study(storage: str, study_name: str) -> bool:
     return ATTR_SWEEP in study.user_attrs
 
 
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
 def _enqueue_missing(study, plan: SweepPlan) -> int:
     """Enqueue the trainings without a finished, waiting or live running trial; returns how many."""
     import optuna
@@ -87,7 +78,7 @@ def _enqueue_missing(study, plan: SweepPlan) -> int:
             continue
         if trial.state == TrialState.RUNNING:
             pid = int(trial.user_attrs.get("pid", 0))
-            if trial.user_attrs.get("host") == host and not _pid_alive(pid):
+            if trial.user_attrs.get("host") == host and not pid_alive(pid):
                 # A local process that died (Ctrl-C, SIGKILL) left it running; a journal has no
                 # heartbeat to fail it, so it stays RUNNING and a fresh trial resumes its training.
                 continue
