@@ -311,7 +311,7 @@ def test_evaluation_workers_give_the_same_episodes_under_both_runtimes(exported_
     _, ckpt, out = exported_l1
     episodes = {}
     for runtime, onnx_dir in (("torch", None), ("onnx", str(out))):
-        ev._worker_init(str(ckpt), TABLETOP, "temporal_ensembling", None, onnx_dir)
+        ev._worker_init(str(ckpt), TABLETOP, "temporal_ensembling", None, onnx_dir=onnx_dir)
         try:
             assert isinstance(ev._WORKER["policy"], OnnxPolicy) == (runtime == "onnx")
             episodes[runtime] = [ev._run_episode(job) for job in ((1, 0), (2, 5))]
