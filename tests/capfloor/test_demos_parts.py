@@ -19,7 +19,7 @@ class _Interrupt(KeyboardInterrupt):
 
 # slow: 95 s, and it renders LIBERO in the pytest process, whose EGL teardown leaves that process unable
 # to make another MuJoCo EGL context (every later in-process tabletop render of the default suite failed
-# with "Default framebuffer is not complete"). Run it with `pytest -m slow tests/capfloor/test_demos_parts.py`.
+# with "Default framebuffer is not complete"). Run it: `pytest -m slow tests/capfloor/test_demos_parts.py`.
 @pytest.mark.slow
 @pytest.mark.libero
 def test_a_cut_off_recording_resumes_without_recording_kept_tasks_again(tmp_path, monkeypatch):
