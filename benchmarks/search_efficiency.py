@@ -47,19 +47,24 @@ def _score(backend: OracleBackend, floor_params: float | None) -> tuple[bool, bo
     return within, backend.true_success(floor_params) >= 0.94
 
 
-def run_capfloor(seed: int, seed_sd: float, decision: DecisionConfig, tmp: Path) -> dict:
-    backend = _oracle(seed, seed_sd)
+def _paper_study(name: str, target: float, backend, decision: DecisionConfig, seed: int) -> StudyConfig:
+    """The paper's width range on ``backend`` (its smallest to largest preset), 50 inits in batches of 5."""
     base = backend.base_params
     width = (math.sqrt(PAPER_CURVE[0][0] / base), math.sqrt(PAPER_CURVE[-1][0] / base))
-    cfg = StudyConfig(
-        name=f"bench-{seed}",
+    return StudyConfig(
+        name=name,
         tasks="oracle",
-        target=TARGET,
+        target=target,
         space=SpaceConfig(base="oracle", width=width),
         eval=EvalBudget(batch_inits=5, max_inits=50),
         decision=decision,
         seed=seed,
     )
+
+
+def run_capfloor(seed: int, seed_sd: float, decision: DecisionConfig, tmp: Path) -> dict:
+    backend = _oracle(seed, seed_sd)
+    cfg = _paper_study(f"bench-{seed}", TARGET, backend, decision, seed)
     search = Search(cfg, backend, tmp / f"r{seed}", open_storage(":memory:", tmp))
     state = search.work()
     recs = [r for r in search.records() if r.state == "complete"]
@@ -106,17 +111,7 @@ def run_budget_check(seed: int, kind: str, seed_sd: float, decision: DecisionCon
     """One search on the budget-bound or capacity-bound oracle; the floor kind it reports."""
     steps, target = BUDGET_ORACLES[kind]
     backend = OracleBackend(oracle_seed=seed, seed_sd=seed_sd, steps=steps)
-    base = backend.base_params
-    width = (math.sqrt(PAPER_CURVE[0][0] / base), math.sqrt(PAPER_CURVE[-1][0] / base))
-    cfg = StudyConfig(
-        name=f"budget-{kind}-{seed}",
-        tasks="oracle",
-        target=target,
-        space=SpaceConfig(base="oracle", width=width),
-        eval=EvalBudget(batch_inits=5, max_inits=50),
-        decision=decision,
-        seed=seed,
-    )
+    cfg = _paper_study(f"budget-{kind}-{seed}", target, backend, decision, seed)
     search = Search(cfg, backend, tmp / f"b{kind}{seed}", open_storage(":memory:", tmp))
     state = search.work()
     recs = [r for r in search.records() if r.state == "complete"]
