@@ -115,6 +115,40 @@ def _graphs(policy):
     return EncodeNewestFrame().eval(), ChunkFromFeatures().eval()
 
 
+def _task_graph(policy):
+    """The module that becomes ``encode_task.onnx``: the newest frame's encoding for one task, with
+    that task's FiLM folded into the depthwise convs (``VisionEncoder.fold_film``), and the table of
+    every task's folded weights under the graph's initialiser names.
+
+    Its buffers hold task 0's weights; a runtime swaps in another task's row of the table at episode
+    start (:meth:`OnnxPolicy._task_session`). Returns (module, {name: (n_tasks, ...) float32 array})."""
+    import numpy as np
+    import torch
+    from torch import nn
+
+    from minerva_models.encoder import preprocess_images
+
+    encoder, cfg = policy.encoder, policy.config
+    with torch.no_grad():
+        rows = [encoder.fold_film(policy.task_embed.weight[t]) for t in range(cfg.n_tasks)]
+    tables = {name: np.stack([row[name].numpy() for row in rows]).astype(np.float32) for name in rows[0]}
+
+    class EncodeNewestFrameForTask(nn.Module):
+        """images uint8 (N, V, 3, S, S) -> features (N, V, F), for the task whose weights it holds."""
+
+        def __init__(self):
+            super().__init__()
+            self.policy = policy
+            for name, value in rows[0].items():
+                self.register_buffer(name, value.clone())
+
+        def forward(self, images: torch.Tensor) -> torch.Tensor:
+            crops = preprocess_images(images[:, None], cfg.image_size, cfg.crop_size, False, None)[:, 0]
+            return encoder.forward_folded(crops, {name: getattr(self, name) for name in tables})
+
+    return EncodeNewestFrameForTask().eval(), tables
+
+
 def _export_graph(module, args: tuple, graph: dict[str, Any], directory: Path) -> None:
     """Trace ``module`` with torch's dynamo exporter into ``directory / graph["file"]``; every input's
     first axis is the batch (dynamic)."""
@@ -143,6 +177,19 @@ def _export_graph(module, args: tuple, graph: dict[str, Any], directory: Path) -
     program.save(str(directory / graph["file"]))
 
 
+def _check_task_initializers(path: Path, tables: dict[str, Any]) -> None:
+    """The runtime swaps a task's weights in by initialiser name: every table must name one."""
+    import onnx
+
+    names = {init.name for init in onnx.load(str(path)).graph.initializer}
+    missing = sorted(set(tables) - names)
+    if missing:
+        raise CapfloorError(
+            f"ONNX export of {path.name} lost the task weights {missing[:3]} (export with task_graph=False "
+            "and report the torch version)"
+        )
+
+
 def export_onnx_policy(
     policy,
     out: str | Path,
@@ -150,6 +197,7 @@ def export_onnx_policy(
     extra: dict[str, Any] | None = None,
     weights_sha256: str | None = None,
     input_size: int | None = None,
+    task_graph: bool = True,
 ) -> Path:
     """Write ``policy``'s ONNX graphs and ``manifest.json`` into ``out`` (replacing an earlier export).
 
@@ -157,7 +205,11 @@ def export_onnx_policy(
     recorded so that :func:`onnx_export_is_current` can tell a stale export from a current one.
     ``input_size``: the frame size the encode graph takes (default: the training data's camera
     resolution, ``extra["data_resolution"]``, else ``config.image_size``); frames at another size than
-    ``image_size`` are resized inside the graph, as :func:`preprocess_images` resizes them."""
+    ``image_size`` are resized inside the graph, as :func:`preprocess_images` resizes them.
+    ``task_graph``: also write ``encode_task.onnx`` and its table (see :func:`_task_graph`), the
+    faster encoder that :class:`OnnxPolicy` runs when a batch holds one task (1.4x at one thread on
+    the 0.54M; ``benchmarks/latency.py``)."""
+    import numpy as np
     import torch
 
     from minerva_models.onnx_policy import MANIFEST, MANIFEST_VERSION
@@ -190,6 +242,17 @@ def export_onnx_policy(
         }
         _export_graph(encode, (images, task), graphs["encode"], tmp)
         _export_graph(chunk, chunk_args, graphs["chunk"], tmp)
+        if task_graph:
+            folded, tables = _task_graph(policy)
+            graphs["encode_task"] = {
+                "file": "encode_task.onnx",
+                "inputs": ["images"],
+                "outputs": ["features"],
+                "task_tables": "encode_task.npz",
+            }
+            _export_graph(folded, (images,), graphs["encode_task"], tmp)
+            _check_task_initializers(tmp / graphs["encode_task"]["file"], tables)
+            np.savez(tmp / graphs["encode_task"]["task_tables"], **tables)
         manifest = {
             "format": "minerva-onnx",
             "manifest_version": MANIFEST_VERSION,

@@ -17,6 +17,10 @@ from minerva_models.config import MinervaConfig
 
 __all__ = ["VisionEncoder", "crop_offsets", "preprocess_images"]
 
+FoldedFiLM = dict[str, torch.Tensor]
+"""Per-view depthwise weights with BatchNorm and one task's FiLM folded in (see
+:meth:`VisionEncoder.fold_film`): ``"w_{view}_{stage}_{block}"`` (C, 1, 3, 3) and ``"b_..."`` (C,)."""
+
 
 def crop_offsets(
     b: int, v: int, margin: int, generator: torch.Generator | None, device: torch.device
@@ -241,3 +245,40 @@ class VisionEncoder(nn.Module):
                 x = block(x, cond, fold_bn)
         kp = self.keypoints(x).reshape(m, v, -1)  # (M, V, 2K)
         return torch.stack([proj(kp[:, i]) for i, proj in enumerate(self.proj)], dim=1)  # (M, V, F)
+
+    @torch.no_grad()
+    def fold_film(self, task_embed: torch.Tensor) -> FoldedFiLM:
+        """One task's FiLM folded, per view, into each residual block's depthwise conv (eval mode).
+
+        The task is fixed for an episode, so each block's ``(1 + gamma) * BN(dw(x)) + beta`` is one
+        depthwise conv with per-view weights. ``task_embed`` (E,) -> :data:`FoldedFiLM`, for
+        :meth:`forward_folded`: with no FiLM, BatchNorm or broadcast left between the convs, a
+        runtime keeps a whole block in its blocked conv layout (ONNX Runtime's NCHWc)."""
+        folded: FoldedFiLM = {}
+        for v in range(self.view_embed.shape[0]):
+            cond = task_embed + self.view_embed[v]  # (E,)
+            for s, blocks in enumerate(self.stages):
+                for i, block in enumerate(blocks):
+                    gamma, beta = block.film(cond).chunk(2)  # (C,) each
+                    weight, bias = _fold_bn(block.dw, block.norm)
+                    folded[f"w_{v}_{s}_{i}"] = weight * (1.0 + gamma).view(-1, 1, 1, 1)  # (C, 1, 3, 3)
+                    folded[f"b_{v}_{s}_{i}"] = bias * (1.0 + gamma) + beta  # (C,)
+        return folded
+
+    def forward_folded(self, images: torch.Tensor, folded: FoldedFiLM) -> torch.Tensor:
+        """:meth:`forward` in eval mode for the one task whose FiLM is ``folded`` (:meth:`fold_film`):
+        images (M, V, 3, S, S) float in [0, 1] -> (M, V, F), one CNN branch per view.
+
+        Written for export: contiguous (NCHW) maps and plain convs, which an ONNX runtime lays out
+        itself (the channels-last matmul of :func:`_pointwise` would trace into transposes)."""
+        feats = []
+        for v, proj in enumerate(self.proj):
+            x = images[:, v] * 2.0 - 1.0  # (M, 3, S, S)
+            x = self.stem(x, True)
+            for s, (down, blocks) in enumerate(zip(self.downs, self.stages, strict=True)):
+                x = x if isinstance(down, nn.Identity) else down(x, True)
+                for i, block in enumerate(blocks):
+                    h = _conv(block.dw, x, folded[f"w_{v}_{s}_{i}"], folded[f"b_{v}_{s}_{i}"])
+                    x = block.pw(F.silu(h)) + x
+            feats.append(proj(self.keypoints(x).reshape(x.shape[0], -1)))  # (M, F)
+        return torch.stack(feats, dim=1)  # (M, V, F)

@@ -93,11 +93,21 @@ class OnnxPolicy:
         directory: an export directory with ``manifest.json``.
         threads: ONNX Runtime intra-op threads per session.
         spinning: busy-wait between ops (None: from ``OMP_WAIT_POLICY``; see :func:`session_options`).
+        use_task_graph: encode with ``encode_task.onnx`` where the export has it (see
+            :meth:`_task_session`); False runs the task-generic ``encode.onnx`` only.
     """
+
+    MAX_TASK_SESSIONS = 64  # one session holds ~1.5 MB of packed 0.54M weights; LIBERO-90 has 90 tasks
 
     training = False
 
-    def __init__(self, directory: str | Path, threads: int = 1, spinning: bool | None = None):
+    def __init__(
+        self,
+        directory: str | Path,
+        threads: int = 1,
+        spinning: bool | None = None,
+        use_task_graph: bool = True,
+    ):
         import onnxruntime as ort
 
         path = Path(directory)
@@ -121,14 +131,20 @@ class OnnxPolicy:
         self.input_size = int(manifest.get("input_size", self.config.image_size))  # frames the encoder takes
         self.threads = threads
         opts = session_options(threads, spinning)
+        self._opts = opts
         self._sessions = {}
         for name, graph in manifest["graphs"].items():
             file = path / graph["file"]
             if not file.is_file():
                 raise MinervaError(f"ONNX export {str(path)!r} has no {graph['file']} (export again)")
-            self._sessions[name] = ort.InferenceSession(
-                str(file), sess_options=opts, providers=["CPUExecutionProvider"]
-            )
+            if name != "encode_task":  # built per task, on first use (_task_session)
+                self._sessions[name] = ort.InferenceSession(
+                    str(file), sess_options=opts, providers=["CPUExecutionProvider"]
+                )
+        self._task_model = None
+        self._task_sessions: dict[int, Any] = {}
+        if "encode_task" in manifest["graphs"] and use_task_graph:
+            self._load_task_graph(manifest["graphs"]["encode_task"])
         norm = manifest["normalization"]
         self._action_min = torch.tensor(norm[ACTION]["min"], dtype=torch.float32)
         self._action_max = torch.tensor(norm[ACTION]["max"], dtype=torch.float32)
@@ -167,12 +183,54 @@ class OnnxPolicy:
                 f"{s}, {s}) uint8 (render at the export's input_size, views in the order {list(cfg.views)})"
             )
         b, t = images.shape[:2]
-        task = self._task_array(task_index, b)
-        frames = images.to(torch.uint8).reshape(b * t, *images.shape[2:]).numpy()
-        (feats,) = self._sessions["encode"].run(
-            None, {"images": np.ascontiguousarray(frames), "task_index": np.repeat(task, t)}
-        )
+        task = np.repeat(self._task_array(task_index, b), t)  # (B*T,)
+        frames = np.ascontiguousarray(images.to(torch.uint8).reshape(b * t, *images.shape[2:]).numpy())
+        if self._task_model is None:
+            (feats,) = self._sessions["encode"].run(None, {"images": frames, "task_index": task})
+        else:  # one run per task in the batch (one in a control loop)
+            feats = np.empty((b * t, cfg.n_views, cfg.view_feature_dim), np.float32)
+            for u in np.unique(task):
+                rows = task == u
+                (feats[rows],) = self._task_session(int(u)).run(None, {"images": frames[rows]})
         return torch.from_numpy(feats).reshape(b, t, *feats.shape[1:])
+
+    def _load_task_graph(self, graph: dict[str, Any]) -> None:
+        import onnx
+
+        tables_file = self.path / graph.get("task_tables", "")
+        if not tables_file.is_file():
+            raise MinervaError(f"ONNX export {str(self.path)!r} has no {tables_file.name} (export again)")
+        with np.load(tables_file) as tables:
+            self._task_tables = {name: tables[name] for name in tables.files}
+        self._task_model = onnx.load(str(self.path / graph["file"]))
+        inits = {init.name: init for init in self._task_model.graph.initializer}
+        n_tasks = self.config.n_tasks
+        bad = [n for n, table in self._task_tables.items() if n not in inits or table.shape[0] != n_tasks]
+        if bad:
+            raise MinervaError(
+                f"ONNX export {str(self.path)!r}: {graph['file']} and its table disagree on {bad[:3]} "
+                "(export again)"
+            )
+        self._task_inits = {name: inits[name] for name in self._task_tables}
+
+    def _task_session(self, task: int):
+        """The session of ``encode_task.onnx`` with ``task``'s folded FiLM weights as its constants.
+
+        Built on the task's first use (~0.1-0.3 s, once per task and process): the weights must be
+        initialisers, not inputs, for ONNX Runtime to pack them into its blocked conv layout."""
+        import onnxruntime as ort
+        from onnx import numpy_helper
+
+        session = self._task_sessions.pop(task, None)
+        if session is None:
+            for name, init in self._task_inits.items():
+                init.CopyFrom(numpy_helper.from_array(self._task_tables[name][task], name))
+            model = self._task_model.SerializeToString()
+            session = ort.InferenceSession(model, sess_options=self._opts, providers=["CPUExecutionProvider"])
+            if len(self._task_sessions) >= self.MAX_TASK_SESSIONS:
+                self._task_sessions.pop(next(iter(self._task_sessions)))  # the least recently used
+        self._task_sessions[task] = session  # re-inserted: most recently used last
+        return session
 
     def conditioning(
         self, features: torch.Tensor, state: torch.Tensor, task_index: torch.Tensor

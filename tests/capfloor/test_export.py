@@ -130,6 +130,25 @@ def test_onnx_actions_match_pytorch_over_200_control_steps(exported):
     assert torch_actions.std(axis=0).min() > 1e-3  # the actions follow the observations
 
 
+def test_the_task_graph_encodes_every_task_as_the_generic_graph_does(exported):
+    """encode_task.onnx (FiLM folded per task and view) against encode.onnx (FiLM in the graph)."""
+    policy, _, out = exported
+    fast, generic = OnnxPolicy(out, threads=1), OnnxPolicy(out, threads=1, use_task_graph=False)
+    cfg, n = policy.config, policy.config.n_tasks
+    rng = np.random.default_rng(3)
+    frame = rng.integers(0, 256, (1, 1, cfg.n_views, 3, fast.input_size, fast.input_size), dtype=np.uint8)
+    images = torch.from_numpy(np.repeat(frame, n, axis=0))  # the same frame under every task
+    task = torch.arange(n)
+    a, b = fast.encode_frames(images, task), generic.encode_frames(images, task)
+    assert a.shape == (n, 1, cfg.n_views, cfg.view_feature_dim)
+    assert (a - b).abs().max() <= 1e-5
+    assert sorted(fast._task_sessions) == list(range(n)) and not generic._task_sessions
+    assert (a[0] - a[1]).abs().max() > 1e-3  # each task's folded weights differ
+    with torch.inference_mode():
+        ref = policy.encode_frames(images, task)
+    assert (a - ref).abs().max() <= 1e-5
+
+
 def test_every_strategy_and_a_batch_of_envs_match_pytorch(exported):
     policy, _, out = exported
     onnx_policy = OnnxPolicy(out, threads=1)
