@@ -99,7 +99,7 @@ def policy_task_ids(
     Raises:
         CapfloorError: a task whose instruction the checkpoint never saw, or ids outside its table.
     """
-    from capfloor.data import normalize_instruction
+    from capfloor.data_source import normalize_instruction
 
     by_text: dict[str, int] = {}
     for task_id, text in sorted(task_map.items()):

@@ -476,7 +476,8 @@ def train(cfg: TrainConfig, out_dir: Path, progress: bool = True) -> Path:
     """
     import torch
 
-    from capfloor.data import Prefetcher, WindowSampler, load_demos
+    from capfloor.data import load_demos
+    from capfloor.data_batches import Prefetcher, WindowSampler
     from capfloor.tasksets import get_taskset
     from minerva_models import MinervaPolicy, count_parameters
 

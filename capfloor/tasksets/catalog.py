@@ -58,7 +58,7 @@ def data_status(name: str, ts: TaskSet) -> tuple[bool, str]:
     has changed since), and where a repo id was found in the lerobot or Hugging Face cache. Absent:
     whether the default study records them on first use (:func:`capfloor.demos.default_demos_study`).
     """
-    from capfloor.data import resolve_dataset_root
+    from capfloor.data_source import resolve_dataset_root
     from capfloor.demos import default_demos_study
 
     if ts.dataset is None:

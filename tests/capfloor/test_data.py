@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from _tiny import INSTRUCTIONS, TinyTaskSet, frame_value, write_tiny_dataset
 
-from capfloor import data as data_mod
+from capfloor import data_frames
 from capfloor.data import Prefetcher, WindowSampler, load_demos, resolve_views
 from capfloor.errors import CapfloorError
 
@@ -37,7 +37,7 @@ def test_frames_decoded_once_into_a_reused_cache(tiny_root, monkeypatch):
     def no_rebuild(*args, **kwargs):
         raise AssertionError("the cache was rebuilt")
 
-    monkeypatch.setattr(data_mod, "_build_cache", no_rebuild)
+    monkeypatch.setattr(data_frames, "_build_cache", no_rebuild)
     again = load_demos(tiny_root, TinyTaskSet(), image_size=36, progress=False)
     np.testing.assert_array_equal(np.asarray(again.frames), np.asarray(demos.frames))
     with pytest.raises(AssertionError, match="rebuilt"):  # another resolution is another cache
