@@ -261,7 +261,7 @@ class StudyConfig:
         """The typed ``capfloor.train.TrainConfig`` of one trial: ``train`` plus the task set, the
         candidate's model config and the training seed (``changes``: e.g. the budget check's steps).
         ``ValueError`` names the bad ``train.<field>``."""
-        from capfloor.train import TrainConfig
+        from capfloor.train_config import TrainConfig
 
         valid = [f.name for f in dataclasses.fields(TrainConfig) if f.name not in _TRAIN_SET_BY_STUDY]
         set_by_study = sorted(set(self.train) & set(_TRAIN_SET_BY_STUDY))

@@ -348,7 +348,7 @@ class SweepPlan:
 
 
 def _model_config(cfg: SweepConfig, variant: VariantConfig, taskset):
-    from capfloor.train import build_model_config, model_config_for
+    from capfloor.train_config import build_model_config, model_config_for
     from minerva_models import scale_config
 
     head = variant.head or cfg.head
