@@ -234,7 +234,7 @@ def load_sweep_results(run_dir: Path, storage: str | None = None) -> tuple[Sweep
         study = _open_study(cfg.name, run_dir, storage, create=False)
         for trial in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)):
             results.update(trial.user_attrs.get(_ATTR_RESULTS) or {})
-    from capfloor.evaluate import EvalResult
+    from capfloor.eval_result import EvalResult
 
     for ev in plan.evals:
         file = run_dir / "evals" / f"{ev.key}.json"

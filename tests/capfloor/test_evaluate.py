@@ -124,20 +124,20 @@ def test_evaluation_errors_are_one_line(tmp_path):
 
 
 def test_a_worker_keeps_no_more_envs_alive_than_the_task_set_allows():
-    from capfloor import evaluate as ev
+    from capfloor import eval_worker as ew
 
-    ev._worker_init(ev.EXPERT, "_capped:tabletop_one_live_env", "temporal_ensembling", None)
+    ew.worker_init(ew.EXPERT, "_capped:tabletop_one_live_env", "temporal_ensembling", None)
     try:
-        first = ev._run_episode((0, 3))
-        ev._run_episode((1, 3))
-        assert list(ev._WORKER["envs"]) == [1]  # task 0's env was closed to make room
-        again = ev._run_episode((0, 3))  # rebuilt, and the rollout is the same
-        assert list(ev._WORKER["envs"]) == [0]
+        first = ew.run_episode((0, 3))
+        ew.run_episode((1, 3))
+        assert list(ew.WORKER["envs"]) == [1]  # task 0's env was closed to make room
+        again = ew.run_episode((0, 3))  # rebuilt, and the rollout is the same
+        assert list(ew.WORKER["envs"]) == [0]
         assert again == first
     finally:
-        for env in ev._WORKER["envs"].values():
+        for env in ew.WORKER["envs"].values():
             env.close()
-        ev._WORKER.clear()
+        ew.WORKER.clear()
 
 
 def test_with_few_live_envs_rollouts_run_task_by_task():
@@ -168,7 +168,7 @@ def _checkpoint(path, task_map, head="l1", extra=None, n_tasks=None):
 def test_tasks_sharing_an_instruction_run_with_their_shared_id(tmp_path, monkeypatch):
     """LIBERO-90's case: 3 tasks, 2 ids. The evaluation must use ``task.task_id`` and a 2-row table."""
     import minerva_models
-    from capfloor import evaluate as ev
+    from capfloor import eval_worker as ew
     from capfloor.tasksets import get_taskset
     from capfloor.train import model_config_for
     from minerva_models import get_preset
@@ -189,14 +189,14 @@ def test_tasks_sharing_an_instruction_run_with_their_shared_id(tmp_path, monkeyp
         return executor
 
     monkeypatch.setattr(minerva_models, "make_executor", spy)
-    ev._worker_init(str(checkpoint), name, "temporal_ensembling", None, evaluator.policy_ids)
+    ew.worker_init(str(checkpoint), name, "temporal_ensembling", None, evaluator.policy_ids)
     try:
         for task in range(3):
-            ev._run_episode((task, 0))
+            ew.run_episode((task, 0))
     finally:
-        for env in ev._WORKER["envs"].values():
+        for env in ew.WORKER["envs"].values():
             env.close()
-        ev._WORKER.clear()
+        ew.WORKER.clear()
     assert rows == [0, 1, 0]
 
 
