@@ -56,12 +56,13 @@ def _physics_step_s(taskset_name: str, task_index: int, steps: int) -> float:
     """The same step with the cameras off (``use_camera_obs=False``), through the raw LIBERO env."""
     from capfloor.tasksets import get_taskset
     from capfloor.tasksets import libero as lib
+    from capfloor.tasksets.libero_sim import import_libero, quiet, suite_benchmark
 
     ts = get_taskset(taskset_name)
     task = ts.tasks[task_index]
-    _, offscreen_env, _ = lib._libero()
-    suite = lib._benchmark(task.suite)
-    with lib._quiet():
+    _, offscreen_env, _ = import_libero()
+    suite = suite_benchmark(task.suite)
+    with quiet():
         env = offscreen_env(
             bddl_file_name=suite.get_task_bddl_file_path(task.index),
             use_camera_obs=False,

@@ -18,6 +18,8 @@ from capfloor.tasksets import OBS_STATE, get_taskset, image_key, taskset_names
 
 taskset_names()  # register the built-in task sets in their own order before importing libero directly
 lib = importlib.import_module("capfloor.tasksets.libero")
+sim = importlib.import_module("capfloor.tasksets.libero_sim")
+lib_env = importlib.import_module("capfloor.tasksets.libero_env")
 libero = pytest.mark.libero
 IMAGE, WRIST = image_key("image"), image_key("wrist_image")
 
@@ -27,7 +29,7 @@ def _fresh_availability(monkeypatch, missing: str | None):
     monkeypatch.setattr(
         importlib.util, "find_spec", lambda name, *a: None if name == missing else real(name, *a)
     )
-    lib._availability.cache_clear()
+    sim.availability.cache_clear()
 
 
 def test_every_libero_taskset_is_registered():
@@ -45,13 +47,13 @@ def test_without_the_extra_tasksets_are_listed_and_fail_with_the_install_hint(mo
     try:
         ts = get_taskset("libero_object")  # still constructible, so `capfloor tasks` can list it
         assert ts.available() == (False, "pip install 'capfloor[libero]'")
-        for use in (lambda: ts.tasks, lambda: ts.make_env(None), lib._libero.__wrapped__):
+        for use in (lambda: ts.tasks, lambda: ts.make_env(None), sim.import_libero.__wrapped__):
             with pytest.raises(CapfloorError, match=r"pip install 'capfloor\[libero\]'") as err:
                 use()
             assert "\n" not in str(err.value)
     finally:
         monkeypatch.undo()
-        lib._availability.cache_clear()
+        sim.availability.cache_clear()
 
 
 def test_quat_to_axis_angle_matches_scipy_rotvec():
@@ -344,7 +346,7 @@ def test_pro_language_suite_and_fork_safety_after_close():
     assert env.language_instruction == ts.tasks[0].prompt == "grab alphabet soup and put it into basket"
     assert ts.task_id_for_instruction(env.language_instruction) == 0
     env.reset(0)
-    lib._close_live_envs()  # this and the module's shared env: no LIBERO env is left open
+    lib_env._close_live_envs()  # this and the module's shared env: no LIBERO env is left open
     # With every LIBERO env closed, a forked process renders (an open EGL display would hang it).
     ctx = mp.get_context("fork")
     results = ctx.Queue()
