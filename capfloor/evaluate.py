@@ -40,7 +40,7 @@ from pathlib import Path
 from capfloor.errors import CapfloorError
 from capfloor.eval_options import PERMUTATIONS, EvalOptions, permute_task_ids, policy_task_ids
 from capfloor.eval_result import Episode, EvalResult
-from capfloor.eval_worker import EXPERT, WORKER, max_live_envs, run_episode, worker_init
+from capfloor.eval_worker import EXPERT, max_live_envs, run_episode, worker_init
 from capfloor.stats import wilson_interval
 
 __all__ = [
@@ -59,9 +59,6 @@ __all__ = [
 
 DEFAULT_EPISODES = 50  # the paper: 50 episodes per task
 
-# The worker's entry points and state under their names from before eval_worker was split off
-# (tests/capfloor/test_export.py reaches them through this module).
-_worker_init, _run_episode, _WORKER = worker_init, run_episode, WORKER
 
 
 def _check_checkpoint(

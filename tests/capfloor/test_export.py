@@ -325,19 +325,19 @@ def test_onnx_actions_on_rendered_tabletop_frames_match_pytorch(exported_l1):
 
 
 def test_evaluation_workers_give_the_same_episodes_under_both_runtimes(exported_l1):
-    from capfloor import evaluate as ev
+    from capfloor import eval_worker as ev
 
     _, ckpt, out = exported_l1
     episodes = {}
     for runtime, onnx_dir in (("torch", None), ("onnx", str(out))):
-        ev._worker_init(str(ckpt), TABLETOP, "temporal_ensembling", None, onnx_dir=onnx_dir)
+        ev.worker_init(str(ckpt), TABLETOP, "temporal_ensembling", None, onnx_dir=onnx_dir)
         try:
-            assert isinstance(ev._WORKER["policy"], OnnxPolicy) == (runtime == "onnx")
-            episodes[runtime] = [ev._run_episode(job) for job in ((1, 0), (2, 5))]
+            assert isinstance(ev.WORKER["policy"], OnnxPolicy) == (runtime == "onnx")
+            episodes[runtime] = [ev.run_episode(job) for job in ((1, 0), (2, 5))]
         finally:
-            for env in ev._WORKER["envs"].values():
+            for env in ev.WORKER["envs"].values():
                 env.close()
-            ev._WORKER.clear()
+            ev.WORKER.clear()
     assert episodes["onnx"] == episodes["torch"]
 
 
