@@ -10,6 +10,8 @@ chunks of 16; one control step = temporal ensembling with incremental encoding).
 - ``torch``: the PyTorch policy (eval mode, inference mode: BatchNorm folded into the convs);
 - ``onnx``: the policy exported by ``capfloor export --format onnx``, run by ONNX Runtime (intra-op
   threads = the thread count, graph optimisation level ALL, fp32);
+- ``onnx-generic``: the same export with the task-generic encoder only (``encode.onnx``, FiLM in the
+  graph), the baseline of the per-task ``encode_task.onnx`` that ``onnx`` runs;
 - ``openvino``: the same ONNX graphs compiled by OpenVINO for the CPU (latency hint, one stream),
   measured to decide whether to offer it (skipped when ``openvino`` is not installed).
 
@@ -62,11 +64,23 @@ class _OpenVinoSession:
 
 def _openvino_runtime(policy, threads: int, onnx_dir: Path | None):
     from capfloor.bench import make_runtime
+    from minerva_models.onnx_policy import OnnxPolicy
+
+    runner = OnnxPolicy(make_runtime("onnx", policy, threads, onnx_dir).path, threads, use_task_graph=False)
+    for name, graph in runner.manifest["graphs"].items():
+        if name != "encode_task":  # the task-generic graphs (the per-task swap is ONNX Runtime's)
+            runner._sessions[name] = _OpenVinoSession(runner.path / graph["file"], threads)  # benchmark-only
+    return runner
+
+
+def _onnx_generic_runtime(policy, threads: int, onnx_dir: Path | None):
+    """The same export run with the task-generic ``encode.onnx`` only (FiLM inside the graph): the
+    baseline that ``encode_task.onnx`` is measured against."""
+    from capfloor.bench import make_runtime
+    from minerva_models.onnx_policy import OnnxPolicy
 
     runner = make_runtime("onnx", policy, threads, onnx_dir)
-    for name, graph in runner.manifest["graphs"].items():
-        runner._sessions[name] = _OpenVinoSession(runner.path / graph["file"], threads)  # benchmark-only swap
-    return runner
+    return OnnxPolicy(runner.path, threads=threads, use_task_graph=False)
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -79,6 +93,7 @@ def main(argv: list[str] | None = None) -> dict:
     from capfloor.bench import RUNTIMES, bench_policy, resolve_policy
     from capfloor.export import export_onnx_policy
 
+    RUNTIMES.setdefault("onnx-generic", _onnx_generic_runtime)
     try:
         import openvino  # noqa: F401
 
@@ -90,7 +105,9 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--presets", nargs="*", default=list(DEFAULT_PRESETS))
     parser.add_argument("--heads", nargs="*", default=["l1", "flow"], choices=["l1", "flow"])
     parser.add_argument(
-        "--runtimes", nargs="*", default=["torch", "onnx"] + (["openvino"] if have_openvino else [])
+        "--runtimes",
+        nargs="*",
+        default=["torch", "onnx", "onnx-generic"] + (["openvino"] if have_openvino else []),
     )
     parser.add_argument("--threads", nargs="*", type=int, default=[1, 2])
     parser.add_argument("--steps", type=int, default=100)

@@ -5,7 +5,7 @@
 Formats live in :data:`EXPORT_FORMATS` (name -> ``fn(checkpoint_dir, out_dir) -> Path``); another
 module adds its own with :func:`register_export_format`.
 
-``onnx`` writes the two graphs and the manifest that :class:`minerva_models.onnx_policy.OnnxPolicy`
+``onnx`` writes the graphs and the manifest that :class:`minerva_models.onnx_policy.OnnxPolicy`
 runs (see that module for their inputs and outputs). The graphs are traced from the policy's own
 methods in eval mode (``encode_frames``, ``conditioning``, ``head.sample``, ``unnormalize_action``),
 so they compute what the PyTorch runtime computes; torch's dynamo exporter unrolls the flow head's

@@ -51,6 +51,9 @@ class _TokenMLP(nn.Module):
         # weights multiply from the left, (H', H) @ (B, H, W): no transposes of the activations
         b, _, w = x.shape
         w1, w2 = self.fc1.weight, self.fc2.weight
+        if torch.onnx.is_in_onnx_export():  # ONNX MatMul broadcasts; baddbmm traces into Expands per call
+            h = torch.matmul(w1, x) + self.fc1.bias[:, None]  # (B, H', W)
+            return torch.matmul(w2, F.silu(h)) + self.fc2.bias[:, None]
         h = torch.baddbmm(
             self.fc1.bias[None, :, None].expand(b, -1, w), w1.expand(b, -1, -1), x
         )  # (B, H', W)

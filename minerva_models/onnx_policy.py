@@ -1,6 +1,6 @@
 """An exported MINERVA policy run by ONNX Runtime, behind the interface the executors drive.
 
-An export directory (written by ``capfloor export CKPT --format onnx``) holds two graphs and a
+An export directory (written by ``capfloor export CKPT --format onnx``) holds its graphs and a
 manifest; normalisation is inside the graphs, so a deployment needs nothing but ONNX Runtime::
 
     encode.onnx   images uint8 (N, V, 3, S, S) + task_index int64 (N,) -> features (N, V, F)
@@ -12,11 +12,19 @@ manifest; normalisation is inside the graphs, so a deployment needs nothing but 
                   clean estimate toward a target (weight 0 samples plainly)]
                   -> action (B, H, A) raw, action_normalized (B, H, A)
                   (flow: the Euler steps unrolled; l1: the one-pass head)
+    encode_task.onnx  (optional) encode.onnx for one task, FiLM folded into the depthwise convs:
+                  images uint8 (N, V, 3, S, S) -> features (N, V, F), for the task whose weights
+                  its initialisers hold (task 0 as written)
+    encode_task.npz   every task's row of those initialisers, keyed by initialiser name, (n_tasks, ...)
     manifest.json config, views, state/action names, normalisation, opset, graph files
 
 :class:`OnnxPolicy` reads such a directory and offers what :mod:`minerva_models.executors` calls
 (``encode_frames``, ``conditioning``, ``head.sample``, ``unnormalize_action``, ``config``, ``device``),
-so the same strategies and the same incremental encoding drive it::
+so the same strategies and the same incremental encoding drive it. Where the export has
+``encode_task.onnx``, each task in a batch is encoded by its own session of that graph, built on the
+task's first use with the task's row of ``encode_task.npz`` swapped in: with no FiLM broadcast left
+between the convs, ONNX Runtime keeps each residual block in its blocked (NCHWc) conv layout, and the
+per-block FiLM projections, multiplies and layout reorders of ``encode.onnx`` are gone::
 
     policy = OnnxPolicy("export/onnx", threads=2)
     ex = make_executor("temporal_ensembling", policy, seed=0)
