@@ -60,7 +60,6 @@ __all__ = [
 DEFAULT_EPISODES = 50  # the paper: 50 episodes per task
 
 
-
 def _check_checkpoint(
     checkpoint: str, taskset, options: EvalOptions
 ) -> tuple[list[int | None], dict[str, str]]:
