@@ -13,7 +13,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from capfloor.errors import CapfloorError
-from capfloor.tasksets.base import OBS_IMAGES, TaskSet
+from capfloor.tasksets.base import OBS_IMAGES, TaskSet, normalize_instruction
 
 __all__ = [
     "VIEW_ALIASES",
@@ -41,11 +41,6 @@ VIEW_ALIASES: dict[str, tuple[str, ...]] = {
         "hand",
     ),
 }
-
-
-def normalize_instruction(text: str) -> str:
-    """Task strings compare case- and whitespace-insensitively (trailing full stops ignored)."""
-    return re.sub(r"\s+", " ", text).strip().rstrip(".").lower()
 
 
 def resolve_dataset_root(dataset: str | Path) -> Path:

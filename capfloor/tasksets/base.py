@@ -21,6 +21,7 @@ __all__ = [
     "Env",
     "TaskSet",
     "image_key",
+    "normalize_instruction",
     "task_list_change",
     "taskset_version",
 ]
@@ -33,6 +34,11 @@ ACTION = "action"
 def image_key(view: str) -> str:
     """``"wrist"`` -> ``"observation.images.wrist"``."""
     return f"{OBS_IMAGES}.{view}"
+
+
+def normalize_instruction(text: str) -> str:
+    """Task strings compare case- and whitespace-insensitively (trailing full stops ignored)."""
+    return " ".join(text.split()).rstrip(".").lower()
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,7 @@ import functools
 from dataclasses import dataclass
 
 from capfloor.errors import CapfloorError
-from capfloor.tasksets.base import Task
+from capfloor.tasksets.base import Task, normalize_instruction
 from capfloor.tasksets.libero_sim import INSTALL_HINT, import_libero, suite_benchmark
 
 __all__ = [
@@ -53,10 +53,6 @@ def base_suite(benchmark: str) -> str:
         if benchmark == suite or any(benchmark == f"{suite}_{p}" for p in PRO_PERTURBATIONS):
             return suite
     raise CapfloorError(f"unknown LIBERO suite {benchmark!r} (valid: {', '.join(taskset_names()[1:])})")
-
-
-def normalize_instruction(text: str) -> str:
-    return " ".join(text.split()).rstrip(".").lower()
 
 
 @dataclass(frozen=True)
