@@ -6,14 +6,18 @@ suites, 50 init states each). Each repeat runs the real search (``capfloor.searc
 in-memory Optuna study) with a fresh oracle seed; the grid trains the six presets with three seeds
 each and evaluates all 2,000 rollouts. Prints one JSON object.
 
-Beside them: ``capfloor_multiknob.*``, the multi-knob phase on an oracle where a head-light split
-beats the uniform floor (how often it finds a passing config one resolution step, 20%, below it);
-and the plain-Optuna peers ``optuna_gp.*`` / ``optuna_tpe.*``, which minimise log10(params) under the
-same constraint with the same trial budget, each evaluation a fixed 200 rollouts (not our sequential
+Beside them: ``capfloor_budget.*``, the budget check on a budget-bound and a capacity-bound oracle;
+``capfloor_multiknob.*``, the multi-knob phase on an oracle where a head-light split beats the uniform
+floor (how often it finds a passing config one resolution step, 20%, below it), with the budget check
+on as a user gets it (``capfloor_multiknob_check_off.*``: the same with the check off). Both run the
+default trial budget, ``max_trainings`` 16 for the whole study (bracket, check and multi-knob phase
+together); ``capfloor.*`` and the peers compare the bracket alone, check off, on 12. And the
+plain-Optuna peers ``optuna_gp.*`` / ``optuna_tpe.*``, which minimise log10(params) under the same
+constraint with the same trial budget, each evaluation a fixed 200 rollouts (not our sequential
 test). ``--parts`` picks what runs (the whole set takes ~30 min on a shared 2-core machine).
 
     .venv/bin/python benchmarks/search_efficiency.py --repeats 200
-    .venv/bin/python benchmarks/search_efficiency.py --repeats 100 --parts multiknob
+    .venv/bin/python benchmarks/search_efficiency.py --repeats 100 --parts multiknob,multiknob_check_off
 """
 
 from __future__ import annotations
@@ -107,6 +111,23 @@ def run_grid(seed: int, seed_sd: float) -> dict:
 BUDGET_ORACLES = {"budget_bound": (1500, 0.5), "capacity_bound": (12000, TARGET)}
 
 
+# The whole study's trainings in the budget-check and multi-knob parts: DecisionConfig's default (the
+# bracket gets 16 - check_reserve, 11 with 3 seeds; the check its reserve; the multi-knob phase the rest).
+STUDY_MAX_TRAININGS = DecisionConfig().max_trainings
+
+
+def _check_trainings(recs: list) -> int:
+    """Trainings the budget check added: those at another budget, and the checked failure's seeds at
+    the study's budget trained after the check began (its missing seeds, run once the check passed)."""
+    checks = [r for r in recs if r.role == "budget_check"]
+    if not checks:
+        return 0
+    first = min(r.number for r in checks)
+    knobs = [r.knobs for r in checks]
+    late = [r for r in recs if r.budget == 1.0 and r.number > first and r.knobs in knobs]
+    return sum(r.budget != 1.0 for r in recs) + len(late)
+
+
 def run_budget_check(seed: int, kind: str, seed_sd: float, decision: DecisionConfig, tmp: Path) -> dict:
     """One search on the budget-bound or capacity-bound oracle; the floor kind it reports."""
     steps, target = BUDGET_ORACLES[kind]
@@ -117,7 +138,7 @@ def run_budget_check(seed: int, kind: str, seed_sd: float, decision: DecisionCon
     recs = [r for r in search.records() if r.state == "complete"]
     return {
         "kind": state.kind,
-        "added": sum(r.budget != 1.0 for r in recs),
+        "added": _check_trainings(recs),
         "trainings": len(recs),
         "true_floor_ratio": backend.floor_at(target, steps) / backend.floor_at(target, 2 * steps),
     }
@@ -137,6 +158,8 @@ def budget_summary(repeats: int, seed_sd: float, decision: DecisionConfig) -> di
         "trainings_median_budget_bound": float(np.median([r["added"] for r in bb])),
         "trainings_median_capacity_bound": float(np.median([r["added"] for r in cb])),
         "trainings_max": int(max(r["added"] for r in bb + cb)),
+        "study_trainings_max": int(max(r["trainings"] for r in bb + cb)),
+        "max_trainings": decision.max_trainings,
         "kinds": {k: dict(Counter(r["kind"] for r in v)) for k, v in rows.items()},
         "oracles": {
             k: {
@@ -156,13 +179,10 @@ def budget_summary(repeats: int, seed_sd: float, decision: DecisionConfig) -> di
 MULTIKNOB_TARGET = 0.90
 MULTIKNOB_VISION_WEIGHT = 0.95
 MULTIKNOB_HEAD_WIDTH = (0.25, 2.0)
-MULTIKNOB_MAX_TRAININGS = 16
 
 
 def run_capfloor_multiknob(seed: int, seed_sd: float, decision: DecisionConfig, tmp: Path) -> dict:
     """One search over width and head_width (uniform bracket, then the multi-knob phase)."""
-    import dataclasses
-
     backend = OracleBackend(oracle_seed=seed, seed_sd=seed_sd, vision_weight=MULTIKNOB_VISION_WEIGHT)
     base = backend.base_params
     width = (math.sqrt(PAPER_CURVE[0][0] / base), math.sqrt(PAPER_CURVE[-1][0] / base))
@@ -172,7 +192,7 @@ def run_capfloor_multiknob(seed: int, seed_sd: float, decision: DecisionConfig, 
         target=MULTIKNOB_TARGET,
         space=SpaceConfig(base="oracle", width=width, head_width=MULTIKNOB_HEAD_WIDTH),
         eval=EvalBudget(batch_inits=5, max_inits=50),
-        decision=dataclasses.replace(decision, max_trainings=MULTIKNOB_MAX_TRAININGS),
+        decision=decision,
         seed=seed,
     )
     search = Search(cfg, backend, tmp / f"mk{seed}", open_storage(":memory:", tmp))
@@ -210,7 +230,6 @@ def _summary_multiknob(rows: list[dict]) -> dict:
             "target": MULTIKNOB_TARGET,
             "vision_weight": MULTIKNOB_VISION_WEIGHT,
             "head_width": MULTIKNOB_HEAD_WIDTH,
-            "max_trainings": MULTIKNOB_MAX_TRAININGS,
         },
     }
 
@@ -287,17 +306,22 @@ def _summary(rows: list[dict]) -> dict:
 def _multiknob_and_peers(args: argparse.Namespace, decision: DecisionConfig, parts: set[str]) -> dict:
     """``capfloor_multiknob.*`` and the plain-Optuna peers ``optuna_gp.*``, ``optuna_tpe.*``."""
     out: dict = {}
-    # capfloor_multiknob.* measures the phase beside the bracket alone (the budget check off, as for
-    # capfloor.*); multiknob_check runs it after the budget check, whose trainings it then shares.
+    study = dataclasses.replace(decision, max_trainings=STUDY_MAX_TRAININGS)
+    # capfloor_multiknob.* measures the default config a user gets: the budget check on, its trainings
+    # and the multi-knob phase's drawn from the one trial budget; multiknob_check_off without the check.
     variants = {
-        "multiknob": ("capfloor_multiknob", dataclasses.replace(decision, budget_check=0.0)),
-        "multiknob_check": ("capfloor_multiknob_with_budget_check", decision),
+        "multiknob": ("capfloor_multiknob", study),
+        "multiknob_check_off": ("capfloor_multiknob_check_off", dataclasses.replace(study, budget_check=0.0)),
     }
     for part, (key, dec) in variants.items():
         if part in parts:
             with tempfile.TemporaryDirectory() as tmp:
                 rows = [run_capfloor_multiknob(i, args.seed_sd, dec, Path(tmp)) for i in range(args.repeats)]
-            out[key] = {**_summary_multiknob(rows), "budget_check": dec.budget_check}
+            out[key] = {
+                **_summary_multiknob(rows),
+                "budget_check": dec.budget_check,
+                "max_trainings": dec.max_trainings,
+            }
     if "peers" in parts:
         for name in ("gp", "tpe"):
             rows = [
@@ -327,8 +351,8 @@ def main() -> None:
     ap.add_argument("--decision", default="{}", help="extra DecisionConfig fields as JSON")
     ap.add_argument(
         "--parts",
-        default="grid,budget,multiknob,multiknob_check,peers",
-        help="parts to run beside capfloor.* (grid, budget, multiknob, multiknob_check, peers)",
+        default="grid,budget,multiknob,multiknob_check_off,peers",
+        help="parts to run beside capfloor.* (grid, budget, multiknob, multiknob_check_off, peers)",
     )
     args = ap.parse_args()
     parts = set(args.parts.split(","))
@@ -363,7 +387,8 @@ def main() -> None:
         "capfloor_reasons": {k: sum(r["reason"] == k for r in ours) for k in {r["reason"] for r in ours}},
     }
     if "budget" in parts:
-        out["capfloor_budget"] = budget_summary(args.repeats, args.seed_sd, decision)
+        study = dataclasses.replace(decision, max_trainings=STUDY_MAX_TRAININGS)
+        out["capfloor_budget"] = budget_summary(args.repeats, args.seed_sd, study)
     out.update(_multiknob_and_peers(args, decision, parts))
     out["seconds"] = round(time.time() - start, 1)
     print(json.dumps(out))

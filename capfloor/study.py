@@ -14,7 +14,7 @@ Example (``studies/tabletop.yaml``)::
     space: {base: minerva-0.5m, width: [0.1, 1.0], anchors: [0.1, 1.0]}
     train: {steps: 1500, batch_size: 64}
     eval: {batch_inits: 2, max_inits: 10}
-    decision: {seeds: 3, resolution: 1.5, max_trainings: 9}
+    decision: {seeds: 3, resolution: 1.5, max_trainings: 14}
 """
 
 from __future__ import annotations
@@ -152,8 +152,10 @@ class DecisionConfig:
             least ``target - confirm_margin``.
         resolution: stop when the floor and the largest failing candidate below it differ by at most
             this parameter ratio, ``--resolution``.
-        max_trainings: the trial budget in trainings at each training budget (confirmation seeds
-            included), ``--trials``; a budget check adds at most ``seeds`` trainings.
+        max_trainings: the trial budget, ``--trials``: every training the study runs, confirmation
+            seeds, the budget check and the multi-knob phase included (not a ``teacher: auto``
+            teacher). The bracket stops ``check_reserve`` trainings short of it, the budget check
+            draws from that reserve, and the multi-knob phase gets what is left.
         budget_check: once the bracket closes at the study's training budget ``B``, the largest
             failing candidate below the floor is retrained at ``budget_check x B`` steps (same seeds
             protocol): a pass there, more than ``2 x indifference`` above its result at ``B``, makes
@@ -173,7 +175,7 @@ class DecisionConfig:
     seeds: int = 3
     confirm_margin: float = 0.005
     resolution: float = 1.25
-    max_trainings: int = 12
+    max_trainings: int = 16
     budget_check: float = 2.0
     budget_doublings: int = 0
     multiknob_patience: int = 2
@@ -208,6 +210,19 @@ class DecisionConfig:
         p = self.multiknob_patience
         if isinstance(p, bool) or not isinstance(p, int) or p < 0:
             raise ValueError(f"decision.multiknob_patience={p!r} (must be an integer >= 0; 0 turns it off)")
+        if self.max_trainings <= self.check_reserve:
+            raise ValueError(
+                f"decision.max_trainings={self.max_trainings!r} leaves the bracket no training beside "
+                f"the budget check's {self.check_reserve} (give more than {self.check_reserve}, "
+                "or budget_check: 0)"
+            )
+
+    @property
+    def check_reserve(self) -> int:
+        """Trainings of ``max_trainings`` kept for the budget check: the most its seeds protocol takes
+        (``seeds`` at the larger budget, then up to ``seeds - 1`` of the failure at the study's; see
+        ``capfloor.search.decision.budget_spent``). 0 with the check off."""
+        return 0 if self.budget_check == 0 else 2 * self.seeds - 1
 
 
 @dataclass

@@ -26,5 +26,7 @@ decision:
   indifference: 0.01
   seeds: 3
   resolution: 1.25
-  max_trainings: 12
+  # Every training of the study: the bracket gets 16 - 5 = 11, 5 are kept for the budget check (3 seeds
+  # at 2x the steps, then the failure's 2 missing seeds), and the head_width phase gets what is left.
+  max_trainings: 16
 seed: 1000

@@ -25,5 +25,7 @@ decision:
   indifference: 0.02        # 900 rollouts cannot resolve a finer zone
   seeds: 3
   resolution: 1.25
-  max_trainings: 12
+  # Every training of the study: the bracket gets 17 - 5 = 12, 5 are kept for the budget check (3 seeds
+  # at 2x the steps, then the failure's 2 missing seeds).
+  max_trainings: 17
 seed: 1090

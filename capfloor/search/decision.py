@@ -13,6 +13,13 @@ floor is ``budget_bound`` (and with ``budget_doublings`` left, the bracket is
 searched again at the larger budget, whose floor is checked the same way); if it still fails it is
 ``capacity_bound``; with the check off or impossible (nothing below the floor) it is ``unchecked``.
 Groups and the bracket are per budget: a pass at ``2B`` does not move the floor at ``B``.
+
+The trial budget: ``decision.max_trainings`` is every training of the study, all phases and budgets
+together (a ``teacher: auto`` teacher aside), and no training starts past it. They are drawn in the
+order the phases run: the bracket (at every budget searched) stops ``decision.check_reserve`` trainings
+short of it, so that the budget check always has the trainings its seeds protocol may need; the check draws
+from that reserve; the multi-knob phase (``capfloor.search.multiknob``) gets what is left, the check's
+unused reserve included. See :func:`budget_spent`.
 """
 
 from __future__ import annotations
@@ -327,13 +334,33 @@ def _needs_confirmation(group: Group | None, cfg: StudyConfig) -> bool:
 
 
 def budget_spent(records: Sequence[TrialRecord], cfg: StudyConfig, state: FloorState) -> bool:
-    """Whether the bracket at ``state.budget`` has used its ``max_trainings`` (each budget has its own;
-    a budget check needs at most ``seeds`` more and is never cut short)."""
-    if state.reason == "budget check":
+    """Whether the trial budget stops ``state``'s next step (see the module docstring).
+
+    ``decision.max_trainings`` counts every training started, at every budget and of either phase.
+    The bracket stops ``decision.check_reserve`` trainings short of it: the most the check's seeds
+    protocol can take (``seeds`` trainings of the checked candidate at the larger budget, seed 0 and,
+    once it passes, its confirmation seeds; then the failure's missing seeds at the bracket's budget,
+    at most ``seeds - 1``). The budget check may use all of it, and so may a closed bracket confirming
+    the failure its check retrains (those are the check's missing seeds: once one has run, the failure
+    is a borderline one the bracket confirms itself). With the reserve the check always fits, unless
+    its failure passed at the bracket's budget and reopened the bracket, whose next check then gets
+    what is left.
+    """
+    used = trainings_used(records)
+    d = cfg.decision
+    if state.reason == "budget check" or (state.closed and _check_begun(records, cfg, state)):
+        return used >= d.max_trainings
+    return used >= d.max_trainings - d.check_reserve
+
+
+def _check_begun(records: Sequence[TrialRecord], cfg: StudyConfig, state: FloorState) -> bool:
+    """Whether the budget check of the failure ``state.lo`` has started (seed 0 at the larger budget)."""
+    if state.lo is None or cfg.decision.budget_check == 0:
         return False
-    return (
-        trainings_used([r for r in records if same_budget(r.budget, state.budget)])
-        >= cfg.decision.max_trainings
+    at = state.budget * cfg.decision.budget_check
+    key = knob_key(state.lo.knobs)
+    return any(
+        r.role == "budget_check" and same_budget(r.budget, at) and knob_key(r.knobs) == key for r in records
     )
 
 

@@ -15,8 +15,9 @@ lighter head, fewer keypoints) may pass where the uniform one at that size fails
 "Smaller" is one ``resolution`` step: the uniform floor is only known to within that ratio, so a config
 less than one step below it is not a finding. A proposal that passes its sequential test is confirmed
 with the study's training seeds like the uniform floor; a confirmed pass is the new floor. The phase stops
-after ``decision.multiknob_patience`` proposals in a row without one, or when the trial budget could not
-confirm another pass.
+after ``decision.multiknob_patience`` proposals in a row without one, or when what is left of
+``decision.max_trainings`` (the whole study's trainings; the bracket and the budget check drew theirs
+first, see :mod:`~capfloor.search.decision`) could not confirm another pass.
 
 Everything here is a pure function of the trial records except :func:`gp_suggest` (Optuna, in memory).
 """
@@ -215,7 +216,8 @@ def multiknob_state(records: Sequence[TrialRecord], cfg: StudyConfig) -> MultiKn
             uniform, groups, best, None, since, True, f"{since} proposals without a smaller floor"
         )
     if pending is None and d.max_trainings - trainings_used(records) < max(1, d.seeds):
-        # Another proposal could not be confirmed within the budget.
+        # Another proposal could not be confirmed within the budget (every training so far counts:
+        # both phases, the budget check, every budget).
         return MultiKnobState(uniform, groups, best, None, since, True, "trial budget spent")
     return MultiKnobState(uniform, groups, best, pending, since, False, "searching")
 

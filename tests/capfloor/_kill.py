@@ -28,7 +28,7 @@ def kill_scenario(
         target=0.95,
         space=SpaceConfig(base="oracle", width=width),
         eval=EvalBudget(batch_inits=10, max_inits=50),
-        decision=DecisionConfig(seeds=2, resolution=1.5, max_trainings=8),
+        decision=DecisionConfig(seeds=2, resolution=1.5, max_trainings=11),
         seed=4,
     )
     spec = {"kind": "oracle", "oracle_seed": 4, "train_seconds": TRAIN_SECONDS}

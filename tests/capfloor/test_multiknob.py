@@ -179,10 +179,11 @@ def test_gp_suggest_is_a_function_of_the_records_and_stays_in_the_space():
     assert 0.25 <= first["head_width"] <= 2.0
 
 
-def test_search_finds_a_head_light_floor_below_the_uniform_one(tmp_path):
+def _oracle_search(tmp_path, oracle_seed: int) -> tuple[OracleBackend, StudyConfig, Search]:
     # The head adds little in this oracle: a head-light split reaches the uniform floor's success
-    # with about a third fewer parameters.
-    backend = OracleBackend(oracle_seed=0, vision_weight=0.95)
+    # with about a third fewer parameters. The default decision: 3 seeds, the budget check on, 16
+    # trainings for the whole study.
+    backend = OracleBackend(oracle_seed=oracle_seed, vision_weight=0.95)
     width = (math.sqrt(0.09e6 / backend.base_params), math.sqrt(9.66e6 / backend.base_params))
     cfg = StudyConfig(
         name="mk-oracle",
@@ -191,8 +192,13 @@ def test_search_finds_a_head_light_floor_below_the_uniform_one(tmp_path):
         space=SpaceConfig(base="oracle", width=width, head_width=(0.25, 2.0)),
         eval=EvalBudget(batch_inits=5, max_inits=50),
         decision=DecisionConfig(seeds=3, resolution=1.25, max_trainings=16, multiknob_patience=2),
+        seed=oracle_seed,
     )
-    search = Search(cfg, backend, tmp_path, open_storage(":memory:", tmp_path))
+    return backend, cfg, Search(cfg, backend, tmp_path, open_storage(":memory:", tmp_path))
+
+
+def test_search_finds_a_head_light_floor_below_the_uniform_one(tmp_path):
+    backend, cfg, search = _oracle_search(tmp_path, 0)
     search.work()
     state = search.multiknob()
     assert state.done and state.uniform is not None and state.best is not None
@@ -210,3 +216,18 @@ def test_search_finds_a_head_light_floor_below_the_uniform_one(tmp_path):
     for t in trials:
         phase2 = t.user_attrs["role"].startswith("multiknob")
         assert set(t.params) == ({"width", "head_width"} if phase2 else {"width"})
+
+
+def test_bracket_check_and_phase_2_share_one_trial_budget(tmp_path):
+    # Oracle 4: the checked failure passes at 2x and, given its missing seeds, at 1x too; the bracket
+    # reopens below it. Counted per budget, the study trained 19 models on a budget of 16.
+    _, cfg, search = _oracle_search(tmp_path, 4)
+    search.work()
+    records = sorted(search.records(), key=lambda r: r.number)
+    assert len({r.key for r in records}) <= cfg.decision.max_trainings
+    first_check = next(r.number for r in records if r.role == "budget_check")
+    bracket = [r for r in records if r.number < first_check]
+    assert len(bracket) <= cfg.decision.max_trainings - cfg.decision.check_reserve
+    # The reopened bracket had no trainings left: the search says so (no phase 2 was started).
+    assert search.state().reason == "trial budget spent"
+    assert not any(r.role.startswith("multiknob") for r in records)

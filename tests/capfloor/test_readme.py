@@ -59,7 +59,7 @@ def _tiny_quick_study(path: Path) -> Path:
     study["train"].update(steps=2, batch_size=2, checkpoint_every=2)
     study["demos"].update(episodes_per_task=1)
     study["eval"].update(batch_inits=1, max_inits=1, workers=1)
-    study["decision"].update(seeds=1, max_trainings=2)
+    study["decision"].update(seeds=1, max_trainings=3)  # 2 for the bracket, 1 for the check
     path.write_text(yaml.safe_dump(study))
     return path
 

@@ -140,11 +140,14 @@ def test_floor_on_the_papers_curve_meets_the_target(tmp_path):
 
 
 def test_trial_budget_stops_the_search_with_a_best_candidate(tmp_path):
-    state = Search(
-        _paper_study("budget", max_trainings=3), OracleBackend(), tmp_path, open_storage(":memory:", tmp_path)
-    ).work()
+    # 8 trainings for the whole study, 5 of them kept for the budget check: the bracket gets 3.
+    search = Search(
+        _paper_study("budget", max_trainings=8), OracleBackend(), tmp_path, open_storage(":memory:", tmp_path)
+    )
+    state = search.work()
     assert not state.done and state.reason == "trial budget spent"
     assert state.floor is not None
+    assert len(search.study.get_trials()) == 8 - search.cfg.decision.check_reserve == 3
 
 
 def test_no_candidate_meets_an_unreachable_target(tmp_path):

@@ -65,7 +65,9 @@ def test_budget_check_off_leaves_the_floor_unchecked(tmp_path):
 def test_budget_doublings_search_again_at_the_doubled_budget(tmp_path):
     backend = OracleBackend(steps=1500, oracle_seed=2)
     once = _search(tmp_path / "a", _study("once", 0.5, seed=2), backend).work()
-    state = _search(tmp_path / "b", _study("doubling", 0.5, seed=2, budget_doublings=1), backend).work()
+    # Both brackets and both checks draw from one trial budget: 23 trainings here.
+    cfg = _study("doubling", 0.5, seed=2, budget_doublings=1, max_trainings=24)
+    state = _search(tmp_path / "b", cfg, backend).work()
     assert state.done and state.budget == 2.0 and len(state.levels) == 2
     # The doubled budget's floor lies at or below the 1x failure that passed there, far below the 1x floor.
     assert state.levels[0].floor.params == once.floor.params
@@ -76,6 +78,39 @@ def test_budget_doublings_search_again_at_the_doubled_budget(tmp_path):
     assert state.floor.params / 1.25 <= backend.floor_at(0.5, 3000) <= state.floor.params
 
 
+def test_the_trial_budget_counts_every_budget_and_keeps_the_checks_reserve(tmp_path):
+    # The same study as above on 20 trainings for the whole study (it needs 23).
+    backend = OracleBackend(steps=1500, oracle_seed=2)
+    cfg = _study("doubling-capped", 0.5, seed=2, budget_doublings=1, max_trainings=20)
+    search = _search(tmp_path, cfg, backend)
+    state = search.work()
+    trials = search.study.get_trials()
+    assert len(trials) <= cfg.decision.max_trainings
+    # The 2x bracket began; its trainings and the 1x ones share the budget, so it stopped 2 x 3 - 1 = 5
+    # trainings short of it, the reserve its budget check would have needed.
+    assert cfg.decision.check_reserve == 5
+    assert any(t.user_attrs["budget"] == 2.0 and t.user_attrs["role"] == "search" for t in trials)
+    assert len(trials) == cfg.decision.max_trainings - cfg.decision.check_reserve
+    assert not state.done and state.budget == 2.0 and state.reason == "trial budget spent"
+    assert state.levels[0].kind == "budget_bound"  # the first level's check ran in full
+
+
+def test_the_bracket_leaves_the_budget_check_its_trainings(tmp_path):
+    # A budget-bound floor whose bracket closes in 7 trainings and whose check takes all 5 of its
+    # reserve (3 seeds at 2x, then the failure's 2 missing seeds at 1x): 12 fit exactly.
+    backend = OracleBackend(steps=1500, oracle_seed=2)
+    search = _search(tmp_path, _study("exact", 0.5, seed=2, max_trainings=12), backend)
+    state = search.work()
+    assert state.done and state.kind == "budget_bound"
+    assert len(search.study.get_trials()) == 12
+    # One fewer, and the bracket stops before it closes: no check starts that could not finish.
+    search = _search(tmp_path / "b", _study("short", 0.5, seed=2, max_trainings=11), backend)
+    state = search.work()
+    assert not state.done and state.reason == "trial budget spent" and state.kind == "unchecked"
+    assert len(search.study.get_trials()) == 11 - 5
+    assert {t.user_attrs["budget"] for t in search.study.get_trials()} == {1.0}
+
+
 @pytest.mark.parametrize(
     ("field", "value", "match"),
     [
@@ -83,6 +118,7 @@ def test_budget_doublings_search_again_at_the_doubled_budget(tmp_path):
         ("budget_check", -2, "budget_check=-2"),
         ("budget_doublings", -1, "budget_doublings=-1"),
         ("budget_doublings", 1.5, "budget_doublings=1.5"),
+        ("max_trainings", 5, "max_trainings=5 leaves the bracket no training beside the budget check's 5"),
     ],
 )
 def test_bad_budget_check_settings_are_one_line_errors(field, value, match):

@@ -25,7 +25,7 @@ space: {{base: minerva-0.5m, width: [0.1, 0.4], anchors: [0.1, 0.4], overrides: 
 train: {{dataset: {data}, steps: 20, batch_size: 8, lr: 3.0e-3, checkpoint_every: 5, log_every: 5}}
 demos: {{episodes_per_task: 1}}
 eval: {{batch_inits: 1, max_inits: 2, workers: 1}}
-decision: {{seeds: 1, indifference: 0.3, resolution: 2.0, max_trainings: 4}}
+decision: {{seeds: 1, indifference: 0.3, resolution: 2.0, max_trainings: 5}}
 """
 
 
