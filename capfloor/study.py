@@ -154,8 +154,8 @@ class DecisionConfig:
             this parameter ratio, ``--resolution``.
         max_trainings: the trial budget, ``--trials``: every training the study runs, confirmation
             seeds, the budget check and the multi-knob phase included (not a ``teacher: auto``
-            teacher). The bracket stops ``check_reserve`` trainings short of it, the budget check
-            draws from that reserve, and the multi-knob phase gets what is left.
+            teacher). The bracket leaves what its budget check may still need (at most
+            ``check_reserve``), the check draws from that, and the multi-knob phase gets what is left.
         budget_check: once the bracket closes at the study's training budget ``B``, the largest
             failing candidate below the floor is retrained at ``budget_check x B`` steps (same seeds
             protocol): a pass there, more than ``2 x indifference`` above its result at ``B``, makes
@@ -219,9 +219,9 @@ class DecisionConfig:
 
     @property
     def check_reserve(self) -> int:
-        """Trainings of ``max_trainings`` kept for the budget check: the most its seeds protocol takes
-        (``seeds`` at the larger budget, then up to ``seeds - 1`` of the failure at the study's; see
-        ``capfloor.search.decision.budget_spent``). 0 with the check off."""
+        """The most trainings the budget check takes: ``seeds`` of the failure at the larger budget,
+        then up to ``seeds - 1`` more of it at the study's (``capfloor.search.decision.check_need``).
+        0 with the check off."""
         return 0 if self.budget_check == 0 else 2 * self.seeds - 1
 
 

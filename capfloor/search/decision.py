@@ -16,10 +16,9 @@ Groups and the bracket are per budget: a pass at ``2B`` does not move the floor 
 
 The trial budget: ``decision.max_trainings`` is every training of the study, all phases and budgets
 together (a ``teacher: auto`` teacher aside), and no training starts past it. They are drawn in the
-order the phases run: the bracket (at every budget searched) stops ``decision.check_reserve`` trainings
-short of it, so that the budget check always has the trainings its seeds protocol may need; the check draws
-from that reserve; the multi-knob phase (``capfloor.search.multiknob``) gets what is left, the check's
-unused reserve included. See :func:`budget_spent`.
+order the phases run: the bracket (at every budget searched) first, leaving what its budget check may
+still need (:func:`check_need`, at most ``decision.check_reserve``); then the check; then the
+multi-knob phase (``capfloor.search.multiknob``) gets what is left. See :func:`within_budget`.
 """
 
 from __future__ import annotations
@@ -34,7 +33,7 @@ from capfloor.study import StudyConfig
 __all__ = [
     "FloorState",
     "budget_gain_p",
-    "budget_spent",
+    "check_need",
     "real_gain",
     "Group",
     "Proposal",
@@ -47,6 +46,7 @@ __all__ = [
     "plan",
     "same_budget",
     "trainings_used",
+    "within_budget",
 ]
 
 
@@ -333,41 +333,74 @@ def _needs_confirmation(group: Group | None, cfg: StudyConfig) -> bool:
     return group.status == "fail" and wilson_interval(k, n, 0.95)[1] >= cfg.target - cfg.decision.indifference
 
 
-def budget_spent(records: Sequence[TrialRecord], cfg: StudyConfig, state: FloorState) -> bool:
-    """Whether the trial budget stops ``state``'s next step (see the module docstring).
+def within_budget(
+    records: Sequence[TrialRecord], cfg: StudyConfig, state: FloorState, proposal: Proposal
+) -> bool:
+    """Whether ``proposal`` may start under the trial budget (see the module docstring).
 
     ``decision.max_trainings`` counts every training started, at every budget and of either phase.
-    The bracket stops ``decision.check_reserve`` trainings short of it: the most the check's seeds
-    protocol can take (``seeds`` trainings of the checked candidate at the larger budget, seed 0 and,
-    once it passes, its confirmation seeds; then the failure's missing seeds at the bracket's budget,
-    at most ``seeds - 1``). The budget check may use all of it, and so may a closed bracket confirming
-    the failure its check retrains (those are the check's missing seeds: once one has run, the failure
-    is a borderline one the bracket confirms itself). With the reserve the check always fits, unless
-    its failure passed at the bracket's budget and reopened the bracket, whose next check then gets
-    what is left.
+    A training of the budget check starts while any is left. A training of the bracket starts only
+    if the trainings left after it still cover what the check of the failure below the floor may
+    need (:func:`check_need`): the current failure's when the proposal is another seed of a candidate
+    already trained (the failure's own seeds count towards its check), and the most a new failure
+    needs, ``decision.check_reserve``, when it is a new candidate (it may become the failure). So
+    the check always fits, unless a confirmation seed turns the failure into a pass and reopens the
+    bracket (or, with several workers, a running trial becomes the failure); the check then gets
+    what is left, and a check cut short leaves the floor unchecked.
     """
-    used = trainings_used(records)
     d = cfg.decision
-    if state.reason == "budget check" or (state.closed and _check_begun(records, cfg, state)):
-        return used >= d.max_trainings
-    return used >= d.max_trainings - d.check_reserve
+    used = trainings_used(records)
+    if state.reason == "budget check":
+        return used < d.max_trainings
+    budget = proposal.budget
+    tried = {knob_key(r.knobs) for r in records if same_budget(r.budget, budget) and r.state in _COUNTED}
+    if knob_key(proposal.knobs) not in tried:
+        need = d.check_reserve
+    elif state.lo is None:
+        # No failure yet: the check needs nothing if the floor is the space's smallest width, else a
+        # new failure's worst case.
+        need = 0 if state.closed else d.check_reserve
+    else:
+        extra = knob_key(proposal.knobs) == knob_key(state.lo.knobs)
+        need = check_need(records, cfg, budget, state.lo.knobs, extra_seed=extra)
+    return used + 1 + need <= d.max_trainings
 
 
-def _check_begun(records: Sequence[TrialRecord], cfg: StudyConfig, state: FloorState) -> bool:
-    """Whether the budget check of the failure ``state.lo`` has started (seed 0 at the larger budget)."""
-    if state.lo is None or cfg.decision.budget_check == 0:
-        return False
-    at = state.budget * cfg.decision.budget_check
-    key = knob_key(state.lo.knobs)
-    return any(
-        r.role == "budget_check" and same_budget(r.budget, at) and knob_key(r.knobs) == key for r in records
-    )
+# Trial states that have used (or hold) a training.
+_COUNTED = ("complete", "running", "waiting", "fail", "pruned")
+
+
+def check_need(
+    records: Sequence[TrialRecord], cfg: StudyConfig, budget: float, knobs: dict[str, float], extra_seed=False
+) -> int:
+    """The most trainings the budget check of the failure ``knobs`` (bracketed at ``budget``) can still take.
+
+    Its seeds protocol: ``seeds`` trainings at ``budget x budget_check`` (seed 0, then confirmation
+    seeds once it passes), then the failure's missing seeds at ``budget`` (it has at least seed 0);
+    those already run or running are not needed again. ``extra_seed``: count one more seed of the
+    failure at ``budget`` (the proposal being weighed). 0 with the check off.
+    """
+    d = cfg.decision
+    if d.budget_check == 0:
+        return 0
+    key = knob_key(knobs)
+    at_check = {
+        r.seed
+        for r in records
+        if r.state in _COUNTED and knob_key(r.knobs) == key and same_budget(r.budget, budget * d.budget_check)
+    }
+    at_level = {
+        r.seed
+        for r in records
+        if r.state in _COUNTED and knob_key(r.knobs) == key and same_budget(r.budget, budget)
+    }
+    return max(0, d.seeds - len(at_check)) + max(0, d.seeds - max(1, len(at_level) + int(extra_seed)))
 
 
 def trainings_used(records: Sequence[TrialRecord]) -> int:
     keys = set()
     for r in records:
-        if r.state in ("complete", "running", "waiting", "fail", "pruned"):
+        if r.state in _COUNTED:
             keys.add(r.key if r.key is not None else f"#{r.number}")
     return len(keys)
 
@@ -377,12 +410,21 @@ def plan(
 ) -> tuple[str, Proposal | None, FloorState]:
     """Next step: ``("run", proposal)``, ``("wait", None)`` (running trials decide) or ``("done", None)``."""
     state = decide_floor(records, cfg)
-    active_all = [r for r in records if r.state in ("running", "waiting")]
     if state.done:
         return "done", None, state
-    if budget_spent(records, cfg, state):
+    action, proposal = _propose(records, cfg, params_of, state)
+    if proposal is not None and not within_budget(records, cfg, state, proposal):
         state.reason = "trial budget spent"
-        return ("wait" if active_all else "done"), None, state
+        active = any(r.state in ("running", "waiting") for r in records)
+        return ("wait" if active else "done"), None, state
+    return action, proposal, state
+
+
+def _propose(
+    records: Sequence[TrialRecord], cfg: StudyConfig, params_of: Callable[[float], int], state: FloorState
+) -> tuple[str, Proposal | None]:
+    """The next training of an undecided ``state``, the trial budget aside (see :func:`plan`)."""
+    active_all = [r for r in records if r.state in ("running", "waiting")]
     if state.reason == "budget check":
         # The same seeds protocol as the floor: seed 0 with the sequential test, then confirmation
         # seeds; once it passes, the failure below the floor gets its missing seeds too.
@@ -394,8 +436,8 @@ def plan(
         missing = [s for s in range(cfg.decision.seeds) if s not in used]
         if missing:
             role = "budget_check" if missing[0] == 0 else "confirm"
-            return "run", Proposal(dict(state.lo.knobs), missing[0], role, budget), state
-        return ("wait" if active_all else "done"), None, state
+            return "run", Proposal(dict(state.lo.knobs), missing[0], role, budget)
+        return ("wait" if active_all else "done"), None
     budget = state.budget
     records = [r for r in records if same_budget(r.budget, budget)]
     active = [r for r in records if r.state in ("running", "waiting")]
@@ -409,7 +451,7 @@ def plan(
     # Anchors open the first bracket; a larger budget's bracket starts from the check that passed.
     for a in cfg.space.first_anchors() if budget == 1.0 else ():
         if fresh(a):
-            return "run", Proposal({"width": a}, 0, "anchor"), state
+            return "run", Proposal({"width": a}, 0, "anchor")
     lo, hi = state.lo, state.hi
     if state.closed:
         # Confirm a borderline failure below the floor first: if it passes, it is the new floor.
@@ -417,10 +459,10 @@ def plan(
             done_or_busy = {r.seed for r in records if knob_key(r.knobs) == knob_key(group.knobs)}
             missing = [s for s in range(cfg.decision.seeds) if s not in done_or_busy]
             if missing:
-                return "run", Proposal(dict(group.knobs), missing[0], "confirm", budget), state
+                return "run", Proposal(dict(group.knobs), missing[0], "confirm", budget)
             if len(done_or_busy) < cfg.decision.seeds or not group.confirmed:
-                return ("wait" if active_all else "done"), None, state
-        return ("wait" if active_all else "done"), None, state
+                return ("wait" if active_all else "done"), None
+        return ("wait" if active_all else "done"), None
     left = lo.width if lo is not None else low_w
     right = hi.width if hi is not None else high_w
     left_p = lo.params if lo is not None else params_of(low_w)
@@ -428,10 +470,10 @@ def plan(
     # An untested end of the space is probed once the bracket to it is narrow.
     if lo is None and right_p / left_p <= cfg.decision.resolution and fresh(low_w):
         if not any(abs(w - low_w) < 1e-9 for w in busy_widths):
-            return "run", Proposal({"width": low_w}, 0, "search", budget), state
+            return "run", Proposal({"width": low_w}, 0, "search", budget)
     if hi is None and right_p / left_p <= cfg.decision.resolution and fresh(high_w):
         if not any(abs(w - high_w) < 1e-9 for w in busy_widths):
-            return "run", Proposal({"width": high_w}, 0, "search", budget), state
+            return "run", Proposal({"width": high_w}, 0, "search", budget)
     # Split the widest gap left by the running trials inside the bracket (plain bisection with one worker).
     cuts = [left] + [w for w in busy_widths if left < w < right] + [right]
     best = None
@@ -442,5 +484,5 @@ def plan(
     if best is not None:
         mid = math.sqrt(best[1] * best[2])
         if fresh(mid):
-            return "run", Proposal({"width": mid}, 0, "search", budget), state
-    return ("wait" if active_all else "done"), None, state
+            return "run", Proposal({"width": mid}, 0, "search", budget)
+    return ("wait" if active_all else "done"), None

@@ -40,8 +40,6 @@ from capfloor.search.decision import (
     FloorState,
     Proposal,
     TrialRecord,
-    budget_spent,
-    decide_floor,
     plan,
 )
 from capfloor.search.multiknob import (
@@ -224,11 +222,8 @@ class Search:
         return self.state()
 
     def state(self) -> FloorState:
-        records = self.records()
-        state = decide_floor(records, self.cfg)
-        if not state.done and budget_spent(records, self.cfg, state):
-            state.reason = "trial budget spent"
-        return state
+        """The floor so far; its reason is ``trial budget spent`` when the budget stopped the bracket."""
+        return plan(self.records(), self.cfg, self.params_of)[2]
 
     def _objective(self, trial: Any) -> float:
         try:

@@ -85,12 +85,11 @@ def test_the_trial_budget_counts_every_budget_and_keeps_the_checks_reserve(tmp_p
     search = _search(tmp_path, cfg, backend)
     state = search.work()
     trials = search.study.get_trials()
-    assert len(trials) <= cfg.decision.max_trainings
-    # The 2x bracket began; its trainings and the 1x ones share the budget, so it stopped 2 x 3 - 1 = 5
-    # trainings short of it, the reserve its budget check would have needed.
-    assert cfg.decision.check_reserve == 5
+    # The 2x bracket began; its trainings and the 1x ones share the budget, so it stopped where a new
+    # candidate would have left its budget check fewer than the 2 x 3 - 1 = 5 trainings it may need.
     assert any(t.user_attrs["budget"] == 2.0 and t.user_attrs["role"] == "search" for t in trials)
-    assert len(trials) == cfg.decision.max_trainings - cfg.decision.check_reserve
+    assert cfg.decision.check_reserve == 5
+    assert len(trials) + 1 + cfg.decision.check_reserve > cfg.decision.max_trainings >= len(trials)
     assert not state.done and state.budget == 2.0 and state.reason == "trial budget spent"
     assert state.levels[0].kind == "budget_bound"  # the first level's check ran in full
 
@@ -109,6 +108,55 @@ def test_the_bracket_leaves_the_budget_check_its_trainings(tmp_path):
     assert not state.done and state.reason == "trial budget spent" and state.kind == "unchecked"
     assert len(search.study.get_trials()) == 11 - 5
     assert {t.user_attrs["budget"] for t in search.study.get_trials()} == {1.0}
+
+
+def _rec(n: int, width: float, success: float, verdict: str, seed: int = 0, budget: float = 1.0):
+    from capfloor.search import TrialRecord
+
+    return TrialRecord(
+        number=n,
+        state="complete",
+        key=f"{n:04d}",
+        knobs={"width": width},
+        seed=seed,
+        role="budget_check" if budget != 1.0 and seed == 0 else ("search" if seed == 0 else "confirm"),
+        params=int(1e5 * width**2),
+        successes=round(success * 200),
+        rollouts=200,
+        success=success,
+        verdict=verdict,
+        budget=budget,
+    )
+
+
+def test_the_failures_own_seeds_count_towards_its_check():
+    from capfloor.search import Proposal, decide_floor
+    from capfloor.search.decision import check_need, within_budget
+
+    cfg = StudyConfig(
+        name="pure",
+        tasks="oracle",
+        target=0.9,
+        space=SpaceConfig(base="oracle", width=(0.1, 2.0)),
+        decision=DecisionConfig(seeds=3, resolution=1.25, max_trainings=9),
+    )
+    # A closed bracket: the failure 0.9 (one seed), the floor 1.0 awaiting its confirmation seeds.
+    records = [_rec(0, 0.1, 0.0, "fail"), _rec(1, 2.0, 1.0, "pass"), _rec(2, 0.9, 0.5, "fail")]
+    records.append(_rec(3, 1.0, 0.95, "pass"))
+    state = decide_floor(records, cfg)
+    assert state.closed and state.lo.width == 0.9 and not state.done
+    # Its check may take 3 seeds at 2x and then the failure's 2 missing seeds at 1x.
+    assert check_need(records, cfg, 1.0, {"width": 0.9}) == 5
+    assert check_need(records, cfg, 1.0, {"width": 0.9}, extra_seed=True) == 4
+    # 4 used of 9: a confirmation of the floor would leave the check 4, one of the failure 5 (it is one).
+    assert not within_budget(records, cfg, state, Proposal({"width": 1.0}, 1, "confirm"))
+    assert within_budget(records, cfg, state, Proposal({"width": 0.9}, 1, "confirm"))
+    assert not within_budget(records, cfg, state, Proposal({"width": 0.95}, 0, "search"))  # a new failure
+    # Once the check ran its first seed at 2x (and failed), what is left of it shrinks.
+    records.append(_rec(4, 0.9, 0.5, "fail", budget=2.0))
+    assert check_need(records, cfg, 1.0, {"width": 0.9}) == 4
+    off = cfg.with_overrides(budget_check=0.0)
+    assert check_need(records, off, 1.0, {"width": 0.9}) == 0
 
 
 @pytest.mark.parametrize(
