@@ -380,7 +380,7 @@ def search_command(
     ),
     seeds: int = typer.Option(None, "--seeds", help="Training seeds that confirm the finalist (default 3)."),
     resolution: float = typer.Option(None, "--resolution", help="Stop at floor/largest fail <= this (1.25)."),
-    trials: int = typer.Option(None, "--trials", help="Training budget, confirmation seeds included."),
+    trials: int = typer.Option(None, "--trials", help="Trainings of the whole study, budget check included."),
     workers: int = typer.Option(1, "--workers", help="Local worker processes (one per GPU if any)."),
     storage: str = typer.Option(None, "--storage", help="postgresql+psycopg2://... (default: journal)."),
     name: str = typer.Option(None, "--name", help="Study name (default: the study file's)."),

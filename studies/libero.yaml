@@ -26,7 +26,9 @@ decision:
   indifference: 0.01
   seeds: 3
   resolution: 1.25
-  # Every training of the study: the bracket gets 16 - 5 = 11, 5 are kept for the budget check (3 seeds
-  # at 2x the steps, then the failure's 2 missing seeds), and the head_width phase gets what is left.
+  # Every training of the study: the bracket leaves what its budget check may still need, at most 5
+  # (3 seeds at 2x the steps, then the failure's 2 missing seeds; its own confirmation seeds count
+  # towards them), and the head_width phase gets what is left (benchmarks/search_efficiency.py's
+  # capfloor_multiknob: median 14, at most 16).
   max_trainings: 16
 seed: 1000

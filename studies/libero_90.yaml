@@ -25,7 +25,8 @@ decision:
   indifference: 0.02        # 900 rollouts cannot resolve a finer zone
   seeds: 3
   resolution: 1.25
-  # Every training of the study: the bracket gets 17 - 5 = 12, 5 are kept for the budget check (3 seeds
-  # at 2x the steps, then the failure's 2 missing seeds).
+  # Every training of the study: the bracket leaves what its budget check may still need, at most 5
+  # (3 seeds at 2x the steps, then the failure's 2 missing seeds): it starts a new candidate only up
+  # to its 12th training, as with the earlier max_trainings: 12, which counted the bracket alone.
   max_trainings: 17
 seed: 1090

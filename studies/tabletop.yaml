@@ -33,10 +33,10 @@ decision:
   indifference: 0.1         # SPRT tells 20% from 40%: a few batches of 20 rollouts decide
   seeds: 2
   resolution: 2.0
-  # Every training of the study, the budget check's included: the bracket gets 10 - 3 = 7 (8 before
-  # the budget check; it closes in 6: 2 anchors, 2 cuts, 2 seeds), 3 are kept for the check (2 seeds at
-  # 3,000 steps, then the failure's second seed at 1,500 when it passes). The same trainings as the
-  # earlier max_trainings: 7, which counted the bracket alone.
+  # Every training of the study, the budget check's included. The bracket (it closes in 6: 2 anchors,
+  # 2 cuts, 2 seeds) leaves what the check may still need, at most 3 (2 seeds at 3,000 steps, then the
+  # failure's second seed at 1,500 when it passes): it starts a new candidate only up to its 7th
+  # training, as with the earlier max_trainings: 7, which counted the bracket alone.
   max_trainings: 10
   # Is the floor a property of the size or of these 1,500 steps? The largest failure below it is
   # retrained at 3,000 steps (same seeds protocol). Estimated cost on 2 cores: one 3,000-step training
