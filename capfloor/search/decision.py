@@ -371,7 +371,11 @@ _COUNTED = ("complete", "running", "waiting", "fail", "pruned")
 
 
 def check_need(
-    records: Sequence[TrialRecord], cfg: StudyConfig, budget: float, knobs: dict[str, float], extra_seed=False
+    records: Sequence[TrialRecord],
+    cfg: StudyConfig,
+    budget: float,
+    knobs: dict[str, float],
+    extra_seed: bool = False,
 ) -> int:
     """The most trainings the budget check of the failure ``knobs`` (bracketed at ``budget``) can still take.
 
@@ -408,7 +412,11 @@ def trainings_used(records: Sequence[TrialRecord]) -> int:
 def plan(
     records: Sequence[TrialRecord], cfg: StudyConfig, params_of: Callable[[float], int]
 ) -> tuple[str, Proposal | None, FloorState]:
-    """Next step: ``("run", proposal)``, ``("wait", None)`` (running trials decide) or ``("done", None)``."""
+    """Next step: ``("run", proposal)``, ``("wait", None)`` (running trials decide) or ``("done", None)``.
+
+    A proposal the trial budget cannot afford (:func:`within_budget`) is not run: the state's reason
+    is then ``trial budget spent``.
+    """
     state = decide_floor(records, cfg)
     if state.done:
         return "done", None, state
