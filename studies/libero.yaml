@@ -26,5 +26,9 @@ decision:
   indifference: 0.01
   seeds: 3
   resolution: 1.25
-  max_trainings: 12
+  # Every training of the study: the bracket leaves what its budget check may still need, at most 5
+  # (3 seeds at 2x the steps, then the failure's 2 missing seeds; its own confirmation seeds count
+  # towards them), and the head_width phase gets what is left (benchmarks/search_efficiency.py's
+  # capfloor_multiknob: median 14, at most 16).
+  max_trainings: 16
 seed: 1000
