@@ -21,6 +21,7 @@ from __future__ import annotations
 import json
 import math
 import os
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -29,8 +30,10 @@ import numpy as np
 
 from capfloor.errors import CapfloorError
 from capfloor.search import FloorState, Group, TrialRecord, decide_floor, records_from_study
-from capfloor.search.decision import same_budget
+from capfloor.search.backends import make_backend
+from capfloor.search.decision import plan, same_budget
 from capfloor.search.multiknob import decoupled_knobs, multiknob_state
+from capfloor.search.storage import ATTR_BACKEND
 from capfloor.stats import wilson_interval
 from capfloor.study import StudyConfig, study_from_dict
 
@@ -156,9 +159,12 @@ def _group_row(g: Group, state: FloorState) -> dict[str, Any]:
     }
 
 
-def build_report(cfg: StudyConfig, records: list[TrialRecord]) -> FloorReport:
-    """Assemble the report from a study's trial records."""
-    state = decide_floor(records, cfg)
+def build_report(
+    cfg: StudyConfig, records: list[TrialRecord], params_of: Callable[[float], int] | None = None
+) -> FloorReport:
+    """Assemble the report from a study's trial records. With ``params_of`` (the study backend's
+    width -> parameters) the status is the planner's, which knows a search the trial budget stopped."""
+    state = plan(records, cfg, params_of)[2] if params_of is not None else decide_floor(records, cfg)
     groups = state.all_groups or state.groups
     rows = [_group_row(g, state) for g in groups]
     finished = [r for r in records if r.state == "complete" and r.rollouts]
@@ -176,8 +182,11 @@ def build_report(cfg: StudyConfig, records: list[TrialRecord]) -> FloorReport:
             "floor_params": floor.params,
             "ratio": floor.params / state.lo.params,
         }
+    active = any(r.state in ("running", "waiting") for r in records)
     if state.done:
         status = state.reason
+    elif state.reason == "trial budget spent" and not active:
+        status = "stopped: trial budget spent (raise decision.max_trainings, or --trials, and rerun to go on)"
     else:
         status = f"unfinished ({state.reason})" if floor is not None else "no floor yet"
     return FloorReport(
@@ -512,8 +521,11 @@ def write_report(rep: FloorReport, run_dir: Path) -> Path:
     return out
 
 
-def load_run(run_dir: Path, storage: str | None = None) -> tuple[StudyConfig, list[TrialRecord]]:
-    """The study config and trial records of a run directory (or of ``storage`` for a remote study)."""
+def load_run(
+    run_dir: Path, storage: str | None = None, with_backend: bool = False
+) -> tuple[StudyConfig, list[TrialRecord]] | tuple[StudyConfig, list[TrialRecord], dict[str, Any]]:
+    """The study config and trial records of a run directory (or of ``storage`` for a remote study);
+    ``with_backend``: also the backend spec the search stored."""
     import optuna
 
     from capfloor.search import open_storage
@@ -530,6 +542,8 @@ def load_run(run_dir: Path, storage: str | None = None) -> tuple[StudyConfig, li
             f"{run_dir} has no study.journal (pass --storage URL for a database-backed study)"
         )
     study = optuna.load_study(study_name=cfg.name, storage=open_storage(storage, run_dir))
+    if with_backend:
+        return cfg, records_from_study(study), study.user_attrs.get(ATTR_BACKEND, {"kind": "train_eval"})
     return cfg, records_from_study(study)
 
 
@@ -552,8 +566,9 @@ def _latency_lines(rep: FloorReport) -> list[str]:
 
 def report_run(run_dir: Path, storage: str | None = None, console: Any = None) -> FloorReport:
     """``capfloor report RUN_DIR``: print the table and write the report files."""
-    cfg, records = load_run(run_dir, storage)
-    rep = build_report(cfg, records)
+    cfg, records, backend_spec = load_run(run_dir, storage, with_backend=True)
+    backend = make_backend(cfg, backend_spec)
+    rep = build_report(cfg, records, lambda width: backend.describe({"width": width}).params)
     latency = Path(run_dir) / "floor" / "latency.json"
     if latency.is_file():
         rep.latency = json.loads(latency.read_text())

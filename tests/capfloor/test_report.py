@@ -126,3 +126,26 @@ def test_report_says_a_trained_out_floor_is_capacity_bound(tmp_path):
     assert rep.floor_kind == "capacity_bound" and rep.budget_check["check"]["steps"] == 24000
     assert "floor kind: capacity-bound up to 2x the steps" in console.export_text()
     assert not rep.seed_spread["floor"]["wider_than_zone"]
+
+
+def test_report_says_the_trial_budget_stopped_the_search(tmp_path):
+    """Without the planner the report would call this run 'unfinished (searching)'."""
+    base = OracleBackend().base_params
+    width = (math.sqrt(PAPER_CURVE[0][0] / base), math.sqrt(PAPER_CURVE[-1][0] / base))
+    cfg = StudyConfig(
+        name="spent",
+        tasks="oracle",
+        target=0.95,
+        space=SpaceConfig(base="oracle", width=width),
+        eval=EvalBudget(batch_inits=5, max_inits=50),
+        decision=DecisionConfig(max_trainings=8),  # the bracket gets 3 (5 kept for the budget check)
+        seed=5,
+    )
+    state = run_search(
+        cfg, run_dir=tmp_path, backend_spec={"kind": "oracle", "oracle_seed": 5}, progress=False
+    )
+    assert not state.done and state.reason == "trial budget spent"
+    rep = report_run(tmp_path)
+    assert rep.status.startswith("stopped: trial budget spent") and "max_trainings" in rep.status
+    data = json.loads((tmp_path / "report" / "floor.json").read_text())
+    assert data["status"] == rep.status
