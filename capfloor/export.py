@@ -120,7 +120,9 @@ def _task_graph(policy):
     that task's FiLM folded into the depthwise convs (``VisionEncoder.fold_film``), and the table of
     every task's folded weights under the graph's initialiser names.
 
-    Its buffers hold task 0's weights; a runtime swaps in another task's row of the table at episode
+    The folded weights are traced as graph inputs (so that no exporter pass folds or merges them:
+    an untrained policy's zero biases are all equal) and become task 0's initialisers after export
+    (:func:`_inputs_to_initializers`); a runtime swaps in another task's row of the table at episode
     start (:meth:`OnnxPolicy._task_session`). Returns (module, {name: (n_tasks, ...) float32 array})."""
     import numpy as np
     import torch
@@ -132,26 +134,53 @@ def _task_graph(policy):
     with torch.no_grad():
         rows = [encoder.fold_film(policy.task_embed.weight[t]) for t in range(cfg.n_tasks)]
     tables = {name: np.stack([row[name].numpy() for row in rows]).astype(np.float32) for name in rows[0]}
+    names = list(tables)
 
     class EncodeNewestFrameForTask(nn.Module):
-        """images uint8 (N, V, 3, S, S) -> features (N, V, F), for the task whose weights it holds."""
+        """images uint8 (N, V, 3, S, S) + the folded weights, a list in ``names`` order -> (N, V, F)."""
 
         def __init__(self):
             super().__init__()
             self.policy = policy
-            for name, value in rows[0].items():
-                self.register_buffer(name, value.clone())
 
-        def forward(self, images: torch.Tensor) -> torch.Tensor:
+        def forward(self, images: torch.Tensor, folded: list[torch.Tensor]) -> torch.Tensor:
             crops = preprocess_images(images[:, None], cfg.image_size, cfg.crop_size, False, None)[:, 0]
-            return encoder.forward_folded(crops, {name: getattr(self, name) for name in tables})
+            return encoder.forward_folded(crops, dict(zip(names, folded, strict=True)))
 
     return EncodeNewestFrameForTask().eval(), tables
 
 
-def _export_graph(module, args: tuple, graph: dict[str, Any], directory: Path) -> None:
-    """Trace ``module`` with torch's dynamo exporter into ``directory / graph["file"]``; every input's
-    first axis is the batch (dynamic)."""
+def _inputs_to_initializers(path: Path, values: dict[str, Any]) -> None:
+    """Turn the graph inputs named in ``values`` into initialisers holding those values: constants to
+    ONNX Runtime, which packs them into its conv layouts, and names a runtime can swap."""
+    import numpy as np
+    import onnx
+    from onnx import numpy_helper
+
+    model = onnx.load(str(path))
+    graph = model.graph
+    kept = [i for i in graph.input if i.name not in values]
+    if len(kept) != len(graph.input) - len(values):
+        raise CapfloorError(f"ONNX export of {path.name} lost some task weights (report the torch version)")
+    del graph.input[:]
+    graph.input.extend(kept)
+    graph.initializer.extend(numpy_helper.from_array(np.asarray(v), name) for name, v in values.items())
+    onnx.save(model, str(path))
+
+
+def _dynamic_shapes(inputs: list[str], batched: tuple[str, ...] | None, dim) -> dict | tuple:
+    shapes = {name: ({0: dim} if batched is None or name in batched else None) for name in inputs}
+    if batched is None:
+        return shapes
+    # forward(images, folded): specs by argument name, the list's as a list
+    return {"images": shapes[inputs[0]], "folded": [shapes[name] for name in inputs[1:]]}
+
+
+def _export_graph(
+    module, args: tuple, graph: dict[str, Any], directory: Path, batched: tuple[str, ...] | None = None
+) -> None:
+    """Trace ``module`` with torch's dynamo exporter into ``directory / graph["file"]``; the first axis
+    of every input (of those named in ``batched``) is the batch (dynamic), the others are static."""
     import torch
 
     dim = torch.export.Dim("batch", min=1, max=4096)
@@ -163,7 +192,7 @@ def _export_graph(module, args: tuple, graph: dict[str, Any], directory: Path) -
                 args,
                 input_names=graph["inputs"],
                 output_names=graph["outputs"],
-                dynamic_shapes={name: {0: dim} for name in graph["inputs"]},
+                dynamic_shapes=_dynamic_shapes(graph["inputs"], batched, dim),
                 opset_version=ONNX_OPSET,
                 dynamo=True,
                 external_data=False,
@@ -175,19 +204,6 @@ def _export_graph(module, args: tuple, graph: dict[str, Any], directory: Path) -
             f"ONNX export of {graph['file']} failed: {first} (rerun with --debug for the trace)"
         ) from exc
     program.save(str(directory / graph["file"]))
-
-
-def _check_task_initializers(path: Path, tables: dict[str, Any]) -> None:
-    """The runtime swaps a task's weights in by initialiser name: every table must name one."""
-    import onnx
-
-    names = {init.name for init in onnx.load(str(path)).graph.initializer}
-    missing = sorted(set(tables) - names)
-    if missing:
-        raise CapfloorError(
-            f"ONNX export of {path.name} lost the task weights {missing[:3]} (export with task_graph=False "
-            "and report the torch version)"
-        )
 
 
 def export_onnx_policy(
@@ -250,8 +266,11 @@ def export_onnx_policy(
                 "outputs": ["features"],
                 "task_tables": "encode_task.npz",
             }
-            _export_graph(folded, (images,), graphs["encode_task"], tmp)
-            _check_task_initializers(tmp / graphs["encode_task"]["file"], tables)
+            task0 = {name: table[0] for name, table in tables.items()}
+            graph = {**graphs["encode_task"], "inputs": ["images", *tables]}
+            weights = [torch.from_numpy(v) for v in task0.values()]
+            _export_graph(folded, (images, weights), graph, tmp, batched=("images",))
+            _inputs_to_initializers(tmp / graph["file"], task0)
             np.savez(tmp / graphs["encode_task"]["task_tables"], **tables)
         manifest = {
             "format": "minerva-onnx",

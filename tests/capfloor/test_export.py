@@ -381,3 +381,15 @@ def test_a_finished_search_reports_its_floors_latency_and_export(exported_l1, tm
     assert json.loads((run / "report" / "floor.json").read_text())["latency"]["onnx_export"] == str(
         run / "floor" / "onnx"
     )
+
+
+def test_an_untrained_policy_exports_its_task_graph(tmp_path):
+    """Zero-initialised FiLM makes many folded biases equal: no exporter pass may merge them away
+    (``capfloor bench PRESET --runtime onnx`` exports an untrained preset)."""
+    policy = MinervaPolicy(MinervaConfig(head="l1", **TINY), seed=0).eval()
+    out = export(save_checkpoint(tmp_path / "ck", policy, task_map=TASKS), "onnx", tmp_path / "onnx")
+    fast, generic = OnnxPolicy(out), OnnxPolicy(out, use_task_graph=False)
+    images = torch.randint(0, 256, (3, 1, 2, 3, fast.input_size, fast.input_size), dtype=torch.uint8)
+    task = torch.tensor([0, 2, 1])
+    assert (fast.encode_frames(images, task) - generic.encode_frames(images, task)).abs().max() <= 1e-5
+    assert sorted(fast._task_sessions) == [0, 1, 2]
