@@ -197,7 +197,10 @@ def bench_policy(
         raise CapfloorError(f"unknown runtime {runtime!r} (choose one of {', '.join(RUNTIMES)})")
     if runtime != "torch" and device != "cpu":
         raise CapfloorError(f"--runtime {runtime} runs on the CPU (use --device cpu)")
-    torch.set_num_threads(threads)
+    # Another runtime owns the threads: torch keeps one for the executor's small ops, since its OpenMP
+    # workers spinning after each of them would take the cores from ONNX Runtime's pool (2 threads:
+    # 26.8 ms wall for 12.5 ms CPU per step with both pools at 2, measured here)
+    torch.set_num_threads(threads if runtime == "torch" else 1)
     rss0 = _rss_mb() if rss_before_mb is None else rss_before_mb
     cfg = policy.config
     policy = policy.to(device).eval()
