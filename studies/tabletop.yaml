@@ -39,10 +39,11 @@ decision:
   # training, as with the earlier max_trainings: 7, which counted the bracket alone.
   max_trainings: 10
   # Is the floor a property of the size or of these 1,500 steps? The largest failure below it is
-  # retrained at 3,000 steps (same seeds protocol). Estimated cost on 2 cores: one 3,000-step training
-  # of a ~0.24M candidate plus its 20-100 rollouts, ~6 min, when it still fails (capacity-bound); two
-  # of them when it passes (budget-bound, the likely kind at this budget), ~12 min. With one training
-  # fewer (~4 min) make demo is estimated at 40-46 min against 37 before the check (not yet measured).
+  # retrained at 3,000 steps (same seeds protocol). Cost on an idle 2-core machine: a 1,500-step
+  # training of the 0.236M plus 40 rollouts took 5.7 min (0.122M: 4.3), so one 3,000-step retraining
+  # ~10 min when it still fails (capacity-bound), two ~20 min when it passes (budget-bound, the likely
+  # kind at this budget). make demo is estimated at 80-90 min in all (README); the run that measured
+  # these stopped before the check.
   budget_check: 2.0
   budget_doublings: 0       # 1: search the bracket again at 3,000 steps when budget-bound (~+30 min)
 seed: 0
