@@ -297,9 +297,10 @@ def test_checkpoint_round_trips_through_capfloor_eval(tmp_path, monkeypatch):
     from capfloor import cli
     from minerva_models import MinervaPolicy, get_preset, save_checkpoint
 
-    one_task = "_libero_one_task:libero_object_first"
+    one_task = "_libero_one_task:libero_object_first_short"
     ts = get_taskset(one_task)
     assert [t.name for t in ts.tasks] == ["pick_up_the_alphabet_soup_and_place_it_in_the_basket"]
+    assert ts.tasks[0].max_steps == 40
     policy = MinervaPolicy(get_preset("minerva-0.09m", head="l1", n_tasks=1, image_size=72, crop_size=64))
     policy.set_normalization(
         {
@@ -319,7 +320,7 @@ def test_checkpoint_round_trips_through_capfloor_eval(tmp_path, monkeypatch):
     assert result["checkpoint"] == str(checkpoint) and result["per_suite"]["libero_object"]["n"] == 1
     (episode,) = result["episodes"]
     assert episode["suite"] == "libero_object" and episode["init_index"] == 0
-    assert episode["success"] is False and episode["length"] == 280  # an untrained policy runs out of time
+    assert episode["success"] is False and episode["length"] == 40  # an untrained policy runs out of time
 
 
 def _render_in_child(queue):
