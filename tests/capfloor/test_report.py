@@ -28,19 +28,25 @@ def test_fit_recovers_a_known_logistic_crossing():
     assert fit_curve(points[:1], 0.9) is None
 
 
-@pytest.fixture(scope="module")
-def oracle_run(tmp_path_factory):
-    run_dir = tmp_path_factory.mktemp("run")
+def _oracle_study(name: str, **decision) -> StudyConfig:
+    """The paper curve's oracle at 95%, searched over the curve's span of sizes."""
     base = OracleBackend().base_params
     width = (math.sqrt(PAPER_CURVE[0][0] / base), math.sqrt(PAPER_CURVE[-1][0] / base))
-    cfg = StudyConfig(
-        name="report",
+    return StudyConfig(
+        name=name,
         tasks="oracle",
         target=0.95,
         space=SpaceConfig(base="oracle", width=width),
         eval=EvalBudget(batch_inits=5, max_inits=50),
+        decision=DecisionConfig(**decision),
         seed=5,
     )
+
+
+@pytest.fixture(scope="module")
+def oracle_run(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("run")
+    cfg = _oracle_study("report")
     state = run_search(
         cfg, run_dir=run_dir, backend_spec={"kind": "oracle", "oracle_seed": 5}, progress=False
     )
@@ -130,17 +136,7 @@ def test_report_says_a_trained_out_floor_is_capacity_bound(tmp_path):
 
 def test_report_says_the_trial_budget_stopped_the_search(tmp_path):
     """Without the planner the report would call this run 'unfinished (searching)'."""
-    base = OracleBackend().base_params
-    width = (math.sqrt(PAPER_CURVE[0][0] / base), math.sqrt(PAPER_CURVE[-1][0] / base))
-    cfg = StudyConfig(
-        name="spent",
-        tasks="oracle",
-        target=0.95,
-        space=SpaceConfig(base="oracle", width=width),
-        eval=EvalBudget(batch_inits=5, max_inits=50),
-        decision=DecisionConfig(max_trainings=8),  # the bracket gets 3 (5 kept for the budget check)
-        seed=5,
-    )
+    cfg = _oracle_study("spent", max_trainings=8)  # the bracket gets 3 (5 kept for the budget check)
     state = run_search(
         cfg, run_dir=tmp_path, backend_spec={"kind": "oracle", "oracle_seed": 5}, progress=False
     )
