@@ -168,19 +168,12 @@ def _inputs_to_initializers(path: Path, values: dict[str, Any]) -> None:
     onnx.save(model, str(path))
 
 
-def _dynamic_shapes(inputs: list[str], batched: tuple[str, ...] | None, dim) -> dict | tuple:
-    shapes = {name: ({0: dim} if batched is None or name in batched else None) for name in inputs}
-    if batched is None:
-        return shapes
-    # forward(images, folded): specs by argument name, the list's as a list
-    return {"images": shapes[inputs[0]], "folded": [shapes[name] for name in inputs[1:]]}
-
-
 def _export_graph(
-    module, args: tuple, graph: dict[str, Any], directory: Path, batched: tuple[str, ...] | None = None
+    module, args: tuple, graph: dict[str, Any], directory: Path, dynamic_shapes: Any = None
 ) -> None:
-    """Trace ``module`` with torch's dynamo exporter into ``directory / graph["file"]``; the first axis
-    of every input (of those named in ``batched``) is the batch (dynamic), the others are static."""
+    """Trace ``module`` with torch's dynamo exporter into ``directory / graph["file"]``; by default
+    every input's first axis is the batch (dynamic), else as ``dynamic_shapes`` says (torch.export's
+    form, by argument name)."""
     import torch
 
     dim = torch.export.Dim("batch", min=1, max=4096)
@@ -192,7 +185,7 @@ def _export_graph(
                 args,
                 input_names=graph["inputs"],
                 output_names=graph["outputs"],
-                dynamic_shapes=_dynamic_shapes(graph["inputs"], batched, dim),
+                dynamic_shapes=dynamic_shapes or {name: {0: dim} for name in graph["inputs"]},
                 opset_version=ONNX_OPSET,
                 dynamo=True,
                 external_data=False,
@@ -269,7 +262,10 @@ def export_onnx_policy(
             task0 = {name: table[0] for name, table in tables.items()}
             graph = {**graphs["encode_task"], "inputs": ["images", *tables]}
             weights = [torch.from_numpy(v) for v in task0.values()]
-            _export_graph(folded, (images, weights), graph, tmp, batched=("images",))
+            # forward(images, folded): the batch axis of the images only; the weights' shapes are fixed
+            batch = torch.export.Dim("batch", min=1, max=4096)
+            shapes = {"images": {0: batch}, "folded": [None] * len(weights)}
+            _export_graph(folded, (images, weights), graph, tmp, dynamic_shapes=shapes)
             _inputs_to_initializers(tmp / graph["file"], task0)
             np.savez(tmp / graphs["encode_task"]["task_tables"], **tables)
         manifest = {

@@ -567,8 +567,17 @@ def _latency_lines(rep: FloorReport) -> list[str]:
 def report_run(run_dir: Path, storage: str | None = None, console: Any = None) -> FloorReport:
     """``capfloor report RUN_DIR``: print the table and write the report files."""
     cfg, records, backend_spec = load_run(run_dir, storage, with_backend=True)
-    backend = make_backend(cfg, backend_spec)
-    rep = build_report(cfg, records, lambda width: backend.describe({"width": width}).params)
+    backends: list = []
+
+    def params_of(width: float) -> int:  # built on first use: the planner rarely needs it
+        if not backends:
+            backends.append(make_backend(cfg, backend_spec))
+        return backends[0].describe({"width": width}).params
+
+    try:
+        rep = build_report(cfg, records, params_of)
+    except CapfloorError:  # the study's simulator is not installed here: the status without the planner
+        rep = build_report(cfg, records)
     latency = Path(run_dir) / "floor" / "latency.json"
     if latency.is_file():
         rep.latency = json.loads(latency.read_text())
