@@ -1,9 +1,9 @@
 # The embedded quick study: `capfloor search` with no arguments. Sized for a 2-core CPU: small
 # trainings, small evaluation batches, a coarse bracket, one extra seed, a budget check at 2x the
-# steps (a run before the check took 51 minutes pinned to one core, demos included). At this budget (1,500 steps of batch 32, 20 demos per task) the 0.54M
-# preset scored 55% over the 20 tasks and the 0.034M 0% (one init state per task each, measured
-# here, task-set version 1), so the quick target is 30%; the paper's 95% needs a GPU-scale budget
-# (studies/libero.yaml).
+# steps. At this budget (1,500 steps of batch 32, 20 demos per task) the 0.54M preset scored 60% over
+# the 20 tasks and the 0.034M 0% (20 rollouts each, task-set version 2), so the quick target is 30%;
+# the paper's 95% needs a GPU-scale budget (studies/libero.yaml). make demo took 39 minutes on a
+# 2-core AMD EPYC (Zen 5), 9 trainings, floor 0.357M, budget-bound (README).
 name: tabletop
 tasks: tabletop
 target: 0.3
@@ -39,11 +39,10 @@ decision:
   # training, as with the earlier max_trainings: 7, which counted the bracket alone.
   max_trainings: 10
   # Is the floor a property of the size or of these 1,500 steps? The largest failure below it is
-  # retrained at 3,000 steps (same seeds protocol). Cost on an idle 2-core machine: a 1,500-step
-  # training of the 0.236M plus 40 rollouts took 5.7 min (0.122M: 4.3), so one 3,000-step retraining
-  # ~10 min when it still fails (capacity-bound), two ~20 min when it passes (budget-bound, the likely
-  # kind at this budget). make demo is estimated at 80-90 min in all (README); the run that measured
-  # these stopped before the check.
+  # retrained at 3,000 steps (same seeds protocol). Cost on an idle 2-core AMD EPYC (Zen 5): the
+  # 0.236M's two 3,000-step retrainings with their 20 and 100 rollouts took 5.1 and 5.3 min (its
+  # 1,500-step trainings 2.7 and 2.9 min); it passed both (80%, 65%), so the floor was budget-bound.
+  # On the slower 2-core Xeon of earlier runs each took ~2.5x that.
   budget_check: 2.0
   budget_doublings: 0       # 1: search the bracket again at 3,000 steps when budget-bound (~+30 min)
 seed: 0
