@@ -503,7 +503,8 @@ def plot_scaling(rep: FloorReport, path: Path) -> None:
     ax.set_xlabel("total parameters")
     ax.set_ylabel("success rate (%)")
     kind = rep.floor_kind.replace("_", "-")
-    ax.set_title(f"{rep.study}: success vs parameters ({rep.tasks}); floor {kind}", fontsize=10)
+    on = "" if rep.tasks == rep.study else f" ({rep.tasks})"  # the default study is named after its task set
+    ax.set_title(f"{rep.study}: success vs parameters{on}; floor {kind}", fontsize=10)
     ax.grid(True, which="both", alpha=0.25)
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
     fig.tight_layout()
