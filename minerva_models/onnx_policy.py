@@ -99,7 +99,10 @@ class OnnxPolicy:
 
     Args:
         directory: an export directory with ``manifest.json``.
-        threads: ONNX Runtime intra-op threads per session.
+        threads: ONNX Runtime intra-op threads of the encoder's sessions. The chunk graph runs on the
+            calling thread alone: an intra-op pool of its own would spin against the encoder's on the
+            same cores (measured here, 0.54M L1 at 2 threads: 1.4-1.8 ms per control step with the
+            chunk graph on one thread, 2.0-3.7 ms with both graphs on two).
         spinning: busy-wait between ops (None: from ``OMP_WAIT_POLICY``; see :func:`session_options`).
         use_task_graph: encode with ``encode_task.onnx`` where the export has it (see
             :meth:`_task_session`); False runs the task-generic ``encode.onnx`` only.
@@ -138,21 +141,25 @@ class OnnxPolicy:
         self.config = MinervaConfig.from_dict(manifest["config"])
         self.input_size = int(manifest.get("input_size", self.config.image_size))  # frames the encoder takes
         self.threads = threads
-        opts = session_options(threads, spinning)
-        self._opts = opts
-        self._sessions = {}
-        for name, graph in manifest["graphs"].items():
-            file = path / graph["file"]
-            if not file.is_file():
+        self._opts = session_options(threads, spinning)  # the encoders'
+        chunk_opts = session_options(1, spinning)
+        for graph in manifest["graphs"].values():
+            if not (path / graph["file"]).is_file():
                 raise MinervaError(f"ONNX export {str(path)!r} has no {graph['file']} (export again)")
-            if name != "encode_task":  # built per task, on first use (_task_session)
-                self._sessions[name] = ort.InferenceSession(
-                    str(file), sess_options=opts, providers=["CPUExecutionProvider"]
-                )
         self._task_model = None
         self._task_sessions: dict[int, Any] = {}
-        if "encode_task" in manifest["graphs"] and use_task_graph:
+        task_graph = "encode_task" in manifest["graphs"] and use_task_graph
+        if task_graph:  # built per task, on first use (_task_session)
             self._load_task_graph(manifest["graphs"]["encode_task"])
+        self._sessions = {}
+        for name, opts in (("chunk", chunk_opts), ("encode", self._opts)):
+            if name == "encode" and task_graph:
+                continue  # the task-generic encoder is not needed
+            self._sessions[name] = ort.InferenceSession(
+                str(path / manifest["graphs"][name]["file"]),
+                sess_options=opts,
+                providers=["CPUExecutionProvider"],
+            )
         norm = manifest["normalization"]
         self._action_min = torch.tensor(norm[ACTION]["min"], dtype=torch.float32)
         self._action_max = torch.tensor(norm[ACTION]["max"], dtype=torch.float32)
@@ -195,7 +202,9 @@ class OnnxPolicy:
         frames = np.ascontiguousarray(images.to(torch.uint8).reshape(b * t, *images.shape[2:]).numpy())
         if self._task_model is None:
             (feats,) = self._sessions["encode"].run(None, {"images": frames, "task_index": task})
-        else:  # one run per task in the batch (one in a control loop)
+        elif (task == task[0]).all():  # a control loop: one task, one run, no gather
+            (feats,) = self._task_session(int(task[0])).run(None, {"images": frames})
+        else:  # one run per task in the batch
             feats = np.empty((b * t, cfg.n_views, cfg.view_feature_dim), np.float32)
             for u in np.unique(task):
                 rows = task == u

@@ -393,3 +393,40 @@ def test_an_untrained_policy_exports_its_task_graph(tmp_path):
     task = torch.tensor([0, 2, 1])
     assert (fast.encode_frames(images, task) - generic.encode_frames(images, task)).abs().max() <= 1e-5
     assert sorted(fast._task_sessions) == [0, 1, 2]
+
+
+_POOL_PROBE = """
+import json, os, sys
+import numpy as np
+from minerva_models.onnx_policy import OnnxPolicy
+
+def threads():
+    return len(os.listdir("/proc/self/task"))
+
+before = threads()
+policy = OnnxPolicy(sys.argv[1], threads=int(sys.argv[2]), spinning=True)
+built = threads()
+s, cfg = policy.input_size, policy.config
+frames = np.zeros((1, 1, cfg.n_views, 3, s, s), np.uint8)
+features = [policy.encode_frames(frames, [task]).flatten()[:4].tolist() for task in range(3)]
+print(json.dumps({"built": built - before, "per_task": threads() - built, "features": features}))
+"""
+
+
+def test_only_the_encoders_sessions_get_pool_threads(exported_l1):
+    """At 2 threads the encoder's sessions (one per task) each start a pool worker and the chunk graph
+    runs on the calling thread: a pool of its own spun against the encoder's on the same two cores
+    (2 threads were slower than 1). Threads are counted per process, so each count runs in its own."""
+    import subprocess
+    import sys
+
+    _, _, out = exported_l1
+    runs = {}
+    for n in (1, 2):
+        done = subprocess.run(
+            [sys.executable, "-c", _POOL_PROBE, str(out), str(n)], capture_output=True, text=True, check=True
+        )
+        runs[n] = json.loads(done.stdout.strip().splitlines()[-1])
+    assert runs[2]["built"] == runs[1]["built"]  # the chunk session (and no unused generic encoder)
+    assert runs[1]["per_task"] == 0 and runs[2]["per_task"] == 3  # one worker per task session
+    assert runs[2]["features"] == runs[1]["features"]
