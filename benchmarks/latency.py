@@ -15,9 +15,12 @@ chunks of 16; one control step = temporal ensembling with incremental encoding).
 - ``openvino``: the same ONNX graphs compiled by OpenVINO for the CPU (latency hint, one stream),
   measured to decide whether to offer it (skipped when ``openvino`` is not installed).
 
-Every row runs in this one process, runtimes interleaved per (preset, head, threads), so their ratios
-are comparable even when other work shares the CPU; the load average before and after each row is
-recorded beside it, and ``ratios`` gives torch ms / runtime ms per (preset, head, threads).
+Each row runs in a fresh process of its own (the export is shared): thread pools of an earlier row
+(torch's OpenMP workers, ONNX Runtime's pools) would otherwise still spin on the cores the next row
+needs; two threads were measured slower than one that way. Runtimes follow each other per (preset,
+head, threads), so their ratios compare rows taken minutes apart at most; the load average before and
+after each row is recorded beside it, and ``ratios`` gives torch ms / runtime ms per (preset, head,
+threads).
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -83,24 +87,54 @@ def _onnx_generic_runtime(policy, threads: int, onnx_dir: Path | None):
     return OnnxPolicy(runner.path, threads=threads, use_task_graph=False)
 
 
-def main(argv: list[str] | None = None) -> dict:
-    from capfloor.bench import tune_process
-
-    tuned = tune_process()  # before torch is imported, so the OpenMP setting takes effect
-    import warnings
-
-    warnings.filterwarnings("ignore")  # the exporter's deprecation chatter would bury the table
-    from capfloor.bench import RUNTIMES, bench_policy, resolve_policy
-    from capfloor.export import export_onnx_policy
+def _register_runtimes() -> bool:
+    """Add the benchmark-only runtimes; returns whether OpenVINO is installed."""
+    from capfloor.bench import RUNTIMES
 
     RUNTIMES.setdefault("onnx-generic", _onnx_generic_runtime)
     try:
         import openvino  # noqa: F401
-
-        RUNTIMES.setdefault("openvino", _openvino_runtime)
-        have_openvino = True
     except ImportError:
-        have_openvino = False
+        return False
+    RUNTIMES.setdefault("openvino", _openvino_runtime)
+    return True
+
+
+def _row(spec: dict) -> dict:
+    """One row, measured in this fresh process; ``spec``: preset, head, runtime, threads, steps, onnx_dir."""
+    from capfloor.bench import bench_policy, resolve_policy
+
+    _register_runtimes()
+    policy, _ = resolve_policy(spec["preset"], head=spec["head"])
+    load_before = os.getloadavg()[0]
+    r = bench_policy(
+        policy,
+        threads=spec["threads"],
+        steps=spec["steps"],
+        runtime=spec["runtime"],
+        onnx_dir=spec["onnx_dir"],
+    )
+    row = {k: spec[k] for k in ("preset", "head", "runtime", "threads")}
+    row.update({k: r[k] for k in KEYS})
+    row["load_avg_before"] = round(load_before, 2)
+    row["load_avg_after"] = round(os.getloadavg()[0], 2)
+    return row
+
+
+def main(argv: list[str] | None = None) -> dict:
+    from capfloor.bench import tune_process
+
+    tuned = tune_process()  # before torch is imported; the rows' processes inherit the setting
+    import warnings
+
+    warnings.filterwarnings("ignore")  # the exporter's deprecation chatter would bury the table
+    if argv is None and len(sys.argv) == 3 and sys.argv[1] == "--row":  # a row's own process
+        print(json.dumps(_row(json.loads(sys.argv[2]))))
+        return {}
+    from capfloor.bench import RUNTIMES, resolve_policy
+    from capfloor.export import export_onnx_policy
+
+    have_openvino = _register_runtimes()
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--presets", nargs="*", default=list(DEFAULT_PRESETS))
     parser.add_argument("--heads", nargs="*", default=["l1", "flow"], choices=["l1", "flow"])
@@ -120,28 +154,29 @@ def main(argv: list[str] | None = None) -> dict:
     with tempfile.TemporaryDirectory(prefix="capfloor-latency-") as tmp:
         for name in args.presets:
             for head in args.heads:
-                policy, _ = resolve_policy(name, head=head)
                 onnx_dir = None
                 if any(r != "torch" for r in args.runtimes):
-                    onnx_dir = export_onnx_policy(policy, Path(tmp) / f"{name}-{head}")
+                    policy, _ = resolve_policy(name, head=head)
+                    onnx_dir = str(export_onnx_policy(policy, Path(tmp) / f"{name}-{head}"))
                 for threads in args.threads:
                     ms = {}
                     for runtime in args.runtimes:
-                        load_before = os.getloadavg()[0]
-                        r = bench_policy(
-                            policy, threads=threads, steps=args.steps, runtime=runtime, onnx_dir=onnx_dir
+                        spec = {"preset": name, "head": head, "runtime": runtime, "threads": threads}
+                        spec.update(steps=args.steps, onnx_dir=onnx_dir)
+                        done = subprocess.run(
+                            [sys.executable, __file__, "--row", json.dumps(spec)],
+                            capture_output=True,
+                            text=True,
+                            check=True,
                         )
-                        row = {"preset": name, "head": head, "runtime": runtime, "threads": threads}
-                        row.update({k: r[k] for k in KEYS})
-                        row["load_avg_before"] = round(load_before, 2)
-                        row["load_avg_after"] = round(os.getloadavg()[0], 2)
+                        row = json.loads(done.stdout.strip().splitlines()[-1])
                         rows.append(row)
-                        ms[runtime] = r["ms_per_control_step"]
+                        ms[runtime] = row["ms_per_control_step"]
                         print(
-                            f"{name} {head} {runtime} {threads}t: {r['ms_per_control_step']:.2f} ms/step "
-                            f"(cpu {r['cpu_ms_per_control_step']:.2f}, "
-                            f"encode {r['ms_encode_newest_frame']:.2f}, "
-                            f"head {r['ms_head']:.2f}; "
+                            f"{name} {head} {runtime} {threads}t: {row['ms_per_control_step']:.2f} ms/step "
+                            f"(cpu {row['cpu_ms_per_control_step']:.2f}, "
+                            f"encode {row['ms_encode_newest_frame']:.2f}, "
+                            f"head {row['ms_head']:.2f}; "
                             f"load {row['load_avg_before']})",
                             file=sys.stderr,
                         )
