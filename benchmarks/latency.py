@@ -102,9 +102,10 @@ def _register_runtimes() -> bool:
 
 def _row(spec: dict) -> dict:
     """One row, measured in this fresh process; ``spec``: preset, head, runtime, threads, steps, onnx_dir."""
-    from capfloor.bench import bench_policy, resolve_policy
+    from capfloor.bench import bench_policy, resolve_policy, torch_threads
 
     _register_runtimes()
+    torch_threads(spec["runtime"], spec["threads"])
     policy, _ = resolve_policy(spec["preset"], head=spec["head"])
     load_before = os.getloadavg()[0]
     r = bench_policy(
@@ -131,8 +132,14 @@ def main(argv: list[str] | None = None) -> dict:
     if argv is None and len(sys.argv) == 3 and sys.argv[1] == "--row":  # a row's own process
         print(json.dumps(_row(json.loads(sys.argv[2]))))
         return {}
+    import torch
+
     from capfloor.bench import RUNTIMES, resolve_policy
     from capfloor.export import export_onnx_policy
+
+    # this process only exports and waits: with OMP_WAIT_POLICY=ACTIVE a second OpenMP thread of its
+    # own would spin through every row on a core the row needs
+    torch.set_num_threads(1)
 
     have_openvino = _register_runtimes()
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])

@@ -44,6 +44,7 @@ __all__ = [
     "format_result",
     "make_runtime",
     "resolve_policy",
+    "torch_threads",
     "tune_process",
 ]
 
@@ -163,6 +164,19 @@ def _timed(fn, steps: int, warmup: int, sync) -> dict[str, float]:
     }
 
 
+def torch_threads(runtime: str, threads: int) -> None:
+    """Give torch ``threads`` threads when it runs the policy, else one.
+
+    Another runtime owns the threads: torch keeps one for the executor's small ops, since its OpenMP
+    workers spinning after each of them would take the cores from ONNX Runtime's pool (2 threads:
+    26.8 ms wall for 12.5 ms CPU per step with both pools at 2, measured here). Call it before the
+    policy is built: a worker that torch started for the weights' initialisation keeps spinning under
+    ``OMP_WAIT_POLICY=ACTIVE`` after the count is lowered."""
+    import torch
+
+    torch.set_num_threads(threads if runtime == "torch" else 1)
+
+
 def bench_policy(
     policy,
     threads: int = 2,
@@ -197,10 +211,7 @@ def bench_policy(
         raise CapfloorError(f"unknown runtime {runtime!r} (choose one of {', '.join(RUNTIMES)})")
     if runtime != "torch" and device != "cpu":
         raise CapfloorError(f"--runtime {runtime} runs on the CPU (use --device cpu)")
-    # Another runtime owns the threads: torch keeps one for the executor's small ops, since its OpenMP
-    # workers spinning after each of them would take the cores from ONNX Runtime's pool (2 threads:
-    # 26.8 ms wall for 12.5 ms CPU per step with both pools at 2, measured here)
-    torch.set_num_threads(threads if runtime == "torch" else 1)
+    torch_threads(runtime, threads)
     rss0 = _rss_mb() if rss_before_mb is None else rss_before_mb
     cfg = policy.config
     policy = policy.to(device).eval()
@@ -329,6 +340,7 @@ def bench(
     import minerva_models  # noqa: F401  (torch's own footprint is not the policy's)
 
     rss0 = _rss_mb()
+    torch_threads(runtime, threads)
     policy, source = resolve_policy(spec, head, image_size, crop_size)
     if compile_model:
         if runtime != "torch":
