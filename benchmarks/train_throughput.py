@@ -1,11 +1,16 @@
 """Training throughput (samples/s): today's training step against the adopted one, or whole runs.
 
-``--compare`` (the issue-17 measurement) times training steps of each variant in ONE process,
-interleaved round by round (the same data, threads and machine load for every variant), at the
-tabletop resolution (images 72, crops 64) and at the LIBERO resolution (images 144, crops 128):
+``--compare`` (the issue-17 measurement) times training steps of each variant on the same data and
+threads, alternating round by round between a process for ``before`` and one for the others (malloc's
+settings hold per process), at the tabletop resolution (images 72, crops 64) and at the LIBERO
+resolution (images 144, crops 128):
 
-- ``before``: the step as capfloor trained before issue 17 (eager, AdamW's default for-loop).
-- ``after``: the step ``capfloor train`` takes by default now (fused AdamW).
+- ``before``: the step as capfloor trained before issue 17 (eager, AdamW's default for-loop, glibc's
+  default malloc, which maps every buffer over 32 MiB afresh).
+- ``after``: the step ``capfloor train`` takes by default now (fused AdamW, freed memory kept in the
+  heap: :mod:`capfloor.cpu_memory`).
+- ``bf16`` (with ``--with-bf16``): the ``after`` step with the forward under CPU autocast to
+  bfloat16 (what AVX512-BF16 or AMX hardware would speed up; emulated elsewhere).
 - ``compile`` (with ``--with-compile``): the step with :meth:`MinervaPolicy.compile_hot_paths`,
   the ``--compile`` option; its compile time is reported apart (minutes on a loaded 2-core CPU).
 
@@ -28,6 +33,8 @@ import argparse
 import json
 import os
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -83,14 +90,17 @@ def _measure(args, name: str, dataset: str, image_size: int, crop_size: int, thr
     }
 
 
-def _step_fn(policy, fused_adamw: bool):
-    """One optimiser step as ``capfloor.train.train`` takes it (loss, backward, clip at 10, AdamW)."""
+def _step_fn(policy, fused_adamw: bool, bf16: bool = False):
+    """One optimiser step as ``capfloor.train.train`` takes it (loss, backward, clip at 10, AdamW);
+    ``bf16``: the forward under CPU autocast to bfloat16 (convolutions and matmuls in bf16)."""
     optimizer = torch.optim.AdamW(
         policy.parameters(), lr=1e-4, weight_decay=1e-4, **({"fused": True} if fused_adamw else {})
     )
+    autocast = torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16)
 
     def step(batch) -> float:
-        out = policy.compute_loss(batch)
+        with autocast:
+            out = policy.compute_loss(batch)
         value = float(out["loss"].detach())
         optimizer.zero_grad(set_to_none=True)
         out["loss"].backward()
@@ -101,80 +111,129 @@ def _step_fn(policy, fused_adamw: bool):
     return step
 
 
-def _compare(args, name: str, dataset: str, image_size: int, crop_size: int, threads: int) -> dict:
+def _time_variants(spec: dict) -> dict:
+    """In this process: time ``spec["variants"]`` interleaved for ``spec["rounds"]`` rounds; returns
+    per variant the samples/s and main-thread CPU ms per step of each round (and compile seconds)."""
+    from capfloor.cpu_memory import retain_freed_memory
     from capfloor.data import WindowSampler, load_demos
     from capfloor.train import _to_device
     from minerva_models import MinervaPolicy
 
-    ts = get_taskset(args.tasks)
-    model = build_model_config(args.model, ts, head=args.head).replace(
-        image_size=image_size, crop_size=crop_size
+    if spec["retain_memory"]:  # before anything large is allocated, as capfloor.train.train does
+        retain_freed_memory()
+    ts = get_taskset(spec["tasks"])
+    model = build_model_config(spec["model"], ts, head=spec["head"]).replace(
+        image_size=spec["image_size"], crop_size=spec["crop_size"]
     )
-    torch.set_num_threads(threads)
-    data = load_demos(dataset, ts, image_size, progress=False, crop_size=crop_size)
-    sampler = WindowSampler(data, model.n_obs_steps, model.chunk_size, args.batch_size, seed=0)
-    device = torch.device("cpu")
-    batches = [_to_device(sampler.batch(i), device) for i in range(args.steps)]
+    torch.set_num_threads(spec["threads"])
+    data = load_demos(spec["dataset"], ts, spec["image_size"], progress=False, crop_size=spec["crop_size"])
+    sampler = WindowSampler(data, model.n_obs_steps, model.chunk_size, spec["batch_size"], seed=0)
+    batches = [_to_device(sampler.batch(i), torch.device("cpu")) for i in range(spec["steps"])]
 
     def policy():
         p = MinervaPolicy(model, seed=0)
         p.set_normalization(data.stats)
         return p.train()
 
-    variants = {
-        "before": _step_fn(policy(), fused_adamw=False),
-        "after": _step_fn(policy(), fused_adamw=True),
+    make = {
+        "before": lambda: _step_fn(policy(), fused_adamw=False),
+        "after": lambda: _step_fn(policy(), fused_adamw=True),
+        "bf16": lambda: _step_fn(policy(), fused_adamw=True, bf16=True),
+        "compile": lambda: _step_fn(policy().compile_hot_paths(), fused_adamw=True),
     }
-    compile_s = None
-    if args.with_compile:
-        variants["compile"] = _step_fn(policy().compile_hot_paths(), fused_adamw=True)
+    variants = {key: make[key]() for key in spec["variants"]}
+    out: dict = {key: {"samples_per_s": [], "cpu_ms": []} for key in variants}
+    for key, fn in variants.items():  # warm-up: allocator, oneDNN primitive caches (and compile)
         t0 = time.perf_counter()
-        variants["compile"](batches[0])
-        compile_s = time.perf_counter() - t0
-    for fn in variants.values():  # warm-up: allocator, oneDNN primitive caches
-        for batch in batches[:2]:
-            fn(batch)
-    rates: dict[str, list[float]] = {k: [] for k in variants}
-    cpu_ms: dict[str, list[float]] = {k: [] for k in variants}
-    load0 = os.getloadavg()[0]
-    for _ in range(args.rounds):
+        fn(batches[0])
+        if key == "compile":
+            out[key]["first_step_s_incl_compile"] = round(time.perf_counter() - t0, 1)
+        fn(batches[1 % len(batches)])
+    for _ in range(spec["rounds"]):
         for key, fn in variants.items():
             t0, c0 = time.perf_counter(), time.thread_time()
             for batch in batches:
                 fn(batch)
-            wall = time.perf_counter() - t0
-            rates[key].append(args.batch_size * len(batches) / wall)
-            cpu_ms[key].append(1e3 * (time.thread_time() - c0) / len(batches))
+            out[key]["samples_per_s"].append(spec["batch_size"] * len(batches) / (time.perf_counter() - t0))
+            out[key]["cpu_ms"].append(1e3 * (time.thread_time() - c0) / len(batches))
+    return out
+
+
+def _compare(args, name: str, dataset: str, image_size: int, crop_size: int, threads: int) -> dict:
+    """``before`` (glibc's default malloc, AdamW's for-loop) against ``after`` (what capfloor.train
+    does: freed memory kept in the heap, fused AdamW), each in processes of its own (malloc's settings
+    are per process and a heap grown by one variant would serve the other), alternated round by round."""
+    spec = {
+        "tasks": args.tasks,
+        "model": args.model,
+        "head": args.head,
+        "dataset": dataset,
+        "image_size": image_size,
+        "crop_size": crop_size,
+        "threads": threads,
+        "batch_size": args.batch_size,
+        "steps": args.steps,
+        "rounds": 1,
+    }
+    groups = [{"variants": ["before"], "retain_memory": False}]
+    groups.append({"variants": ["after"] + (["bf16"] if args.with_bf16 else []), "retain_memory": True})
+    runs: dict[str, dict] = {}
+
+    def child(extra: dict) -> None:
+        done = subprocess.run(
+            [sys.executable, __file__, "--child", json.dumps({**spec, **extra})],
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+        for key, res in json.loads(done.stdout.strip().splitlines()[-1]).items():
+            run = runs.setdefault(key, {"samples_per_s": [], "cpu_ms": []})
+            run["samples_per_s"] += res["samples_per_s"]
+            run["cpu_ms"] += res["cpu_ms"]
+            if "first_step_s_incl_compile" in res:
+                run["first_step_s_incl_compile"] = res["first_step_s_incl_compile"]
+
+    load0 = os.getloadavg()[0]
+    for _ in range(args.rounds):
+        for group in groups:
+            child(group)
+    if args.with_compile:  # compiled once, then timed for every round in its one process
+        child({"variants": ["compile"], "retain_memory": True, "rounds": args.rounds})
     out = {
         "resolution": name,
         "image_size": image_size,
         "crop_size": crop_size,
         "threads": threads,
         "batch_size": args.batch_size,
-        "steps_per_round": len(batches),
+        "steps_per_round": args.steps,
         "rounds": args.rounds,
     }
-    for key in variants:
+    for key, run in runs.items():
         out[key] = {
-            "samples_per_s": round(statistics.median(rates[key]), 2),
-            "samples_per_s_rounds": [round(r, 2) for r in rates[key]],
+            "samples_per_s": round(statistics.median(run["samples_per_s"]), 2),
+            "samples_per_s_rounds": [round(r, 2) for r in run["samples_per_s"]],
             # CPU time of the calling thread: robust to other processes, but without worker threads
-            "main_thread_cpu_ms_per_step": round(statistics.median(cpu_ms[key]), 2),
+            "main_thread_cpu_ms_per_step": round(statistics.median(run["cpu_ms"]), 2),
         }
+        if "first_step_s_incl_compile" in run:
+            out[key]["first_step_s_incl_compile"] = run["first_step_s_incl_compile"]
     out["speedup"] = round(out["after"]["samples_per_s"] / out["before"]["samples_per_s"], 3)
     # the main thread's CPU time per step does not count time the OS gave to other processes: on a
     # shared machine it is the steadier ratio (exact at one thread; worker threads not counted)
     out["cpu_speedup"] = round(
         out["before"]["main_thread_cpu_ms_per_step"] / out["after"]["main_thread_cpu_ms_per_step"], 3
     )
-    if args.with_compile:
-        out["compile"]["first_step_s_incl_compile"] = round(compile_s, 1)
-        out["compile_speedup"] = round(out["compile"]["samples_per_s"] / out["before"]["samples_per_s"], 3)
+    for key in ("compile", "bf16"):
+        if key in out:
+            out[f"{key}_speedup"] = round(out[key]["samples_per_s"] / out["before"]["samples_per_s"], 3)
     out.update({"load_avg_before": round(load0, 2), "load_avg_after": round(os.getloadavg()[0], 2)})
     return out
 
 
 def main() -> None:
+    if len(sys.argv) == 3 and sys.argv[1] == "--child":  # one process of --compare
+        print(json.dumps(_time_variants(json.loads(sys.argv[2]))))
+        return
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--compare", action="store_true", help="time before/after steps in one process")
     parser.add_argument("--dataset", help="tabletop demo dataset (default: record 2 demos per task)")
@@ -187,6 +246,9 @@ def main() -> None:
     )
     parser.add_argument("--rounds", type=int, default=5, help="--compare: interleaved rounds per variant")
     parser.add_argument("--with-compile", action="store_true", help="--compare: also time --compile")
+    parser.add_argument(
+        "--with-bf16", action="store_true", help="--compare: also time bf16 CPU autocast (AVX512-BF16/AMX)"
+    )
     parser.add_argument("--skip", type=int, default=5, help="warm-up steps left out of the rates")
     parser.add_argument("--threads", default=None, help="torch thread counts (default: 2 with --compare)")
     parser.add_argument("--resolutions", default="tabletop,libero")

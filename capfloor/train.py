@@ -174,11 +174,13 @@ def train(cfg: TrainConfig, out_dir: Path, progress: bool = True) -> Path:
     """
     import torch
 
+    from capfloor.cpu_memory import retain_freed_memory
     from capfloor.data import load_demos
     from capfloor.data_batches import Prefetcher, WindowSampler
     from capfloor.tasksets import get_taskset
     from minerva_models import MinervaPolicy, count_parameters
 
+    retain_freed_memory()  # large feature maps stay in the heap between steps (2.4x at 128 px)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     resuming = (out_dir / "state" / "state.json").is_file()
