@@ -312,14 +312,16 @@ class ArticulatedSkill:
                     self._enter("back")
                     continue
                 return eef, approach, None, -1.0
-            if self.phase == "back":
-                back = (self.motion0 if pull else np.zeros(3) if twist else -self.motion0) * RETREAT
+            if self.phase == "back":  # a fixed retreat from where the fingers let go
+                if c == 1:
+                    back = (self.motion0 if pull else np.zeros(3) if twist else -self.motion0) * RETREAT
+                    self.back_to = eef + back + (0 if pull else UP * (RETREAT if twist else 0.03))
                 if c > 20:
                     if self.done:
-                        return eef + UP * RETREAT, approach, None, -1.0
+                        return self.back_to + UP * RETREAT, approach, None, -1.0
                     self._start()
                     continue
-                return eef + back + (0 if pull else UP * (RETREAT if twist else 0.03)), approach, None, -1.0
+                return self.back_to, approach, None, -1.0
             raise AssertionError(f"unknown phase {self.phase}")
         return eef, approach, None, grip
 

@@ -15,6 +15,9 @@ geoms, joints. Per pick-and-place attempt it runs
 
     rise -> over -> descend -> close -> lift -> carry -> lower -> open -> retreat
 
+(``over -> lower_in -> slide -> descend`` for a rim grasp reached in under an overhang: an open drawer
+over part of a bowl).
+
 with proportional OSC_POSE delta actions (a full +1 asks for 5 cm, of which the arm covers about
 1.2 cm in one 20 Hz step, so the commanded offset is a multiple of the remaining error). An empty or
 slipping grasp opens, rises and retries with the next grasp candidate; a failed placement picks again.
@@ -69,6 +72,11 @@ CORRIDOR = 0.06  # half width of the swept corridor
 TRAVEL_CAP = 0.35  # travel at most this far above the starting grip height
 DESCEND_SPEED = 0.7
 DESCEND_XY_TOL = 0.006
+FIT_MARGIN = 0.01  # a held object longer than a region's narrow side less this is turned to fit it
+FIT_TOL = 0.06  # rad: ...and lowered once turned this close
+SLOT_GAP = 0.012  # between the footprints of objects placed side by side in one region
+SLOT_MARGIN = 0.01  # an object's body origin at least this far inside the region's edge
+RECOVER_TOL = 0.3  # rad: a hand pointing further than this from down turns back at the start pose first
 # Less noise where the fingers work close to things (into a drawer, onto a rim, on a handle or knob).
 NOISE_SCALE = {"descend": 0.3, "close": 0.3, "lower": 0.5, "open": 0.3, "articulated": 0.3}
 _DOWN = np.array([0.0, 0.0, -1.0])
@@ -108,6 +116,7 @@ class LiberoExpert:
         """Read the new episode's scene and goal; start the first attempt."""
         self.scene = Scene(problem_of(self.env))
         self.goals = plan_goals(self.scene)
+        self.home = self.scene.eef()  # the arm's start pose: reachable, elbow bent, hand pointing down
         self.steps = 0
         self.history = []
         self.skill = None
@@ -136,18 +145,28 @@ class LiberoExpert:
         candidates = s.grasps(self.goal.obj, prefer_from=s.eef())
         self.grasp = candidates[self.attempt % len(candidates)]
         self.jitter = np.zeros(3)
+        self.slot = np.zeros(3)
+        self.fit: np.ndarray | None = None
         self.travel_extra = 0.0
         if self.noise > 0:
             self.jitter = np.array([*self.rng.normal(0.0, 0.003, size=2), 0.0])
             self.travel_extra = float(self.rng.uniform(0.0, 0.03))
-        eef = s.eef()
-        grasp = self._grasp_point()
-        top = s.top_along(eef, grasp, exclude=(), half_width=CORRIDOR)
+        self._set_pick_z()
+        self.lost = 0
+        # After a drawer's front grasp the hand points sideways: turning it down in place can swing the
+        # arm out to its stretched elbow limit (a singularity it does not come back from), so it first
+        # turns down on the way back to the start pose.
+        down = float(s.eef_mat()[:, 2] @ _DOWN) > np.cos(RECOVER_TOL)
+        self._enter("rise" if down else "recover")
+
+    def _set_pick_z(self) -> None:
+        """The travel height to the grasp: over the corridor from the hand to it, within TRAVEL_CAP."""
+        s = self.scene
+        grasp = self._entry_point() if self.grasp.entry is not None else self._grasp_point()
+        top = s.top_along(s.eef(), grasp, exclude=(), half_width=CORRIDOR)
         self.pick_z = min(
             max(top + FINGER_BELOW + CLEARANCE, grasp[2] + 0.06) + self.travel_extra, grasp[2] + TRAVEL_CAP
         )
-        self.lost = 0
-        self._enter("rise")
 
     def _fail(self) -> None:
         """Give up this attempt: open, back off upwards, then pick again with the next grasp."""
@@ -163,10 +182,62 @@ class LiberoExpert:
         s = self.scene
         return s.pos(self.goal.obj) + s.mat(self.goal.obj) @ self.grasp.point + self.jitter
 
+    def _entry_point(self) -> np.ndarray:
+        s = self.scene
+        return s.pos(self.goal.obj) + s.mat(self.goal.obj) @ self.grasp.entry + self.jitter
+
     def _grasp_axis(self) -> np.ndarray:
         a = self.scene.mat(self.goal.obj) @ self.grasp.axis
         a[2] = 0.0
         return a / max(np.linalg.norm(a), 1e-9)
+
+    def _slot(self) -> np.ndarray:
+        """Where in a region the held object goes, from the region's centre (``(3,)``, z 0).
+
+        Several objects going onto one region (both moka pots onto the stove) stand side by side along
+        the horizontal axis where the held object's footprint takes the least of the region, the i-th of
+        the goal's objects in the i-th place, its footprint's centre there."""
+        s, goal = self.scene, self.goal
+        shift = np.zeros(3)
+        if goal.relation != "on" or goal.target not in s.problem.object_sites_dict:
+            return shift
+        sharing = [g.obj for g in self.goals if g.relation == "on" and g.target == goal.target]
+        if len(sharing) < 2:
+            return shift
+        lo, hi = s.site_region(goal.target)
+        half = (hi - lo)[:2] / 2
+        box_lo, box_hi = s.box(goal.obj)
+        width = (box_hi - box_lo)[:2] / 2
+        k = int(np.argmin(width / half))
+        n, i = len(sharing), sharing.index(goal.obj)
+        spacing = 2 * width[k] + SLOT_GAP
+        shift[k] = float(np.clip((i - (n - 1) / 2) * spacing, -half[k] + SLOT_MARGIN, half[k] - SLOT_MARGIN))
+        # the body origin (what LIBERO's check reads) is off the footprint's centre by this much
+        shift[:2] -= ((box_lo + box_hi) / 2 - s.pos(goal.obj))[:2]
+        shift[:2] = np.clip(shift[:2], -half + SLOT_MARGIN, half - SLOT_MARGIN)
+        return shift
+
+    def _fit_axis(self) -> np.ndarray | None:
+        """The closing axis to carry the held object with into a region narrower than the object is long
+        (a book into a caddy's compartment): turned so that the object's narrow side lies along the
+        region's. None where it fits either way round. Its footprint's centre then goes to the region's."""
+        s, goal = self.scene, self.goal
+        if goal.relation != "in" or goal.target not in s.problem.object_sites_dict:
+            return None
+        site = s.sim.model.site_name2id(goal.target)
+        rot = s.d.site_xmat[site].reshape(3, 3)
+        size = np.abs(np.asarray(s.problem.object_sites_dict[goal.target].size, dtype=float))
+        narrow = min(np.argsort(np.abs(rot[2]))[:2], key=lambda k: size[k])  # of its two horizontal axes
+        horizontal, extent, _ = s.footprint(goal.obj)
+        if 2 * size[narrow] >= max(extent) + FIT_MARGIN:
+            return None
+        along = rot[:, narrow].copy()
+        along[2] = 0.0
+        along /= max(np.linalg.norm(along), 1e-9)
+        # the held object's narrow axis keeps its angle to the closing axis while it turns with the hand
+        turn = -yaw_error(s.closing_axis(), horizontal[int(np.argmin(extent))])
+        c, si = np.cos(turn), np.sin(turn)
+        return np.array([c * along[0] - si * along[1], si * along[0] + c * along[1], 0.0])
 
     def _held(self) -> bool:
         left, right = self.scene.touching(self.goal.obj)
@@ -206,20 +277,51 @@ class LiberoExpert:
         for _ in range(12):  # phase changes within one step (bounded: each branch either returns or moves on)
             self.count += 1
             c = self.count
+            if self.phase == "recover":  # back to the start pose, the hand kept pointing as it does
+                if c == 1:
+                    self.held_approach, self.held_closing = s.eef_mat()[:, 2], s.closing_axis()
+                if np.linalg.norm(eef - self.home) < 0.04 or c > 50:
+                    self._enter("turn")
+                    continue
+                self.approach = self.held_approach
+                return self.home, self.held_closing, self._shape()
+            if self.phase == "turn":  # ...and turns it down there
+                down = float(s.eef_mat()[:, 2] @ _DOWN) > np.cos(YAW_TOL)
+                if (down and abs(yaw_error(s.closing_axis(), self._grasp_axis())) < 2 * YAW_TOL) or c > 40:
+                    self._set_pick_z()
+                    self._enter("rise")
+                    continue
+                return self.home, self._grasp_axis(), self._shape()
             if self.phase == "rise":
                 if eef[2] >= self.pick_z - 0.02 or c > 40:
                     self._enter("over")
                     continue
                 return np.array([eef[0], eef[1], self.pick_z]), self._grasp_axis(), self._shape()
             if self.phase == "over":
-                grasp = self._grasp_point()
+                grasp = self._entry_point() if self.grasp.entry is not None else self._grasp_point()
                 yaw = abs(yaw_error(s.closing_axis(), self._grasp_axis()))
                 # after a drawer's front grasp the hand turns back to pointing down before it descends
                 down = float(s.eef_mat()[:, 2] @ _DOWN) > np.cos(YAW_TOL)
                 if (np.linalg.norm(eef[:2] - grasp[:2]) < 0.01 and yaw < YAW_TOL and down) or c > 80:
-                    self._enter("descend")
+                    self._enter("descend" if self.grasp.entry is None else "lower_in")
                     continue
                 return np.array([grasp[0], grasp[1], self.pick_z]), self._grasp_axis(), self._shape()
+            if self.phase == "lower_in":  # a grasp under an overhang: down beside it, out of the rim
+                entry = self._entry_point()
+                if np.linalg.norm(eef - entry) < POS_TOL or c > 50:
+                    self._enter("slide")
+                    continue
+                target = entry.copy()
+                if np.linalg.norm(eef[:2] - entry[:2]) > DESCEND_XY_TOL:
+                    target[2] = max(eef[2], entry[2])
+                return target, self._grasp_axis(), self._shape()
+            if self.phase == "slide":  # ...in over the rim, fingertips just above it
+                over = self._grasp_point()
+                over[2] = self._entry_point()[2]
+                if np.linalg.norm(eef - over) < POS_TOL or c > 40:
+                    self._enter("descend")
+                    continue
+                return over, self._grasp_axis(), self._shape()
             if self.phase == "descend":
                 grasp = self._grasp_point()
                 if np.linalg.norm(eef[:2] - grasp[:2]) > 0.03:
@@ -257,7 +359,10 @@ class LiberoExpert:
                     self.below = eef[2] - lo[2]  # grip site over the held object's underside
                     self.obj_z0 = s.pos(self.goal.obj)[2]
                     self.lost = 0
+                    self.slot = self._slot()
+                    self.fit = self._fit_axis()
                     dest, _ = s.goal_point(self.goal)
+                    dest = dest + self.slot
                     top = s.top_along(
                         s.pos(self.goal.obj), dest, exclude=(self.goal.obj,), half_width=CORRIDOR
                     )
@@ -281,13 +386,17 @@ class LiberoExpert:
                     self._fail()
                     continue
                 dest, release = s.goal_point(self.goal)
+                if self.fit is not None:  # the footprint's centre (it turns with the hand) on the region's
+                    self.slot[:2] = s.pos(self.goal.obj)[:2] - s.footprint(self.goal.obj)[2]
+                dest = dest + self.slot
                 offset = s.pos(self.goal.obj) - eef
                 target_xy = dest[:2] - offset[:2]
                 if self.phase == "carry":
-                    if np.linalg.norm(eef[:2] - target_xy) < 0.008 or c > 90:
+                    turned = self.fit is None or abs(yaw_error(s.closing_axis(), self.fit)) < FIT_TOL
+                    if (np.linalg.norm(eef[:2] - target_xy) < 0.008 and turned) or c > 90:
                         self._enter("lower")
                         continue
-                    return np.array([target_xy[0], target_xy[1], self.carry_z]), None, 1.0
+                    return np.array([target_xy[0], target_xy[1], self.carry_z]), self.fit, 1.0
                 lo, _ = s.box(self.goal.obj)
                 target = np.array([target_xy[0], target_xy[1], eef[2] + release - lo[2]])
                 if c % 5 == 1:
@@ -299,7 +408,7 @@ class LiberoExpert:
                     self.release_eef = eef.copy()
                     self._enter("open")
                     continue
-                return target, None, 1.0
+                return target, self.fit, 1.0
             if self.phase == "open":
                 if c > OPEN_STEPS:
                     self._enter("retreat")

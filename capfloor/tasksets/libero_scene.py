@@ -10,9 +10,10 @@ Grasps (:meth:`Scene.grasps`):
 
 - top grasps for boxes, cans and bottles: the fingers close across the narrower horizontal side of the
   object's box, the pads a few centimetres below its top (or just above the ground for flat ones);
-- rim grasps for bowls: one finger inside, one outside the rim, closing radially; of 16 sides around the
-  bowl the one whose finger and hand volumes hit the fewest obstacle geoms wins (drawer walls, a stove,
-  a neighbouring bowl), with a slight preference for the side facing the robot.
+- rim grasps for bowls and mugs: one finger inside, one outside the rim, closing radially; of 16 sides
+  around the bowl the one whose finger and hand volumes hit the fewest obstacle geoms wins (drawer walls,
+  a stove, a neighbouring bowl, a mug's own handle), with a slight preference for the side facing the
+  robot. A mug's rim is the circle fitted through its wall geoms (its box includes the handle).
 """
 
 from __future__ import annotations
@@ -39,6 +40,13 @@ RIM_DEPTH = 0.026  # rim grasps: pad centre under the rim
 RIM_WALL = 0.006  # the rim's half thickness
 RELEASE_GAP = 0.012  # held object's underside over the goal surface when released
 N_RIM_SIDES = 16
+RING_BAND = 0.03  # a cup's wall geoms: those whose tops lie this close under its highest
+RING_TOL = 0.01  # ...and this close to the circle fitted through them
+SLIDE_OVER = 0.003  # slide-in rim grasps: fingertips this far over the rim while sliding in
+SLIDE_ENTRIES = (0.04, 0.06, 0.08)  # ...coming down this far out of the grasp point
+SLIDE_PATH = (0.0, 0.35, 0.7)  # the slide checked at these fractions of the way out to the entry
+PAD_HALF = 0.012  # half the finger pads' width: an off-centre top grasp keeps them this far on the object
+OFF_CENTRE_COST = 1.5  # an off-centre top grasp ranks after the other axis' centred one
 # How far past the predicate's threshold an articulated goal aims (metres for a slide, rad for a hinge).
 ARTICULATION_REACH = {"slide": 0.03, "hinge": 0.3}
 SKIP_ENTITIES = ("main_table", "floor", "countertop", "coffee_table")
@@ -54,6 +62,10 @@ class Grasp:
     kind: str  # "top" or "rim"
     width: float = MAX_OPENING  # finger opening to descend with
     cost: float = 0.0  # obstacle points the open gripper would hit there (less a preference term)
+    # Under an overhang (an open drawer over part of a bowl): the hand comes down at ``entry`` (body
+    # frame, outward of the rim) to the grip site height ``entry[2]``, slides in over the rim, then
+    # descends. None: straight down.
+    entry: np.ndarray | None = None
 
 
 @dataclass
@@ -291,11 +303,32 @@ class Scene:
         _, hi = self.box(goal.target)
         return self.pos(goal.target), hi[2] + RELEASE_GAP
 
-    def grasps(self, name: str, prefer_from: np.ndarray) -> list[Grasp]:
-        """Ranked grasps of object ``name`` in its body frame; ``prefer_from`` is where the hand is."""
+    def ring(self, name: str) -> tuple[np.ndarray, float, np.ndarray]:
+        """A cup's rim from its collision geoms: the circle through the centres of the geoms reaching
+        near its top (a least-squares fit, refitted without the ones off it), as ``(centre_xy, radius,
+        geoms outside it)``, the last being a handle."""
+        geoms = self.geoms[name]
+        corners = self.corners(geoms)  # (G, 8, 3)
+        centres, tops = corners.mean(axis=1)[:, :2], corners[:, :, 2].max(axis=1)
+        band = tops >= tops.max() - RING_BAND
+        for _ in range(2):
+            x, y = centres[band, 0], centres[band, 1]
+            a = np.stack([x, y, np.ones_like(x)], axis=1)
+            (p, q, r), *_ = np.linalg.lstsq(a, -(x * x + y * y), rcond=None)
+            centre = np.array([-p / 2, -q / 2])
+            radius = float(np.sqrt(max(centre @ centre - r, 0.0)))
+            dist = np.linalg.norm(centres - centre, axis=1)
+            kept = band & (np.abs(dist - radius) < RING_TOL)
+            if kept.sum() < 4:
+                break
+            band = kept
+        return centre, radius, geoms[dist > radius + RING_TOL]
+
+    def footprint(self, name: str) -> tuple[list[np.ndarray], list[float], np.ndarray]:
+        """An object's two horizontal body axes (world, unit), its extent along each, and the xy centre
+        of its geoms' box in that frame."""
         corners = self.corners(self.geoms[name]).reshape(-1, 3)
-        pos, rot = self.pos(name), self.mat(name)
-        lo, hi = corners.min(axis=0), corners.max(axis=0)
+        rot = self.mat(name)
         up = int(np.argmax(np.abs(rot[2])))
         horizontal = []
         for k in range(3):
@@ -306,27 +339,77 @@ class Scene:
         proj = [corners @ a for a in horizontal]
         extent = [float(p.max() - p.min()) for p in proj]
         centre_xy = sum(((p.max() + p.min()) / 2) * a for p, a in zip(proj, horizontal, strict=True))[:2]
+        return horizontal, extent, centre_xy
+
+    def category(self, name: str) -> str:
+        return getattr(self.problem.objects_dict.get(name), "category_name", name)
+
+    def _slide_in(
+        self, name: str, point: np.ndarray, u: np.ndarray, top: float, obstacles: np.ndarray
+    ) -> Grasp | None:
+        """A rim grasp reached from the side: the column over ``entry`` (this far out along ``u``) and
+        the slide from it, fingertips just over the rim, hit nothing (None: no such entry)."""
+        height = top + FINGER_BELOW + SLIDE_OVER - point[2]
+        for out in SLIDE_ENTRIES:
+            entry = point + u * out
+            entry[2] += height
+            pose, sweep = gripper_points(entry, u, RIM_OPENING, split=True)
+            over = point + np.array([0.0, 0.0, height])
+            path = [
+                gripper_points(over + (entry - over) * f, u, RIM_OPENING, split=True)[0] for f in SLIDE_PATH
+            ]
+            if not any(self.points_in_geoms(p, obstacles).any() for p in (pose, sweep, *path)):
+                rot, pos = self.mat(name), self.pos(name)
+                return Grasp(
+                    point=rot.T @ (point - pos),
+                    axis=rot.T @ u,
+                    kind="rim",
+                    width=RIM_OPENING,
+                    entry=rot.T @ (entry - pos),
+                )
+        return None
+
+    def grasps(self, name: str, prefer_from: np.ndarray) -> list[Grasp]:
+        """Ranked grasps of object ``name`` in its body frame; ``prefer_from`` is where the hand is."""
+        corners = self.corners(self.geoms[name]).reshape(-1, 3)
+        pos, rot = self.pos(name), self.mat(name)
+        lo, hi = corners.min(axis=0), corners.max(axis=0)
+        horizontal, extent, centre_xy = self.footprint(name)
         toward_hand = prefer_from[:2] - centre_xy
         toward_hand /= max(np.linalg.norm(toward_hand), 1e-9)
 
         def to_body(point: np.ndarray, axis: np.ndarray, kind: str, width: float = MAX_OPENING) -> Grasp:
             return Grasp(point=rot.T @ (point - pos), axis=rot.T @ axis, kind=kind, width=width)
 
-        category = getattr(self.problem.objects_dict.get(name), "category_name", name)
-        if "bowl" in category:
+        category = self.category(name)
+        if "bowl" in category or "mug" in category:
             radius = float(np.mean(extent)) / 2
-            z = max(hi[2] - RIM_DEPTH, lo[2] + MIN_PAD_HEIGHT)
             obstacles = self.obstacle_geoms(exclude=(name,))
-            scored = []
+            if "mug" in category:
+                # a mug's box includes its handle: the rim is the circle of its wall geoms, the handle an
+                # obstacle of its own
+                centre_xy, wall, handle = self.ring(name)
+                radius = wall + RIM_WALL / 2
+                obstacles = np.concatenate([obstacles, handle])
+            z = max(hi[2] - RIM_DEPTH, lo[2] + MIN_PAD_HEIGHT)
+            scored, under = [], []
             for k in range(N_RIM_SIDES):
                 theta = 2 * np.pi * k / N_RIM_SIDES
                 u = np.array([np.cos(theta), np.sin(theta), 0.0])
                 point = np.array([*(centre_xy + (radius - RIM_WALL) * u[:2]), z])
-                hits = int(self.points_in_geoms(gripper_points(point, u, RIM_OPENING), obstacles).sum())
-                scored.append(
-                    (hits - 0.5 * float(u[:2] @ toward_hand), to_body(point, u, "rim", RIM_OPENING))
-                )
+                pose, sweep = gripper_points(point, u, RIM_OPENING, split=True)
+                at, above = (int(self.points_in_geoms(p, obstacles).sum()) for p in (pose, sweep))
+                facing = 0.5 * float(u[:2] @ toward_hand)
+                scored.append((at + above - facing, to_body(point, u, "rim", RIM_OPENING)))
+                if at == 0 and above > 0:
+                    under.append((facing, point, u))
             scored.sort(key=lambda item: item[0])
+            if scored[0][0] > 0:  # every side's way down is blocked: reach in under the overhang
+                for facing, p, u in under:
+                    g = self._slide_in(name, p, u, hi[2], obstacles)
+                    if g is not None:
+                        scored.append((0.5 - facing, g))
+                scored.sort(key=lambda item: item[0])
             for cost, g in scored:
                 g.cost = cost
             return [g for _, g in scored]
@@ -338,17 +421,29 @@ class Scene:
         for rank, k in enumerate(order):
             if rank > 0 and extent[k] > MAX_OPENING - 0.01:
                 continue
-            hits = int(
-                self.points_in_geoms(gripper_points(point, horizontal[k], MAX_OPENING), obstacles).sum()
-            )
-            options.append((hits + rank, to_body(point, horizontal[k], "top")))
+            # Off the centre along the object's other axis (the pads still on it), the hand's bar may clear
+            # a tall neighbour that the centred one hits (a milk carton beside a flat cream cheese box).
+            along, reach = horizontal[1 - k], max(extent[1 - k] / 2 - PAD_HALF, 0.0)
+            centred = None
+            for shift in (0.0, 0.5, -0.5, 1.0, -1.0):
+                p = point + along * shift * reach
+                hits = int(
+                    self.points_in_geoms(gripper_points(p, horizontal[k], MAX_OPENING), obstacles).sum()
+                )
+                if centred is None:
+                    centred = hits
+                    options.append((hits + rank, to_body(p, horizontal[k], "top")))
+                    if hits == 0:
+                        break
+                elif hits < centred:
+                    options.append((hits + rank + OFF_CENTRE_COST, to_body(p, horizontal[k], "top")))
         options.sort(key=lambda item: item[0])
         return [g for _, g in options]
 
 
-def gripper_points(point: np.ndarray, axis: np.ndarray, width: float) -> np.ndarray:
+def gripper_points(point: np.ndarray, axis: np.ndarray, width: float, split: bool = False):
     """Sample points of the open fingers and the hand for a grip-site ``point`` closing along ``axis``,
-    and of the column they descend through."""
+    and of the column they descend through (with ``split``: those two apart, ``(pose, column)``)."""
     u = axis / max(np.linalg.norm(axis), 1e-9)
     t = np.array([-u[1], u[0], 0.0])
     z = np.array([0.0, 0.0, 1.0])
@@ -360,9 +455,18 @@ def gripper_points(point: np.ndarray, axis: np.ndarray, width: float) -> np.ndar
         ):
             pts.append(point + side * du * u + dt * t + dz * z)
     hand_heights = (HAND_ABOVE, HAND_ABOVE + 0.02, 0.08, 0.12, 0.16)
-    for du, dt, dz in itertools.product(np.linspace(-0.1, 0.1, 9), (-0.03, 0.0, 0.03), hand_heights):
+    # every 1 cm along the bar: a drawer's 3 mm front panel passes between samples 2.5 cm apart
+    for du, dt, dz in itertools.product(np.linspace(-0.1, 0.1, 21), (-0.03, 0.0, 0.03), hand_heights):
         pts.append(point + du * u + dt * t + dz * z)
-    return np.array(pts)
+    pts = np.array(pts)
+    if not split:
+        return pts
+    # the fingers up to 0.04 and the hand up to 0.08 over the grip site are the pose; the rest is the
+    # column the hand comes down through
+    heights = pts[:, 2] - point[2]
+    fingers = np.arange(len(pts)) < 2 * 2 * 3 * len(finger_heights)
+    pose = np.where(fingers, heights <= 0.04 + 1e-9, heights <= 0.08 + 1e-9)
+    return pts[pose], pts[~pose]
 
 
 def problem_of(env):
