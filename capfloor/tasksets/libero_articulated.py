@@ -8,10 +8,13 @@ geometry comes from the model, never from per-task constants:
   furthest along the opening direction. The hand turns its fingers horizontal, pointing into the
   cabinet with the closing axis vertical, closes on the handle from the front, and pulls along the
   joint axis; a handle that slips (the joint stops following) is grasped again.
-- **push** (a drawer or door to close, a knob to turn): the lever is the moving body's tall collision
-  geom furthest from the axis (the knob's pointer, the door's free edge, a drawer's handle). The closed
-  fingers, pointing down, come to the lever's side behind its motion (the tangent of a hinge, the axis
-  of a slide) and push along the motion, following the lever point as it turns.
+- **push** (a drawer or door to close): the lever is the moving body's tall collision geom furthest
+  from the axis (the door's free edge, a drawer's handle). The closed fingers, pointing down, come to
+  the lever's side behind its motion (the tangent of a hinge, the axis of a slide) and push along the
+  motion, following the lever point as it turns. A drawer's push tilts the fingers into the cabinet,
+  side by side across the push, their tips on the handle's front face: pointing straight down, the
+  forearm over the hand meets the cabinet's top edge, and the hand's long bar along the push its face,
+  before the drawer is shut.
 
 Both end by backing away from the part, after which the expert takes the next subgoal. A plan step
 returns the grip-site target, the wanted approach axis (where the fingers point), the wanted closing
@@ -47,6 +50,7 @@ PUSH_GAP = 0.012
 PUSH_LEAD = 0.03  # push: the target runs this far ahead of the lever point
 PULL_LEAD = 0.04
 PULL_OPENING_MARGIN = 0.03  # finger opening over the handle's height on the way in
+PUSH_TILT = 0.7  # rad from pointing down: a drawer's push (towards the cabinet)
 TIP_OVER = 0.004  # push: fingertips this far under the lever's centre height
 CLEARANCE = 0.04  # travel height over the obstacles of the corridor
 CORRIDOR = 0.06
@@ -122,6 +126,8 @@ class ArticulatedSkill:
         lever = self._to_world(art, self.lever_local)
         if self.mode in ("pull", "twist"):
             return lever
+        if self.tilted:
+            return lever + self.tip_offset
         motion = self._motion(art, lever)
         motion[2] = 0.0
         point = lever - _unit(motion) * self.behind
@@ -199,6 +205,14 @@ class ArticulatedSkill:
         self.lever_local = self._to_body(art, centre)
         self.height = centre[2] + FINGER_BELOW - TIP_OVER  # push: the grip site's height
         self.behind = _support(s, lever, self.motion0) + FINGER_HALF + PUSH_GAP
+        # A drawer is pushed shut with the fingers tilted into the cabinet, side by side across the push:
+        # pointing down, the forearm over the hand meets the cabinet's top edge before the drawer is in.
+        self.tilted = self.mode == "push" and art.kind == "slide"
+        if self.tilted:
+            self.approach = _unit(self.motion0 * np.sin(PUSH_TILT) + DOWN * np.cos(PUSH_TILT))
+            face = self.motion0 * np.cos(PUSH_TILT) + UP * np.sin(PUSH_TILT)  # the closed fingers' front
+            front = -self.motion0 * (_support(s, lever, self.motion0) + PUSH_GAP)  # before the handle
+            self.tip_offset = front - face * FINGER_ACROSS - self.approach * FINGER_BELOW
         if self.mode == "pull":
             self.handle_width = 2 * _support(s, lever, UP)
         start = self._contact(art)
@@ -248,8 +262,8 @@ class ArticulatedSkill:
         pull = self.mode == "pull"
         twist = self.mode == "twist"
         grasping = pull or twist
-        approach = -self.motion0 if pull else DOWN
-        closing = UP if pull else self.motion0
+        approach = -self.motion0 if pull else self.approach if self.tilted else DOWN
+        closing = UP if pull else _unit(np.cross(UP, self.motion0)) if self.tilted else self.motion0
         # Pull: the fingers open only so far round the handle, the upper one clear of the part above.
         grip = self._shape(self.handle_width + PULL_OPENING_MARGIN) if pull else 1.0
         if twist:
