@@ -227,3 +227,77 @@ def test_capfloor_demos_writes_the_lerobot_libero_schema(tmp_path, monkeypatch):
     assert data.tasks_present == [10] and data.frames.shape[1:] == (2, 3, 32, 32)
     assert data.frames.std() > 0 and np.abs(data.action).max() <= 1.0
     assert data.state.shape[1] == 8 and set(np.unique(data.action[:, 6])) <= {-1.0, 0.0, 1.0}
+
+
+@libero
+@pytest.mark.parametrize(
+    "task_index, kind",
+    [
+        (1, "top"),  # the flat cream cheese box and the butter into the basket (an off-centre top grasp
+        # where the hand's bar would hit the milk carton beside the cheese)
+        (4, "rim"),  # both mugs onto their plates, by the rims (a mug's box includes its handle)
+        (8, "top"),  # both moka pots onto the stove, side by side in its cook region
+    ],
+)
+def test_expert_places_both_objects_of_a_libero_10_task(task_index, kind):
+    ts = get_taskset("libero_10")
+    task = ts.tasks[task_index]
+    env = ts.make_env(task, cameras=False)
+    expert = ts.make_expert(env)
+    try:
+        env.reset(0)
+        problem = env.raw_env.env
+        success, _ = _run(env, expert, task)
+        assert success, f"eval init 0 of {task.name}: phases {expert.history}"
+        assert all(problem._eval_predicate(s) for s in problem.parsed_problem["goal_state"])
+        first, second = (g.obj for g in expert.goals[:2])
+        assert expert.goal.obj == second and expert.grasp.kind == kind
+        if task_index == 8:  # the second pot stands beside the first, not on it
+            lo, hi = expert.scene.box(first)
+            assert expert.scene.box(second)[0][2] < hi[2] - 0.05
+            apart = np.linalg.norm(expert.scene.pos(first)[:2] - expert.scene.pos(second)[:2])
+            assert apart > 0.07
+    finally:
+        env.close()
+
+
+@libero
+def test_expert_turns_a_book_to_fit_a_narrow_compartment():
+    ts = get_taskset("libero_10")
+    task = ts.tasks[5]  # pick up the book and place it in the back compartment of the caddy
+    env = ts.make_env(task, cameras=False)
+    expert = ts.make_expert(env)
+    try:
+        env.reset(0)
+        problem = env.raw_env.env
+        success, _ = _run(env, expert, task)
+        assert success, f"eval init 0 of {task.name}: phases {expert.history}"
+        # carried with the closing axis (across the book's spine) along the compartment's narrow side
+        assert expert.fit is not None
+        assert abs(scene_module.yaw_error(expert.scene.closing_axis(), expert.fit)) < 0.15
+        assert all(problem._eval_predicate(s) for s in problem.parsed_problem["goal_state"])
+    finally:
+        env.close()
+
+
+@libero
+def test_expert_pushes_a_drawer_shut_after_placing_into_it():
+    ts = get_taskset("libero_10")
+    task = ts.tasks[3]  # put the black bowl in the bottom drawer of the cabinet and close it
+    env = ts.make_env(task, cameras=False)
+    expert = ts.make_expert(env)
+    try:
+        env.reset(0)
+        problem = env.raw_env.env
+        success, steps = _run(env, expert, task)
+        assert success, f"eval init 0 of {task.name}: phases {expert.history}"
+        # the drawer starts open (its Open holds at first); the Close comes after the placement into it
+        assert [g.relation for g in expert.goals] == ["open", "in", "close"]
+        assert expert.history[-1] == "close white_cabinet_1_bottom_region"
+        # pushed with the fingers tilted into the cabinet, not pointing straight down
+        assert expert.skill.mode == "push" and expert.skill.tilted
+        assert float(expert.scene.eef_mat()[:, 2] @ expert.skill.motion0) > 0.4
+        assert all(problem._eval_predicate(s) for s in problem.parsed_problem["goal_state"])
+        assert steps < task.max_steps
+    finally:
+        env.close()
