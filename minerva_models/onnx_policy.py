@@ -141,25 +141,22 @@ class OnnxPolicy:
         self.config = MinervaConfig.from_dict(manifest["config"])
         self.input_size = int(manifest.get("input_size", self.config.image_size))  # frames the encoder takes
         self.threads = threads
-        self._opts = session_options(threads, spinning)  # the encoders'
-        chunk_opts = session_options(1, spinning)
         for graph in manifest["graphs"].values():
             if not (path / graph["file"]).is_file():
                 raise MinervaError(f"ONNX export {str(path)!r} has no {graph['file']} (export again)")
+        self._opts = session_options(threads, spinning)  # the encoders'
+
+        def session(name: str, opts):
+            file = str(path / manifest["graphs"][name]["file"])
+            return ort.InferenceSession(file, sess_options=opts, providers=["CPUExecutionProvider"])
+
+        self._sessions = {"chunk": session("chunk", session_options(1, spinning))}
         self._task_model = None
         self._task_sessions: dict[int, Any] = {}
-        task_graph = "encode_task" in manifest["graphs"] and use_task_graph
-        if task_graph:  # built per task, on first use (_task_session)
+        if "encode_task" in manifest["graphs"] and use_task_graph:  # sessions per task, on first use
             self._load_task_graph(manifest["graphs"]["encode_task"])
-        self._sessions = {}
-        for name, opts in (("chunk", chunk_opts), ("encode", self._opts)):
-            if name == "encode" and task_graph:
-                continue  # the task-generic encoder is not needed
-            self._sessions[name] = ort.InferenceSession(
-                str(path / manifest["graphs"][name]["file"]),
-                sess_options=opts,
-                providers=["CPUExecutionProvider"],
-            )
+        else:
+            self._sessions["encode"] = session("encode", self._opts)
         norm = manifest["normalization"]
         self._action_min = torch.tensor(norm[ACTION]["min"], dtype=torch.float32)
         self._action_max = torch.tensor(norm[ACTION]["max"], dtype=torch.float32)
@@ -202,9 +199,7 @@ class OnnxPolicy:
         frames = np.ascontiguousarray(images.to(torch.uint8).reshape(b * t, *images.shape[2:]).numpy())
         if self._task_model is None:
             (feats,) = self._sessions["encode"].run(None, {"images": frames, "task_index": task})
-        elif (task == task[0]).all():  # a control loop: one task, one run, no gather
-            (feats,) = self._task_session(int(task[0])).run(None, {"images": frames})
-        else:  # one run per task in the batch
+        else:  # one run per task in the batch (one in a control loop)
             feats = np.empty((b * t, cfg.n_views, cfg.view_feature_dim), np.float32)
             for u in np.unique(task):
                 rows = task == u
