@@ -162,7 +162,7 @@ class LiberoExpert:
     def _set_pick_z(self) -> None:
         """The travel height to the grasp: over the corridor from the hand to it, within TRAVEL_CAP."""
         s = self.scene
-        grasp = self._entry_point() if self.grasp.entry is not None else self._grasp_point()
+        grasp = self._reach_point()
         top = s.top_along(s.eef(), grasp, exclude=(), half_width=CORRIDOR)
         self.pick_z = min(
             max(top + FINGER_BELOW + CLEARANCE, grasp[2] + 0.06) + self.travel_extra, grasp[2] + TRAVEL_CAP
@@ -185,6 +185,10 @@ class LiberoExpert:
     def _entry_point(self) -> np.ndarray:
         s = self.scene
         return s.pos(self.goal.obj) + s.mat(self.goal.obj) @ self.grasp.entry + self.jitter
+
+    def _reach_point(self) -> np.ndarray:
+        """Where the hand first goes down to: the grasp, or for one under an overhang its entry."""
+        return self._grasp_point() if self.grasp.entry is None else self._entry_point()
 
     def _grasp_axis(self) -> np.ndarray:
         a = self.scene.mat(self.goal.obj) @ self.grasp.axis
@@ -298,7 +302,7 @@ class LiberoExpert:
                     continue
                 return np.array([eef[0], eef[1], self.pick_z]), self._grasp_axis(), self._shape()
             if self.phase == "over":
-                grasp = self._entry_point() if self.grasp.entry is not None else self._grasp_point()
+                grasp = self._reach_point()
                 yaw = abs(yaw_error(s.closing_axis(), self._grasp_axis()))
                 # after a drawer's front grasp the hand turns back to pointing down before it descends
                 down = float(s.eef_mat()[:, 2] @ _DOWN) > np.cos(YAW_TOL)
