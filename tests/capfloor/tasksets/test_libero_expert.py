@@ -6,6 +6,7 @@ Envs here run with the cameras off (physics only) except the replay check, which
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 
 import numpy as np
@@ -37,6 +38,25 @@ def _run(env, expert, task) -> tuple[bool, int]:
     return False, task.max_steps
 
 
+@contextlib.contextmanager
+def _solved_from_eval_init_0(suite: str, task_index: int):
+    """Run the expert on eval init 0 of a task, check that it succeeds with every goal predicate
+    holding, and yield ``(env, expert, steps)`` with the env still open."""
+    ts = get_taskset(suite)
+    task = ts.tasks[task_index]
+    env = ts.make_env(task, cameras=False)
+    expert = ts.make_expert(env)
+    try:
+        env.reset(0)
+        problem = env.raw_env.env
+        success, steps = _run(env, expert, task)
+        assert success, f"eval init 0 of {task.name}: phases {expert.history}"
+        assert all(problem._eval_predicate(s) for s in problem.parsed_problem["goal_state"])
+        yield env, expert, steps
+    finally:
+        env.close()
+
+
 @libero
 @pytest.mark.parametrize(
     "suite, task_index",
@@ -46,39 +66,21 @@ def _run(env, expert, task) -> tuple[bool, int]:
     ],
 )
 def test_expert_solves_a_task_from_an_eval_and_a_demo_init_state(suite, task_index):
-    ts = get_taskset(suite)
-    task = ts.tasks[task_index]
-    env = ts.make_env(task, cameras=False)
-    expert = ts.make_expert(env)
-    try:
-        env.reset(0)
-        success, steps = _run(env, expert, task)
-        assert success, f"eval init 0 of {task.name}: phases {expert.history}"
+    task = get_taskset(suite).tasks[task_index]
+    with _solved_from_eval_init_0(suite, task_index) as (env, expert, steps):
         assert steps < task.max_steps
         env.reset_demo(0)
         success, _ = _run(env, expert, task)
         assert success, f"demo init 0 of {task.name}: phases {expert.history}"
-    finally:
-        env.close()
 
 
 @libero
 def test_expert_works_through_a_two_object_goal():
-    ts = get_taskset("libero_10")
-    task = ts.tasks[0]  # put both the alphabet soup and the tomato sauce in the basket
-    env = ts.make_env(task, cameras=False)
-    expert = ts.make_expert(env)
-    try:
-        env.reset(0)
-        problem = env.raw_env.env
-        success, _ = _run(env, expert, task)
-        assert success, f"eval init 0 of {task.name}: phases {expert.history}"
+    # put both the alphabet soup and the tomato sauce in the basket
+    with _solved_from_eval_init_0("libero_10", 0) as (_, expert, _):
         assert [g.obj for g in expert.goals] == ["alphabet_soup_1", "tomato_sauce_1"]
         # it picked both up, one after the other (success can fire before the second release)
         assert expert.goal.obj == "tomato_sauce_1" and expert.history.count("close") >= 2
-        assert all(problem._eval_predicate(s) for s in problem.parsed_problem["goal_state"])
-    finally:
-        env.close()
 
 
 @libero
@@ -111,21 +113,10 @@ def test_expert_moves_the_joint_an_articulated_goal_reads(task_index, mode):
 
 @libero
 def test_expert_chains_an_articulated_goal_with_a_placement():
-    ts = get_taskset("libero_10")
-    task = ts.tasks[2]  # turn on the stove and put the moka pot on it
-    env = ts.make_env(task, cameras=False)
-    expert = ts.make_expert(env)
-    try:
-        env.reset(0)
-        problem = env.raw_env.env
-        success, _ = _run(env, expert, task)
-        assert success, f"eval init 0 of {task.name}: phases {expert.history}"
+    with _solved_from_eval_init_0("libero_10", 2) as (_, expert, _):  # turn on the stove, the moka pot on it
         assert [g.relation for g in expert.goals] == ["turnon", "on"]
         # the knob first, then the pick and place of the pot
         assert expert.history[0] == "turnon flat_stove_1" and "close" in expert.history[1:]
-        assert all(problem._eval_predicate(s) for s in problem.parsed_problem["goal_state"])
-    finally:
-        env.close()
 
 
 @libero
@@ -240,16 +231,7 @@ def test_capfloor_demos_writes_the_lerobot_libero_schema(tmp_path, monkeypatch):
     ],
 )
 def test_expert_places_both_objects_of_a_libero_10_task(task_index, kind):
-    ts = get_taskset("libero_10")
-    task = ts.tasks[task_index]
-    env = ts.make_env(task, cameras=False)
-    expert = ts.make_expert(env)
-    try:
-        env.reset(0)
-        problem = env.raw_env.env
-        success, _ = _run(env, expert, task)
-        assert success, f"eval init 0 of {task.name}: phases {expert.history}"
-        assert all(problem._eval_predicate(s) for s in problem.parsed_problem["goal_state"])
+    with _solved_from_eval_init_0("libero_10", task_index) as (_, expert, _):
         first, second = (g.obj for g in expert.goals[:2])
         assert expert.goal.obj == second and expert.grasp.kind == kind
         if task_index == 8:  # the second pot stands beside the first, not on it
@@ -257,47 +239,25 @@ def test_expert_places_both_objects_of_a_libero_10_task(task_index, kind):
             assert expert.scene.box(second)[0][2] < hi[2] - 0.05
             apart = np.linalg.norm(expert.scene.pos(first)[:2] - expert.scene.pos(second)[:2])
             assert apart > 0.07
-    finally:
-        env.close()
 
 
 @libero
 def test_expert_turns_a_book_to_fit_a_narrow_compartment():
-    ts = get_taskset("libero_10")
-    task = ts.tasks[5]  # pick up the book and place it in the back compartment of the caddy
-    env = ts.make_env(task, cameras=False)
-    expert = ts.make_expert(env)
-    try:
-        env.reset(0)
-        problem = env.raw_env.env
-        success, _ = _run(env, expert, task)
-        assert success, f"eval init 0 of {task.name}: phases {expert.history}"
+    # pick up the book and place it in the back compartment of the caddy
+    with _solved_from_eval_init_0("libero_10", 5) as (_, expert, _):
         # carried with the closing axis (across the book's spine) along the compartment's narrow side
         assert expert.fit is not None
         assert abs(scene_module.yaw_error(expert.scene.closing_axis(), expert.fit)) < 0.15
-        assert all(problem._eval_predicate(s) for s in problem.parsed_problem["goal_state"])
-    finally:
-        env.close()
 
 
 @libero
 def test_expert_pushes_a_drawer_shut_after_placing_into_it():
-    ts = get_taskset("libero_10")
-    task = ts.tasks[3]  # put the black bowl in the bottom drawer of the cabinet and close it
-    env = ts.make_env(task, cameras=False)
-    expert = ts.make_expert(env)
-    try:
-        env.reset(0)
-        problem = env.raw_env.env
-        success, steps = _run(env, expert, task)
-        assert success, f"eval init 0 of {task.name}: phases {expert.history}"
+    # put the black bowl in the bottom drawer of the cabinet and close it
+    with _solved_from_eval_init_0("libero_10", 3) as (_, expert, steps):
         # the drawer starts open (its Open holds at first); the Close comes after the placement into it
         assert [g.relation for g in expert.goals] == ["open", "in", "close"]
         assert expert.history[-1] == "close white_cabinet_1_bottom_region"
         # pushed with the fingers tilted into the cabinet, not pointing straight down
         assert expert.skill.mode == "push" and expert.skill.tilted
         assert float(expert.scene.eef_mat()[:, 2] @ expert.skill.motion0) > 0.4
-        assert all(problem._eval_predicate(s) for s in problem.parsed_problem["goal_state"])
-        assert steps < task.max_steps
-    finally:
-        env.close()
+        assert steps < get_taskset("libero_10").tasks[3].max_steps
