@@ -473,17 +473,28 @@ def sweep_command(
     run_dir: str = typer.Option(None, "--run-dir", help="Run directory (default runs/<name>)."),
     dry_run: bool = typer.Option(False, "--dry-run", help="Print the plan and the time estimate only."),
     quiet: bool = typer.Option(False, "--quiet", help="No progress bars."),
+    variants: list[str] = typer.Option(
+        None, "--variants", help="Only these variants (repeatable or comma-separated), with the baseline."
+    ),
+    overrides: list[str] = typer.Option(
+        None, "--set", help="Override a sweep field, KEY=VALUE (repeatable): seeds=[0], train.steps=6000."
+    ),
 ):
-    """A grid of variants x seeds (trainings shared by eval-only variants); rerun to resume."""
+    """A grid of variants x seeds (trainings shared by eval-only variants, and with other sweeps in
+    the same runs/ folder); rerun to resume."""
     from pathlib import Path
 
     from rich.console import Console
 
     from capfloor.sweep import run_sweep
-    from capfloor.sweep_config import format_plan, load_sweep
+    from capfloor.sweep_config import apply_sweep_overrides, format_plan, load_sweep, select_variants
     from capfloor.sweep_report import report_sweep
 
     cfg = load_sweep(study)
+    if overrides:
+        cfg = apply_sweep_overrides(cfg, overrides)
+    if variants:
+        cfg = select_variants(cfg, [n.strip() for text in variants for n in text.split(",") if n.strip()])
     out = Path(run_dir) if run_dir else Path("runs") / cfg.name
     plan = run_sweep(cfg, out, storage=storage, dry_run=dry_run, progress=not quiet)
     if dry_run:

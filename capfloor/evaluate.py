@@ -140,6 +140,7 @@ class Evaluator:
         self.options = options if options is not None else EvalOptions(strategy=strategy)
         self.strategy = self.options.strategy if self.checkpoint != EXPERT else EXPERT
         self.workers = workers
+        self.runtime = runtime
         self.progress = progress
         self.policy_ids: list[int | None] | None = None
         self.left_out: dict[str, str] = {}
@@ -231,6 +232,8 @@ class Evaluator:
                 bar.update(job, advance=1, rate=f"{rate:.1%}")
         names = {t: self.taskset.tasks[t].name for t in task_ids}
         options = self.options.to_dict() if self.checkpoint != EXPERT else {}
+        if self.runtime != "torch" and self.checkpoint != EXPERT:
+            options["runtime"] = self.runtime  # torch is left implicit, as results before it were
         return EvalResult(
             self.taskset.name,
             self.checkpoint,

@@ -39,6 +39,7 @@ __all__ = [
     "check_target",
     "indifference_for_target",
     "apply_overrides",
+    "assign_fields",
     "STUDIES_DIR",
 ]
 
@@ -451,9 +452,29 @@ def apply_overrides(cfg: StudyConfig, assignments: Sequence[str]) -> StudyConfig
     ``eval.max_inits`` below ``eval.batch_inits`` lowers ``batch_inits`` too unless it is also set, so
     ``--set eval.max_inits=1`` alone gives a one-init evaluation.
     """
+    data = cfg.to_dict()
+    keys = assign_fields(data, assignments)
+    if "eval.max_inits" in keys and "eval.batch_inits" not in keys:
+        budget = data["eval"]
+        if isinstance(budget.get("max_inits"), int) and budget["max_inits"] >= 1:
+            budget["batch_inits"] = min(budget["batch_inits"], budget["max_inits"])
+    new = study_from_dict(data, source="--set")  # train.* is checked against TrainConfig there
+    if "target" in keys and "decision.indifference" not in keys and new.target != cfg.target:
+        # as for --target: the study's zone was chosen for the study's target
+        zone = indifference_for_target(cfg.decision.indifference, cfg.target, new.target)
+        new = dataclasses.replace(new, decision=dataclasses.replace(new.decision, indifference=zone))
+    return new
+
+
+def assign_fields(data: dict[str, Any], assignments: Sequence[str]) -> list[str]:
+    """Apply ``KEY=VALUE`` assignments to the nested dict ``data`` in place; return the keys set.
+
+    ``KEY`` is a dotted path whose parents are sections of ``data`` (a section left empty is created
+    below the top level); ``VALUE`` is read as YAML. Malformed text raises a one-line
+    :class:`CapfloorError`; whether the key is a field is for the caller's dataclasses to say.
+    """
     import yaml
 
-    data = cfg.to_dict()
     keys = []
     for text in assignments:
         key, sep, raw = text.partition("=")
@@ -472,17 +493,8 @@ def apply_overrides(cfg: StudyConfig, assignments: Sequence[str]) -> StudyConfig
                 child = node[part] = {}  # a mapping field left empty (space.overrides, train.suite_weights)
             if not isinstance(child, dict):
                 where = ".".join(parents[: depth + 1])
-                raise CapfloorError(f"--set {text!r}: {where} is not a section (e.g. train, eval, space)")
+                raise CapfloorError(f"--set {text!r}: {where} is not a section (e.g. train.steps)")
             node = child
         node[leaf] = value
         keys.append(key)
-    if "eval.max_inits" in keys and "eval.batch_inits" not in keys:
-        budget = data["eval"]
-        if isinstance(budget.get("max_inits"), int) and budget["max_inits"] >= 1:
-            budget["batch_inits"] = min(budget["batch_inits"], budget["max_inits"])
-    new = study_from_dict(data, source="--set")  # train.* is checked against TrainConfig there
-    if "target" in keys and "decision.indifference" not in keys and new.target != cfg.target:
-        # as for --target: the study's zone was chosen for the study's target
-        zone = indifference_for_target(cfg.decision.indifference, cfg.target, new.target)
-        new = dataclasses.replace(new, decision=dataclasses.replace(new.decision, indifference=zone))
-    return new
+    return keys

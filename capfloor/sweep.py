@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import socket
 import time
 from pathlib import Path
@@ -65,7 +66,11 @@ def is_sweep_study(storage: str, study_name: str) -> bool:
 
 
 def _enqueue_missing(study, plan: SweepPlan) -> int:
-    """Enqueue the trainings without a finished, waiting or live running trial; returns how many."""
+    """Enqueue the trainings without a finished, waiting or live running trial; returns how many.
+
+    A finished trial counts only if it holds every evaluation the plan now asks of its training: a
+    variant added later (or run later with ``--variants``) enqueues the training again, which returns
+    at once from its checkpoint and runs only the missing evaluations."""
     import optuna
     from optuna.trial import TrialState
 
@@ -82,6 +87,10 @@ def _enqueue_missing(study, plan: SweepPlan) -> int:
                 # A local process that died (Ctrl-C, SIGKILL) left it running; a journal has no
                 # heartbeat to fail it, so it stays RUNNING and a fresh trial resumes its training.
                 continue
+        if trial.state == TrialState.COMPLETE:
+            held = trial.user_attrs.get(_ATTR_RESULTS) or {}
+            if any(e.key not in held for e in plan.evals_of(key)):
+                continue
         if trial.state in (TrialState.COMPLETE, TrialState.WAITING, TrialState.RUNNING):
             live.add(key)
     n = 0
@@ -96,9 +105,33 @@ def _checkpoint(run_dir: Path, key: str) -> Path:
     return run_dir / "trainings" / key / "checkpoint"
 
 
+def _finished_elsewhere(run_dir: Path, kind: str, name: str) -> Path | None:
+    """A finished training (``kind`` trainings) or evaluation (``evals``) of another sweep beside
+    ``run_dir``: ``runs/*/<kind>/<name>``.
+
+    Keys hash everything that decides the outcome (a training's task set, data, model, head, steps,
+    seed and teacher; an evaluation's training, task set, options, inits and runtime), so
+    ``tabletop_probe`` evaluates the checkpoint ``tabletop_seed_band`` trained for its seed 0, and
+    the seed band takes the probe's true-id rollouts of it."""
+    for other in sorted(run_dir.parent.glob(f"*/{kind}/{name}")):
+        if other.parent.parent.resolve() == run_dir.resolve():
+            continue
+        if other.is_file() or (other / "done.json").is_file():
+            return other
+    return None
+
+
 def _train(job: TrainingJob, run_dir: Path, progress: bool) -> Path:
     from capfloor.train import TrainConfig, train
 
+    mine = run_dir / "trainings" / job.key
+    if not mine.exists():
+        other = _finished_elsewhere(run_dir, "trainings", job.key)
+        if other is not None:
+            mine.parent.mkdir(parents=True, exist_ok=True)
+            mine.symlink_to(other.resolve(), target_is_directory=True)
+            if progress:
+                print(f"training {job.key}: reusing {other}", flush=True)
     data = {"dataset": None, **job.train}
     teacher = data.get("teacher")
     if isinstance(teacher, str) and teacher.startswith("training:"):
@@ -119,12 +152,18 @@ def _evaluate(plan: SweepPlan, job: TrainingJob, checkpoint: Path, run_dir: Path
     results = {}
     for ev in plan.evals_of(job.key):
         path = run_dir / "evals" / f"{ev.key}.json"
+        other = None if path.is_file() else _finished_elsewhere(run_dir, "evals", f"{ev.key}.json")
+        if other is not None:  # the key hashes training, task set, options, inits and runtime
+            path.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(other, path)
+            if progress:
+                print(f"evaluation {ev.variant}: the same rollouts as {other}", flush=True)
         if path.is_file():
             result = EvalResult.from_json(path)
         else:
             options = EvalOptions(**ev.options)
             with Evaluator(
-                checkpoint, ev.taskset, ev.workers, progress=progress, options=options
+                checkpoint, ev.taskset, ev.workers, progress=progress, options=options, runtime=ev.runtime
             ) as evaluator:
                 result = evaluator.run(range(ev.episodes))
             result.save(path)
@@ -184,20 +223,47 @@ def _work(study, plan: SweepPlan, run_dir: Path, progress: bool) -> int:
     return done
 
 
+def _with_earlier_variants(cfg: SweepConfig, path: Path) -> SweepConfig:
+    """``cfg`` plus the variants an earlier ``--variants`` run of the same grid kept in ``path``, so the
+    report covers every part run; a file of another grid (another budget, baseline or seeds) is
+    replaced."""
+    import dataclasses
+
+    import yaml
+
+    if not path.is_file():
+        return cfg
+    old = sweep_from_dict(yaml.safe_load(path.read_text()), source=str(path))
+    if dataclasses.replace(old, variants=cfg.variants) != cfg:
+        return cfg
+    mine = {v.name for v in cfg.variants}
+    ours = {v.name: v for v in cfg.variants}
+    if any(v != ours[v.name] for v in old.variants if v.name in mine):
+        return cfg  # a row was edited: the file's grid now
+    earlier = {v.name for v in old.variants}
+    merged = [*old.variants, *(v for v in cfg.variants if v.name not in earlier)]
+    return dataclasses.replace(cfg, variants=tuple(merged))
+
+
 def run_sweep(
     cfg: SweepConfig, run_dir: Path, storage: str | None = None, dry_run: bool = False, progress: bool = True
 ) -> SweepPlan:
-    """Plan the sweep; unless ``dry_run``, record demos if needed, enqueue and run every missing job."""
+    """Plan the sweep; unless ``dry_run``, record demos if needed, enqueue and run every missing job.
+
+    ``runs/<name>/sweep.yaml`` keeps the variants of earlier runs of the same grid (``--variants``
+    parts), so the report and joining workers see all of them; this run trains and evaluates ``cfg``'s.
+    """
     plan = build_plan(cfg)
     if dry_run:
         return plan
     run_dir.mkdir(parents=True, exist_ok=True)
     import yaml
 
-    (run_dir / "sweep.yaml").write_text(yaml.safe_dump(cfg.to_dict(), sort_keys=False))
+    recorded = _with_earlier_variants(cfg, run_dir / "sweep.yaml")  # what the report covers
+    (run_dir / "sweep.yaml").write_text(yaml.safe_dump(recorded.to_dict(), sort_keys=False))
     _ensure_demos(cfg)
     study = _open_study(cfg.name, run_dir, storage, create=True)
-    study.set_user_attr(ATTR_SWEEP, cfg.to_dict())
+    study.set_user_attr(ATTR_SWEEP, recorded.to_dict())
     _enqueue_missing(study, plan)
     _work(study, plan, run_dir, progress)
     return plan

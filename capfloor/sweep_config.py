@@ -26,6 +26,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -34,6 +35,8 @@ from capfloor.errors import CapfloorError
 from capfloor.study import STUDIES_DIR
 
 __all__ = [
+    "apply_sweep_overrides",
+    "select_variants",
     "EvalSpec",
     "VariantConfig",
     "Throughput",
@@ -60,6 +63,8 @@ class EvalSpec:
         tasks: task sets to evaluate on (default: the sweep's training task set).
         episodes: init states per task (``0..episodes-1``, the same for every variant).
         workers: simulator processes.
+        runtime: ``torch``, or ``onnx`` (the checkpoint exported and run with ONNX Runtime, as
+            ``capfloor eval --runtime onnx``: the same strategies, several times faster rollouts).
     """
 
     strategy: str = "temporal_ensembling"
@@ -71,8 +76,11 @@ class EvalSpec:
     tasks: tuple[str, ...] | None = None
     episodes: int = 50
     workers: int = 1
+    runtime: str = "torch"
 
     def __post_init__(self) -> None:
+        if self.runtime not in ("torch", "onnx"):
+            raise CapfloorError(f"eval runtime={self.runtime!r} (choose torch or onnx)")
         if isinstance(self.episodes, bool) or not isinstance(self.episodes, int) or self.episodes < 1:
             raise CapfloorError(f"eval episodes={self.episodes!r} must be an integer >= 1")
         if isinstance(self.workers, bool) or not isinstance(self.workers, int) or self.workers < 1:
@@ -287,6 +295,39 @@ def load_sweep(path: str | Path) -> SweepConfig:
     return sweep_from_dict(data, source=str(path))
 
 
+def apply_sweep_overrides(cfg: SweepConfig, assignments: Sequence[str]) -> SweepConfig:
+    """A copy of ``cfg`` with ``KEY=VALUE`` assignments (``capfloor sweep --set``): ``train.steps=6000``,
+    ``seeds=[0]``, ``eval.episodes=10``, ``demos.episodes_per_task=20``. Checked as a sweep file is.
+
+    A rescaled training gets another key, so it never resumes or reuses a training of the file's budget.
+    """
+    from capfloor.study import assign_fields
+
+    data = cfg.to_dict()
+    assign_fields(data, assignments)
+    return sweep_from_dict(data, source="--set")
+
+
+def select_variants(cfg: SweepConfig, names: Sequence[str]) -> SweepConfig:
+    """``cfg`` cut to the variants ``names`` (``capfloor sweep --variants``), plus the baseline they are
+    compared with and any variant a kept one distils from."""
+    known = [v.name for v in cfg.variants]
+    bad = [n for n in names if n not in known]
+    if bad:
+        raise CapfloorError(f"--variants {', '.join(bad)}: no such variant (one of: {', '.join(known)})")
+    keep = {cfg.baseline, *names}
+    while True:
+        refs = {
+            v.teacher.removeprefix("variant:")
+            for v in cfg.variants
+            if v.name in keep and v.teacher.startswith("variant:")
+        }
+        if refs <= keep:
+            break
+        keep |= refs
+    return dataclasses.replace(cfg, variants=tuple(v for v in cfg.variants if v.name in keep))
+
+
 # --- the plan ------------------------------------------------------------------------------------
 
 
@@ -321,6 +362,7 @@ class EvalJob:
     workers: int
     rollouts: int
     max_steps: int  # summed over the task set's tasks (for the time estimate)
+    runtime: str = "torch"
 
 
 @dataclass
@@ -414,7 +456,9 @@ def build_plan(cfg: SweepConfig) -> SweepPlan:
             training = key_of[(variant.name, seed)]
             for name in spec.tasks or (cfg.tasks,):
                 ts = taskset if name == cfg.tasks else get_taskset(name)
-                key = _key([training, name, options, spec.episodes])
+                # the runtime joins the key only when it is not torch: older sweeps keep their keys
+                ident = [training, name, options, spec.episodes]
+                key = _key(ident if spec.runtime == "torch" else [*ident, spec.runtime])
                 n_tasks = len(ts.tasks)
                 evals.append(
                     EvalJob(
@@ -428,6 +472,7 @@ def build_plan(cfg: SweepConfig) -> SweepPlan:
                         spec.workers,
                         n_tasks * spec.episodes,
                         sum(t.max_steps for t in ts.tasks),
+                        spec.runtime,
                     )
                 )
     return SweepPlan(cfg, list(jobs.values()), evals)
@@ -456,6 +501,8 @@ def format_plan(plan: SweepPlan) -> str:
     for variant in cfg.variants:
         jobs = by_variant[variant.name]
         opts = {k: v for k, v in jobs[0].options.items() if v is not None}
+        if jobs[0].runtime != "torch":
+            opts["runtime"] = jobs[0].runtime
         sets = sorted({e.taskset for e in jobs})
         paper = "-" if variant.paper is None else f"{variant.paper:g}"
         note = f" ({variant.paper_note})" if variant.paper_note else ""

@@ -11,7 +11,14 @@ import pytest
 
 from capfloor.errors import CapfloorError
 from capfloor.stats import paired_comparison, wilson_interval
-from capfloor.sweep_config import build_plan, format_plan, load_sweep, sweep_from_dict
+from capfloor.sweep_config import (
+    apply_sweep_overrides,
+    build_plan,
+    format_plan,
+    load_sweep,
+    select_variants,
+    sweep_from_dict,
+)
 from capfloor.sweep_report import build_sweep_report
 
 TWO = "_shared_ids:tabletop_goal_two"
@@ -136,6 +143,24 @@ def test_paired_comparison_interval_and_test_by_hand():
     assert cmp.ci95 == pytest.approx((0.2 - half, 0.2 + half))
 
 
+def test_a_part_of_a_sweep_keeps_its_baseline_and_teacher_and_set_rescales_it():
+    cfg = sweep_from_dict(_sweep())
+    part = select_variants(cfg, ["student", "chunk_8"])
+    assert [v.name for v in part.variants] == ["base", "chunk_8", "teacher", "student"]
+    whole = {t.key for t in build_plan(cfg).trainings}
+    assert {t.key for t in build_plan(select_variants(cfg, ["student"])).trainings} < whole  # same keys
+    with pytest.raises(CapfloorError, match="no such variant .*one of: base, chunking"):
+        select_variants(cfg, ["chunk_9"])
+    small = apply_sweep_overrides(cfg, ["seeds=[0]", "train.steps=20", "eval.episodes=1"])
+    plan = build_plan(small)
+    assert {t.seed for t in plan.trainings} == {0, 1}  # the student names its own seed
+    assert all(t.train["steps"] == 20 for t in plan.trainings) and plan.rollouts == 2 * 6
+    assert not {t.key for t in plan.trainings} & whole  # another budget is another training
+    for bad, match in (("trian.steps=3", "not a section"), ("seeds=[-1]", "seeds"), ("x", "KEY=VALUE")):
+        with pytest.raises(CapfloorError, match=match):
+            apply_sweep_overrides(cfg, [bad])
+
+
 def test_every_shipped_sweep_file_loads():
     files = sorted(Path("studies/paper").glob("*.yaml"))
     names = {f.stem for f in files}
@@ -176,6 +201,22 @@ def test_a_sweep_runs_end_to_end_resumes_and_reports(tmp_path, monkeypatch):
     written = json.loads((run / "report" / "sweep.json").read_text())
     assert written["variants"][1]["diff_vs_baseline"]["n"] == 4
     assert (run / "report" / "sweep.png").is_file() and "McNemar" in (run / "report" / "sweep.md").read_text()
+    # another sweep beside it evaluates the same training without training it again, and its parts
+    # (--variants) run one after the other end in one report
+    rows = [*data["variants"], {"name": "chunking", "eval": {"strategy": "chunking", "horizon": 2}}]
+    twin = sweep_from_dict({**data, "name": "t2", "variants": rows})
+    other = tmp_path / "t2"
+    run_sweep(select_variants(twin, ["probe"]), other, progress=False)
+    (key,) = [p.name for p in (run / "trainings").iterdir()]
+    assert (other / "trainings" / key).is_symlink()
+    assert (other / "trainings" / key).resolve() == (run / "trainings" / key).resolve()
+    for ev in build_plan(twin).evals:  # base and probe: the first sweep's rollouts, copied
+        if ev.variant != "chunking":
+            mine, theirs = (d / "evals" / f"{ev.key}.json" for d in (other, run))
+            assert mine.read_text() == theirs.read_text()
+    run_sweep(select_variants(twin, ["chunking"]), other, progress=False)
+    assert [v.name for v in load_sweep_results(other)[0].variants] == ["base", "probe", "chunking"]
+    assert [r.n for r in report_sweep(other).rows] == [4, 4, 4]
 
 
 def test_capfloor_worker_recognises_a_sweep_study(tmp_path):
