@@ -136,7 +136,6 @@ def tasks_command(
     names: list[str] = typer.Argument(None, help="Task sets to show with their tasks (default: all)."),
 ):
     """List the task sets, their tasks, and whether their simulator and data are available."""
-    from rich.console import Console
     from rich.table import Table
 
     from capfloor.tasksets import taskset_names
@@ -147,7 +146,7 @@ def tasks_command(
         if name not in known and ":" not in name:
             raise CapfloorError(f"unknown task set {name!r} (valid: {', '.join(known)}, or module:factory)")
     infos = catalog(names or None)
-    console = Console()
+    console = _console()
     summary = Table("task set", "tasks", "simulator", "data", title="task sets")
     for info in infos:
         sim = "[red]error[/]" if info.error else ("[green]yes[/]" if info.simulator else "[yellow]no[/]")
@@ -163,6 +162,14 @@ def tasks_command(
 
 
 # --- train / eval / distill (train/eval owner) ---
+
+
+def _console():
+    """A rich console; off a terminal (a log file, a pipe) wide enough that report tables keep their
+    columns instead of wrapping every cell at rich's default 80."""
+    from rich.console import Console
+
+    return Console() if sys.stdout.isatty() else Console(width=240)
 
 
 def _parse_view_map(text: str | None) -> dict[str, str] | None:
@@ -325,7 +332,6 @@ def eval_command(
     """Closed-loop success per task and suite, with Wilson 95% intervals."""
     from pathlib import Path
 
-    from rich.console import Console
     from rich.table import Table
 
     from capfloor.evaluate import EXPERT, EvalOptions, evaluate
@@ -359,7 +365,7 @@ def eval_command(
     table.add_row(
         "overall (suite mean)", f"{result.overall:.1%}", f"{lo:.1%}-{hi:.1%}", str(result.n_rollouts), ""
     )
-    Console().print(table)
+    _console().print(table)
     if result.left_out:
         typer.echo(
             f"left out {len(result.left_out)} task(s): "
@@ -399,8 +405,6 @@ def search_command(
     """Find the smallest MINERVA policy meeting --target; rerun the same command to resume."""
     from pathlib import Path
 
-    from rich.console import Console
-
     from capfloor.report import report_run
     from capfloor.search import run_search
     from capfloor.study import apply_overrides, check_target, resolve_study
@@ -421,7 +425,7 @@ def search_command(
     out = Path(run_dir) if run_dir else Path("runs") / cfg.name
     spec = json.loads(backend) if backend.startswith("{") else {"kind": backend}
     run_search(cfg, run_dir=out, storage=storage, workers=workers, backend_spec=spec, bench_floor=bench)
-    report_run(out, storage=storage, console=Console())
+    report_run(out, storage=storage, console=_console())
 
 
 @app.command("worker")
@@ -454,16 +458,14 @@ def report_command(
     report/sweep.md, sweep.json and sweep.png)."""
     from pathlib import Path
 
-    from rich.console import Console
-
     from capfloor.report import report_run
 
     if (Path(run_dir) / "sweep.yaml").is_file():
         from capfloor.sweep_report import report_sweep
 
-        report_sweep(Path(run_dir), storage=storage, console=Console())
+        report_sweep(Path(run_dir), storage=storage, console=_console())
         return
-    report_run(Path(run_dir), storage=storage, console=Console())
+    report_run(Path(run_dir), storage=storage, console=_console())
 
 
 @app.command("sweep")
@@ -484,8 +486,6 @@ def sweep_command(
     the same runs/ folder); rerun to resume."""
     from pathlib import Path
 
-    from rich.console import Console
-
     from capfloor.sweep import run_sweep
     from capfloor.sweep_config import apply_sweep_overrides, format_plan, load_sweep, select_variants
     from capfloor.sweep_report import report_sweep
@@ -500,7 +500,7 @@ def sweep_command(
     if dry_run:
         typer.echo(format_plan(plan))
         return
-    report_sweep(out, storage=storage, console=Console())
+    report_sweep(out, storage=storage, console=_console())
 
 
 @app.command("bench")

@@ -203,7 +203,8 @@ def test_a_sweep_runs_end_to_end_resumes_and_reports(tmp_path, monkeypatch):
     assert (run / "report" / "sweep.png").is_file() and "McNemar" in (run / "report" / "sweep.md").read_text()
     # another sweep beside it evaluates the same training without training it again, and its parts
     # (--variants) run one after the other end in one report
-    rows = [*data["variants"], {"name": "chunking", "eval": {"strategy": "chunking", "horizon": 2}}]
+    chunking = {"strategy": "chunking", "horizon": 2, "runtime": "onnx"}
+    rows = [*data["variants"], {"name": "chunking", "eval": chunking}]
     twin = sweep_from_dict({**data, "name": "t2", "variants": rows})
     other = tmp_path / "t2"
     run_sweep(select_variants(twin, ["probe"]), other, progress=False)
@@ -216,6 +217,8 @@ def test_a_sweep_runs_end_to_end_resumes_and_reports(tmp_path, monkeypatch):
             assert mine.read_text() == theirs.read_text()
     run_sweep(select_variants(twin, ["chunking"]), other, progress=False)
     assert [v.name for v in load_sweep_results(other)[0].variants] == ["base", "probe", "chunking"]
+    (onnx,) = [e for e in build_plan(twin).evals if e.variant == "chunking"]
+    assert json.loads((other / "evals" / f"{onnx.key}.json").read_text())["options"]["runtime"] == "onnx"
     assert [r.n for r in report_sweep(other).rows] == [4, 4, 4]
 
 
