@@ -234,7 +234,8 @@ def _with_earlier_variants(cfg: SweepConfig, path: Path) -> SweepConfig:
     if not path.is_file():
         return cfg
     old = sweep_from_dict(yaml.safe_load(path.read_text()), source=str(path))
-    if dataclasses.replace(old, variants=cfg.variants) != cfg:
+    same_grid = dict(variants=cfg.variants, throughput=cfg.throughput, figure=cfg.figure, note=cfg.note)
+    if dataclasses.replace(old, **same_grid) != cfg:  # the estimate's rates and the prose may change
         return cfg
     mine = {v.name for v in cfg.variants}
     ours = {v.name: v for v in cfg.variants}

@@ -12,14 +12,15 @@ model: minerva-0.5m
 head: flow
 train: {dataset: data/tabletop50, steps: 12000, batch_size: 32, lr: 1.0e-3, checkpoint_every: 2000}
 demos: {episodes_per_task: 50}
-# Rollouts run on ONNX Runtime: 5.8x faster than PyTorch here (1,000 tabletop rollouts in 198 s against
-# 1,157 s, one worker), with the same success rate (743 vs 742 of 1,000, McNemar p = 1.0).
+# Rollouts run on ONNX Runtime: 2.4x faster than PyTorch here, with the same outcomes (the 0.54M L1 at
+# 12,000 steps, all 1,000 tabletop rollouts: 261 s against 639 s, 941 against 940 successes, 995
+# identical, one flipped, McNemar p = 1.0).
 eval: {episodes: 50, workers: 2, runtime: onnx}
 throughput:
-  train_steps_per_s: 3.0
-  rollout_steps_per_s: 60
-  mean_length: 0.5
-  source: "assumed for an unshared 2-core CPU, not measured there; on the shared dev machine at load 14 on 2 cores a 0.24M L1 trained at 0.29 steps/s (batch 32, 64 px, one thread) and its rollouts ran at 8-10 env steps/s per worker (2 workers)"
+  train_steps_per_s: 3.1
+  rollout_steps_per_s: 120
+  mean_length: 0.55
+  source: "measured on a 2-core AMD EPYC (Zen 5), 2026-12-19: the 0.54M flow trained at 3.1 steps/s of batch 32 (99.7 samples/s, one thread, a second training on the other core), and its ONNX rollouts ran at 119 env steps/s per core (temporal ensembling: 1,000 rollouts of 51.3 steps in 431 s, two workers on one core)"
 variants:
   - {name: baseline, paper: 95.63, paper_note: "LIBERO 1M, chunk 16, flow, n=3"}
   - {name: chunk_8, model_overrides: {chunk_size: 8}, paper: 92.47, paper_note: "n=3"}

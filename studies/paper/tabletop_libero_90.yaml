@@ -11,8 +11,9 @@ model: minerva-1m
 head: l1
 train: {dataset: data/tabletop50, steps: 12000, batch_size: 32, lr: 1.0e-3, checkpoint_every: 2000}
 demos: {episodes_per_task: 50}
-# Rollouts run on ONNX Runtime: 5.8x faster than PyTorch here (1,000 tabletop rollouts in 198 s against
-# 1,157 s, one worker), with the same success rate (743 vs 742 of 1,000, McNemar p = 1.0).
+# Rollouts run on ONNX Runtime: 2.4x faster than PyTorch here, with the same outcomes (the 0.54M L1 at
+# 12,000 steps, all 1,000 tabletop rollouts: 261 s against 639 s, 941 against 940 successes, 995
+# identical, one flipped, McNemar p = 1.0).
 eval: {episodes: 10, workers: 2, runtime: onnx}
 throughput:
   train_steps_per_s: 2.0
