@@ -14,12 +14,15 @@ from typing import Any
 
 from capfloor.errors import CapfloorError
 
-__all__ = ["PERMUTATIONS", "EvalOptions", "policy_task_ids", "permute_task_ids"]
+__all__ = ["PERMUTATIONS", "RUNTIMES", "EvalOptions", "policy_task_ids", "permute_task_ids"]
 
 # The permutation probe's named mappings (an integer seed gives a random permutation within each suite):
 # "rotate" gives every task the next task's id in its suite (the paper: 96.75% -> 6.5%), "first" gives
 # every task its suite's first id (the paper's "task-0" probe: 16.2%).
 PERMUTATIONS = ("rotate", "first")
+
+# What rolls a checkpoint out: PyTorch, or its ONNX export on ONNX Runtime (``capfloor.export``).
+RUNTIMES = ("torch", "onnx")
 
 
 @dataclass(frozen=True)

@@ -38,7 +38,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from capfloor.errors import CapfloorError
-from capfloor.eval_options import PERMUTATIONS, EvalOptions, permute_task_ids, policy_task_ids
+from capfloor.eval_options import PERMUTATIONS, RUNTIMES, EvalOptions, permute_task_ids, policy_task_ids
 from capfloor.eval_result import Episode, EvalResult
 from capfloor.eval_worker import EXPERT, max_live_envs, run_episode, worker_init
 from capfloor.stats import wilson_interval
@@ -128,7 +128,7 @@ class Evaluator:
     ):
         from capfloor.tasksets import get_taskset
 
-        if runtime not in ("torch", "onnx"):
+        if runtime not in RUNTIMES:
             raise CapfloorError(f"unknown runtime {runtime!r} (choose torch or onnx)")
         self._onnx_tmp: str | None = None
 

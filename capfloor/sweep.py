@@ -237,9 +237,8 @@ def _with_earlier_variants(cfg: SweepConfig, path: Path) -> SweepConfig:
     same_grid = dict(variants=cfg.variants, throughput=cfg.throughput, figure=cfg.figure, note=cfg.note)
     if dataclasses.replace(old, **same_grid) != cfg:  # the estimate's rates and the prose may change
         return cfg
-    mine = {v.name for v in cfg.variants}
     ours = {v.name: v for v in cfg.variants}
-    if any(v != ours[v.name] for v in old.variants if v.name in mine):
+    if any(v != ours[v.name] for v in old.variants if v.name in ours):
         return cfg  # a row was edited: the file's grid now
     earlier = {v.name for v in old.variants}
     merged = [*old.variants, *(v for v in cfg.variants if v.name not in earlier)]

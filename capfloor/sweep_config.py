@@ -79,7 +79,9 @@ class EvalSpec:
     runtime: str = "torch"
 
     def __post_init__(self) -> None:
-        if self.runtime not in ("torch", "onnx"):
+        from capfloor.eval_options import RUNTIMES
+
+        if self.runtime not in RUNTIMES:
             raise CapfloorError(f"eval runtime={self.runtime!r} (choose torch or onnx)")
         if isinstance(self.episodes, bool) or not isinstance(self.episodes, int) or self.episodes < 1:
             raise CapfloorError(f"eval episodes={self.episodes!r} must be an integer >= 1")

@@ -40,8 +40,9 @@ def _run(env, expert, task) -> tuple[bool, int]:
 
 @contextlib.contextmanager
 def _solved_from_eval_init_0(suite: str, task_index: int):
-    """Run the expert on eval init 0 of a task, check that it succeeds with every goal predicate
-    holding, and yield ``(env, expert, steps)`` with the env still open."""
+    """Run the expert on eval init 0 of a task, check that the goal does not hold at reset and that
+    the run succeeds with every goal predicate holding, and yield ``(env, expert, steps)`` with the
+    env still open."""
     ts = get_taskset(suite)
     task = ts.tasks[task_index]
     env = ts.make_env(task, cameras=False)
@@ -49,6 +50,7 @@ def _solved_from_eval_init_0(suite: str, task_index: int):
     try:
         env.reset(0)
         problem = env.raw_env.env
+        assert not all(problem._eval_predicate(s) for s in problem.parsed_problem["goal_state"])
         success, steps = _run(env, expert, task)
         assert success, f"eval init 0 of {task.name}: phases {expert.history}"
         assert all(problem._eval_predicate(s) for s in problem.parsed_problem["goal_state"])
@@ -92,23 +94,13 @@ def test_expert_works_through_a_two_object_goal():
     ],
 )
 def test_expert_moves_the_joint_an_articulated_goal_reads(task_index, mode):
-    ts = get_taskset("libero_goal")
-    task = ts.tasks[task_index]
-    env = ts.make_env(task, cameras=False)
-    expert = ts.make_expert(env)
-    try:
-        env.reset(0)
-        problem = env.raw_env.env
-        (goal,) = problem.parsed_problem["goal_state"]
-        assert not problem._eval_predicate(goal)
-        success, steps = _run(env, expert, task)
-        assert success, f"eval init 0 of {task.name}: phases {expert.skill.history}"
+    task = get_taskset("libero_goal").tasks[task_index]
+    with _solved_from_eval_init_0("libero_goal", task_index) as (env, expert, steps):
+        (_,) = env.raw_env.env.parsed_problem["goal_state"]  # one predicate, false at reset, true now
         assert expert.skill.mode == mode and steps < task.max_steps
         art = expert.scene.articulation(expert.goal)
         # the joint the predicate reads moved past LIBERO's threshold, read from the model and the object
-        assert problem._eval_predicate(goal) and abs(art.qpos) > 0.1
-    finally:
-        env.close()
+        assert abs(art.qpos) > 0.1
 
 
 @libero
