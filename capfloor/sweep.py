@@ -101,6 +101,23 @@ def _enqueue_missing(study, plan: SweepPlan) -> int:
     return n
 
 
+def finished_jobs(plan: SweepPlan, run_dir: Path) -> dict[str, str]:
+    """``{key: run dir}`` of the plan's trainings and evaluations already finished, in ``run_dir`` or
+    in another sweep beside it (which a run would reuse)."""
+    done: dict[str, str] = {}
+    for job in plan.trainings:
+        mine = run_dir / "trainings" / job.key / "done.json"
+        found = mine.parent if mine.is_file() else _finished_elsewhere(run_dir, "trainings", job.key)
+        if found is not None:
+            done[job.key] = str(found.parent.parent)
+    for ev in plan.evals:
+        mine = run_dir / "evals" / f"{ev.key}.json"
+        found = mine if mine.is_file() else _finished_elsewhere(run_dir, "evals", f"{ev.key}.json")
+        if found is not None:
+            done[ev.key] = str(found.parent.parent)
+    return done
+
+
 def _checkpoint(run_dir: Path, key: str) -> Path:
     return run_dir / "trainings" / key / "checkpoint"
 

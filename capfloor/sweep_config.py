@@ -380,13 +380,16 @@ class SweepPlan:
     def evals_of(self, training_key: str) -> list[EvalJob]:
         return [e for e in self.evals if e.training == training_key]
 
-    def hours(self) -> tuple[float, float]:
-        """(training hours, evaluation hours) at the file's measured throughput, one machine."""
+    def hours(self, finished: frozenset[str] = frozenset()) -> tuple[float, float]:
+        """(training hours, evaluation hours) at the file's measured throughput, one machine, for the
+        trainings and evaluations whose keys are not in ``finished``."""
         tp = self.config.throughput
-        train_s = sum(int(t.train.get("steps", 2000)) for t in self.trainings) / tp.train_steps_per_s
+        trainings = [t for t in self.trainings if t.key not in finished]
+        train_s = sum(int(t.train.get("steps", 2000)) for t in trainings) / tp.train_steps_per_s
         eval_s = sum(
             e.episodes * e.max_steps * tp.mean_length / (tp.rollout_steps_per_s * e.workers)
             for e in self.evals
+            if e.key not in finished
         )
         return train_s / 3600, eval_s / 3600
 
@@ -484,9 +487,17 @@ def _teacher_seeds(cfg: SweepConfig, name: str) -> tuple[int, ...]:
     return cfg.variant(name).seeds or cfg.seeds
 
 
-def format_plan(plan: SweepPlan) -> str:
-    """The ``--dry-run`` text: trainings, evaluations, rollouts and the time estimate."""
+def format_plan(plan: SweepPlan, finished: dict[str, str] | None = None) -> str:
+    """The ``--dry-run`` text: trainings, evaluations, rollouts and the time estimate.
+
+    ``finished`` maps the keys of trainings and evaluations already done (in this run directory or
+    another sweep's) to where; they are marked, and the estimate covers only what is left."""
     cfg = plan.config
+    finished = finished or {}
+
+    def mark(key: str) -> str:
+        return f"  [done: {finished[key]}]" if key in finished else ""
+
     lines = [f"sweep {cfg.name} on {cfg.tasks}: {cfg.figure}"]
     lines.append(f"baseline {cfg.baseline}; seeds {list(cfg.seeds)}")
     lines.append(f"{len(plan.trainings)} training(s):")
@@ -494,7 +505,7 @@ def format_plan(plan: SweepPlan) -> str:
         teacher = f", teacher {t.teacher_key}" if t.teacher_key else ""
         lines.append(
             f"  {t.key}  seed {t.seed:<5} {t.params / 1e6:.3f}M  {t.train.get('steps', 2000)} steps"
-            f"{teacher}  <- {', '.join(t.variants)}"
+            f"{teacher}  <- {', '.join(t.variants)}{mark(t.key)}"
         )
     by_variant: dict[str, list[EvalJob]] = {}
     for e in plan.evals:
@@ -508,14 +519,17 @@ def format_plan(plan: SweepPlan) -> str:
         sets = sorted({e.taskset for e in jobs})
         paper = "-" if variant.paper is None else f"{variant.paper:g}"
         note = f" ({variant.paper_note})" if variant.paper_note else ""
+        done = sum(e.rollouts for e in jobs if e.key in finished)
+        done_text = f"  [{done} done]" if done else ""
         lines.append(
             f"  {variant.name:<24} {sum(e.rollouts for e in jobs):>6} rollouts on {', '.join(sets)}; "
-            f"{opts}; paper {paper}{note}"
+            f"{opts}; paper {paper}{note}{done_text}"
         )
-    train_h, eval_h = plan.hours()
+    train_h, eval_h = plan.hours(frozenset(finished))
     tp = cfg.throughput
+    head = "estimate of what is left" if finished else "estimate"
     lines.append(
-        f"estimate: {train_h:.1f} h training + {eval_h:.1f} h evaluation = {train_h + eval_h:.1f} h on one "
+        f"{head}: {train_h:.1f} h training + {eval_h:.1f} h evaluation = {train_h + eval_h:.1f} h on one "
         f"machine at {tp.train_steps_per_s:g} train steps/s, {tp.rollout_steps_per_s:g} env steps/s per "
         f"eval worker, episodes {tp.mean_length:.0%} of max_steps on average"
     )

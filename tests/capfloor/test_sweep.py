@@ -161,6 +161,29 @@ def test_a_part_of_a_sweep_keeps_its_baseline_and_teacher_and_set_rescales_it():
             apply_sweep_overrides(cfg, [bad])
 
 
+def test_dry_run_marks_what_is_finished_here_or_in_another_sweep_and_estimates_the_rest(tmp_path):
+    from capfloor.sweep import finished_jobs
+
+    plan = build_plan(sweep_from_dict(_sweep()))
+    run, other = tmp_path / "t", tmp_path / "other"
+    first = plan.trainings[0]
+    (run / "trainings" / first.key).mkdir(parents=True)
+    (run / "trainings" / first.key / "done.json").write_text("{}")
+    (other / "trainings" / plan.trainings[1].key).mkdir(parents=True)  # no done.json: not finished
+    ev = plan.evals[0]
+    (other / "evals").mkdir()
+    (other / "evals" / f"{ev.key}.json").write_text("{}")
+    done = finished_jobs(plan, run)
+    assert done == {first.key: str(run), ev.key: str(other)}
+    train_h, eval_h = plan.hours()
+    left_train, left_eval = plan.hours(frozenset(done))
+    steps = int(first.train["steps"]) / plan.config.throughput.train_steps_per_s / 3600
+    assert math.isclose(train_h - left_train, steps) and 0 < left_eval < eval_h
+    text = format_plan(plan, done)
+    assert f"{first.key}" in text and f"[done: {run}]" in text and f"[{ev.rollouts} done]" in text
+    assert "estimate of what is left:" in text
+
+
 def test_every_shipped_sweep_file_loads():
     files = sorted(Path("studies/paper").glob("*.yaml"))
     names = {f.stem for f in files}
@@ -176,7 +199,7 @@ def test_every_shipped_sweep_file_loads():
 @pytest.mark.slow
 def test_a_sweep_runs_end_to_end_resumes_and_reports(tmp_path, monkeypatch):
     """Real demos, trainings and rollouts on two tabletop tasks (about two minutes on two cores)."""
-    from capfloor.sweep import load_sweep_results, run_sweep
+    from capfloor.sweep import finished_jobs, load_sweep_results, run_sweep
     from capfloor.sweep_report import report_sweep
 
     monkeypatch.setenv("CAPFLOOR_CACHE", str(tmp_path / "cache"))
@@ -192,6 +215,9 @@ def test_a_sweep_runs_end_to_end_resumes_and_reports(tmp_path, monkeypatch):
     run_sweep(cfg, run, progress=False)
     assert len(list((run / "trainings").iterdir())) == 1 and len(list((run / "evals").iterdir())) == 2
     stamp = {p: p.stat().st_mtime_ns for p in (run / "evals").iterdir()}
+    assert "0.0 h training + 0.0 h evaluation" in format_plan(
+        build_plan(cfg), finished_jobs(build_plan(cfg), run)
+    )
     run_sweep(cfg, run, progress=False)  # resume: nothing to do
     assert {p: p.stat().st_mtime_ns for p in (run / "evals").iterdir()} == stamp
     _, plan, results = load_sweep_results(run)
