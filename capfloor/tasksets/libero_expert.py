@@ -7,7 +7,9 @@ task's parsed bddl goal, each time on the first that does not hold:
   ``On`` (onto an object: LIBERO-Spatial's ``(On bowl plate)``; or onto a region: a stove's cook
   plate, a spot on the table): pick and place, below;
 - ``Open`` / ``Close`` / ``Turnon`` / ``Turnoff`` (drawers, the microwave door, the stove knob):
-  :class:`capfloor.tasksets.libero_articulated.ArticulatedSkill`.
+  :class:`capfloor.tasksets.libero_articulated.ArticulatedSkill`;
+- ``On`` of a flat object wider than the open fingers onto a region of its own table (LIBERO-Goal's
+  "push the plate to the front of the stove"): :class:`capfloor.tasksets.libero_push.PushSkill`.
 
 A predicate it cannot do raises a one-line error naming it. It sees what the simulator knows
 (:class:`capfloor.tasksets.libero_scene.Scene`): body poses, contact pairs, every object's collision
@@ -42,6 +44,7 @@ import numpy as np
 from capfloor.tasksets.base import ACTION, OBS_STATE
 from capfloor.tasksets.libero_articulated import ArticulatedSkill
 from capfloor.tasksets.libero_planner import ARTICULATED_GOALS, SUPPORTED_GOALS, plan_goals
+from capfloor.tasksets.libero_push import PushSkill, needs_push
 from capfloor.tasksets.libero_scene import (
     FINGER_BELOW,
     MAX_OPENING,
@@ -78,7 +81,7 @@ SLOT_GAP = 0.012  # between the footprints of objects placed side by side in one
 SLOT_MARGIN = 0.01  # an object's body origin at least this far inside the region's edge
 RECOVER_TOL = 0.3  # rad: a hand pointing further than this from down turns back at the start pose first
 # Less noise where the fingers work close to things (into a drawer, onto a rim, on a handle or knob).
-NOISE_SCALE = {"descend": 0.3, "close": 0.3, "lower": 0.5, "open": 0.3, "articulated": 0.3}
+NOISE_SCALE = {"descend": 0.3, "close": 0.3, "lower": 0.5, "open": 0.3, "articulated": 0.3, "push": 0.5}
 _DOWN = np.array([0.0, 0.0, -1.0])
 
 
@@ -109,7 +112,7 @@ class LiberoExpert:
         self.count = 0
         self.steps = 0
         self.history: list[str] = []
-        self.skill: ArticulatedSkill | None = None
+        self.skill: ArticulatedSkill | PushSkill | None = None
         self.approach = _DOWN
 
     def reset(self) -> None:
@@ -124,12 +127,16 @@ class LiberoExpert:
         self.hold_axis = self.scene.closing_axis() if self.skill is not None else self._grasp_axis()
 
     def _take(self, goal: Goal) -> None:
-        """Start working on ``goal``: an articulated skill, or the first pick-and-place attempt."""
+        """Start working on ``goal``: an articulated skill, a push, or the first pick-and-place attempt."""
         self.goal, self.attempt = goal, 0
         if goal.relation in ARTICULATED_GOALS:
             self.skill = ArticulatedSkill(self.scene, goal)
             self.phase = "articulated"
             self.history.append(f"{goal.relation} {goal.obj}")
+        elif needs_push(self.scene, goal):
+            self.skill = PushSkill(self.scene, goal)
+            self.phase = "push"
+            self.history.append(f"push {goal.obj}")
         else:
             self.skill = None
             self._start_attempt()

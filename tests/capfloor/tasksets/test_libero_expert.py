@@ -112,6 +112,21 @@ def test_expert_chains_an_articulated_goal_with_a_placement():
 
 
 @libero
+def test_expert_pushes_a_plate_too_wide_to_pick_into_its_region():
+    # LIBERO-Goal: push the plate to the front of the stove (13.7 cm across: wider than the open fingers)
+    with _solved_from_eval_init_0("libero_goal", 5) as (_, expert, steps):
+        (goal,) = expert.goals
+        assert goal.obj == "plate_1" and expert.history[0] == "push plate_1"
+        skill, scene = expert.skill, expert.scene
+        # slid, not picked: no grasp was tried, and the plate's underside is still on the table
+        assert "close" not in expert.history and "push" in skill.history
+        lo, hi = scene.site_region(goal.target)
+        assert scene.box("plate_1")[0][2] < hi[2]
+        assert np.all(lo[:2] <= skill.dest) and np.all(skill.dest <= hi[:2])
+        assert steps < get_taskset("libero_goal").tasks[5].max_steps
+
+
+@libero
 def test_a_goal_predicate_the_expert_cannot_do_is_a_one_line_error_naming_it():
     from capfloor.errors import CapfloorError
 
