@@ -8,7 +8,7 @@ task's parsed bddl goal, each time on the first that does not hold:
   plate, a spot on the table): pick and place, below;
 - ``Open`` / ``Close`` / ``Turnon`` / ``Turnoff`` (drawers, the microwave door, the stove knob):
   :class:`capfloor.tasksets.libero_articulated.ArticulatedSkill`;
-- ``On`` of a flat object wider than the open fingers onto a region of its own table (LIBERO-Goal's
+- ``On`` of a flat dish wider than the open fingers onto a region of its own table (LIBERO-Goal's
   "push the plate to the front of the stove"): :class:`capfloor.tasksets.libero_push.PushSkill`.
 
 A predicate it cannot do raises a one-line error naming it. It sees what the simulator knows

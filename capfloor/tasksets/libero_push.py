@@ -35,7 +35,6 @@ SAME_SURFACE = 0.03  # the region's floor within this of the dish's underside: o
 PRESS_DEPTH = 0.02
 DESCEND_STALL = 4  # descending: the hand came no lower in this many steps (it stands on the floor)
 PUSH_LEAD = 0.01  # the target runs at least this far ahead of the hand
-FINGER_ALONG = 0.011  # the closed fingers' half thickness along the push (panda_gripper.xml finger boxes)
 OFF_LINE = 0.03  # the hand this far off the line through the dish's centre: come down again
 CENTRED = 0.02  # done: the predicate holds and the centre is this close to the aimed point
 DEST_MARGIN = 0.02  # the aimed point lies at least this far inside the region's edges
