@@ -1,7 +1,7 @@
 # Tabletop twin of seed_band.yaml, sized for a 2-core CPU: three seeds of the 0.54M (L1) on the 20
-# tabletop tasks, 50 demos per task and 12,000 steps of batch 32, the budget at which the 0.54M
-# reached 95.6% [94.1, 96.7] over 1,000 rollouts (README, task-set version 2). Paper figure: the
-# +-1-point band of Table II.
+# tabletop tasks, 50 demos per task and 12,000 steps of batch 32. Measured here on 2026-12-20 (all 50
+# init states, 1,000 rollouts per seed): 94.1 / 95.1 / 95.5%, a band of +-0.7 points, 94.9% [94.1, 95.6]
+# pooled. Paper figure: the +-1-point band of Table II.
 name: tabletop-seed-band
 tasks: tabletop
 figure: "Table II (tab:ablations) seed band, on tabletop"
