@@ -486,7 +486,7 @@ def sweep_command(
     the same runs/ folder); rerun to resume."""
     from pathlib import Path
 
-    from capfloor.sweep import finished_jobs, run_sweep
+    from capfloor.sweep import finished_jobs, run_sweep, trained_steps
     from capfloor.sweep_config import apply_sweep_overrides, format_plan, load_sweep, select_variants
     from capfloor.sweep_report import report_sweep
 
@@ -498,7 +498,7 @@ def sweep_command(
     out = Path(run_dir) if run_dir else Path("runs") / cfg.name
     plan = run_sweep(cfg, out, storage=storage, dry_run=dry_run, progress=not quiet)
     if dry_run:
-        typer.echo(format_plan(plan, finished_jobs(plan, out)))
+        typer.echo(format_plan(plan, finished_jobs(plan, out), trained_steps(plan, out)))
         return
     report_sweep(out, storage=storage, console=_console())
 

@@ -380,12 +380,20 @@ class SweepPlan:
     def evals_of(self, training_key: str) -> list[EvalJob]:
         return [e for e in self.evals if e.training == training_key]
 
-    def hours(self, finished: frozenset[str] = frozenset()) -> tuple[float, float]:
+    def hours(
+        self, finished: frozenset[str] = frozenset(), trained: dict[str, int] | None = None
+    ) -> tuple[float, float]:
         """(training hours, evaluation hours) at the file's measured throughput, one machine, for the
-        trainings and evaluations whose keys are not in ``finished``."""
+        trainings and evaluations whose keys are not in ``finished``, less the steps ``trained`` holds
+        for a training that resumes from its checkpoint."""
         tp = self.config.throughput
-        trainings = [t for t in self.trainings if t.key not in finished]
-        train_s = sum(int(t.train.get("steps", 2000)) for t in trainings) / tp.train_steps_per_s
+        trained = trained or {}
+        steps = [
+            max(int(t.train.get("steps", 2000)) - trained.get(t.key, 0), 0)
+            for t in self.trainings
+            if t.key not in finished
+        ]
+        train_s = sum(steps) / tp.train_steps_per_s
         eval_s = sum(
             e.episodes * e.max_steps * tp.mean_length / (tp.rollout_steps_per_s * e.workers)
             for e in self.evals
@@ -487,16 +495,22 @@ def _teacher_seeds(cfg: SweepConfig, name: str) -> tuple[int, ...]:
     return cfg.variant(name).seeds or cfg.seeds
 
 
-def format_plan(plan: SweepPlan, finished: dict[str, str] | None = None) -> str:
+def format_plan(
+    plan: SweepPlan, finished: dict[str, str] | None = None, trained: dict[str, int] | None = None
+) -> str:
     """The ``--dry-run`` text: trainings, evaluations, rollouts and the time estimate.
 
     ``finished`` maps the keys of trainings and evaluations already done (in this run directory or
-    another sweep's) to where; they are marked, and the estimate covers only what is left."""
+    another sweep's) to where, and ``trained`` the keys of cut-off trainings to the step their
+    checkpoint holds; both are marked, and the estimate covers only what is left."""
     cfg = plan.config
     finished = finished or {}
+    trained = trained or {}
 
     def mark(key: str) -> str:
-        return f"  [done: {finished[key]}]" if key in finished else ""
+        if key in finished:
+            return f"  [done: {finished[key]}]"
+        return f"  [resumes at step {trained[key]}]" if key in trained else ""
 
     lines = [f"sweep {cfg.name} on {cfg.tasks}: {cfg.figure}"]
     lines.append(f"baseline {cfg.baseline}; seeds {list(cfg.seeds)}")
@@ -525,9 +539,9 @@ def format_plan(plan: SweepPlan, finished: dict[str, str] | None = None) -> str:
             f"  {variant.name:<24} {sum(e.rollouts for e in jobs):>6} rollouts on {', '.join(sets)}; "
             f"{opts}; paper {paper}{note}{done_text}"
         )
-    train_h, eval_h = plan.hours(frozenset(finished))
+    train_h, eval_h = plan.hours(frozenset(finished), trained)
     tp = cfg.throughput
-    head = "estimate of what is left" if finished else "estimate"
+    head = "estimate of what is left" if finished or trained else "estimate"
     lines.append(
         f"{head}: {train_h:.1f} h training + {eval_h:.1f} h evaluation = {train_h + eval_h:.1f} h on one "
         f"machine at {tp.train_steps_per_s:g} train steps/s, {tp.rollout_steps_per_s:g} env steps/s per "

@@ -162,7 +162,7 @@ def test_a_part_of_a_sweep_keeps_its_baseline_and_teacher_and_set_rescales_it():
 
 
 def test_dry_run_marks_what_is_finished_here_or_in_another_sweep_and_estimates_the_rest(tmp_path):
-    from capfloor.sweep import finished_jobs
+    from capfloor.sweep import finished_jobs, trained_steps
 
     plan = build_plan(sweep_from_dict(_sweep()))
     run, other = tmp_path / "t", tmp_path / "other"
@@ -182,6 +182,17 @@ def test_dry_run_marks_what_is_finished_here_or_in_another_sweep_and_estimates_t
     text = format_plan(plan, done)
     assert f"{first.key}" in text and f"[done: {run}]" in text and f"[{ev.rollouts} done]" in text
     assert "estimate of what is left:" in text
+    # a cut-off training resumes from its checkpoint: only its remaining steps are estimated
+    second = plan.trainings[1]
+    (run / "trainings" / second.key / "state").mkdir(parents=True)
+    (run / "trainings" / second.key / "state" / "state.json").write_text(json.dumps({"step": 4}))
+    (run / "trainings" / "unplanned" / "state").mkdir(parents=True)  # not in the plan: ignored
+    (run / "trainings" / "unplanned" / "state" / "state.json").write_text(json.dumps({"step": 4}))
+    trained = trained_steps(plan, run)
+    assert trained == {second.key: 4}
+    resumed_train, _ = plan.hours(frozenset(done), trained)
+    assert math.isclose(left_train - resumed_train, 4 / plan.config.throughput.train_steps_per_s / 3600)
+    assert "[resumes at step 4]" in format_plan(plan, done, trained)
 
 
 def test_every_shipped_sweep_file_loads():
