@@ -129,7 +129,7 @@ class Evaluator:
         from capfloor.tasksets import get_taskset
 
         if runtime not in RUNTIMES:
-            raise CapfloorError(f"unknown runtime {runtime!r} (choose torch or onnx)")
+            raise CapfloorError(f"unknown runtime {runtime!r} (choose one of: {', '.join(RUNTIMES)})")
         self._onnx_tmp: str | None = None
 
         if not isinstance(workers, int) or workers < 1:

@@ -104,18 +104,9 @@ def _enqueue_missing(study, plan: SweepPlan) -> int:
 def finished_jobs(plan: SweepPlan, run_dir: Path) -> dict[str, str]:
     """``{key: run dir}`` of the plan's trainings and evaluations already finished, in ``run_dir`` or
     in another sweep beside it (which a run would reuse)."""
-    done: dict[str, str] = {}
-    for job in plan.trainings:
-        mine = run_dir / "trainings" / job.key / "done.json"
-        found = mine.parent if mine.is_file() else _finished_elsewhere(run_dir, "trainings", job.key)
-        if found is not None:
-            done[job.key] = str(found.parent.parent)
-    for ev in plan.evals:
-        mine = run_dir / "evals" / f"{ev.key}.json"
-        found = mine if mine.is_file() else _finished_elsewhere(run_dir, "evals", f"{ev.key}.json")
-        if found is not None:
-            done[ev.key] = str(found.parent.parent)
-    return done
+    found = {job.key: _finished(run_dir, "trainings", job.key) for job in plan.trainings}
+    found.update({ev.key: _finished(run_dir, "evals", f"{ev.key}.json") for ev in plan.evals})
+    return {key: str(path.parent.parent) for key, path in found.items() if path is not None}
 
 
 def trained_steps(plan: SweepPlan, run_dir: Path) -> dict[str, int]:
@@ -151,6 +142,14 @@ def _finished_elsewhere(run_dir: Path, kind: str, name: str) -> Path | None:
         if other.is_file() or (other / "done.json").is_file():
             return other
     return None
+
+
+def _finished(run_dir: Path, kind: str, name: str) -> Path | None:
+    """A finished training or evaluation ``<kind>/<name>`` of this sweep, else of another beside it."""
+    mine = run_dir / kind / name
+    if mine.is_file() or (mine / "done.json").is_file():
+        return mine
+    return _finished_elsewhere(run_dir, kind, name)
 
 
 def _train(job: TrainingJob, run_dir: Path, progress: bool) -> Path:

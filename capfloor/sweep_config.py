@@ -82,7 +82,7 @@ class EvalSpec:
         from capfloor.eval_options import RUNTIMES
 
         if self.runtime not in RUNTIMES:
-            raise CapfloorError(f"eval runtime={self.runtime!r} (choose torch or onnx)")
+            raise CapfloorError(f"eval runtime={self.runtime!r} (choose one of: {', '.join(RUNTIMES)})")
         if isinstance(self.episodes, bool) or not isinstance(self.episodes, int) or self.episodes < 1:
             raise CapfloorError(f"eval episodes={self.episodes!r} must be an integer >= 1")
         if isinstance(self.workers, bool) or not isinstance(self.workers, int) or self.workers < 1:
