@@ -108,16 +108,30 @@ def _torch_runtime(policy, threads: int, onnx_dir: Path | None):
 
 
 def _onnx_runtime(policy, threads: int, onnx_dir: Path | None):
-    """The policy exported to ONNX (into ``onnx_dir``, or a temporary directory) and run by ONNX Runtime."""
+    """The policy exported to ONNX (into ``onnx_dir``, or a temporary directory removed with the runner)
+    and run by ONNX Runtime."""
+    import shutil
     import tempfile
+    import weakref
 
     from capfloor.export import export_onnx_policy
     from minerva_models.onnx_policy import OnnxPolicy
 
-    if onnx_dir is None or not (onnx_dir / "manifest.json").is_file():
-        target = onnx_dir or Path(tempfile.mkdtemp(prefix="capfloor-onnx-")) / "onnx"
-        onnx_dir = export_onnx_policy(policy, target)
-    return OnnxPolicy(onnx_dir, threads=threads)
+    tmp = None
+    if onnx_dir is None:
+        tmp = tempfile.mkdtemp(prefix="capfloor-onnx-")
+        onnx_dir = Path(tmp) / "onnx"
+    try:
+        if not (onnx_dir / "manifest.json").is_file():
+            onnx_dir = export_onnx_policy(policy, onnx_dir)
+        runner = OnnxPolicy(onnx_dir, threads=threads)
+    except BaseException:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    if tmp is not None:  # the runner opens per-task graphs lazily: the files live as long as it does
+        weakref.finalize(runner, shutil.rmtree, tmp, True)
+    return runner
 
 
 # runtime name -> (torch policy, threads, ONNX export dir or None) -> what the executors drive

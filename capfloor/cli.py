@@ -2,13 +2,16 @@
 
 Errors a user can fix (:class:`capfloor.errors.CapfloorError`, and the ``ValueError`` subclasses that
 ``minerva_models`` raises for bad configs and checkpoints) print as one line, ``error: ...``, and exit
-with status 2; ``--debug`` shows the traceback instead.
+with status 2; ``--debug`` shows the traceback instead. A SIGTERM (``kill``, ``timeout``, a cluster
+scheduler's preemption) stops a command as Ctrl-C does, so its clean-up runs (worker pools, temporary
+ONNX exports, an interrupted trial marked for resumption); the status is then 143 instead of 130.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import signal
 import sys
 
 import typer
@@ -37,14 +40,24 @@ def _user_error_types() -> tuple[type[BaseException], ...]:
 
 
 _INTERRUPTED = 130  # the shell's status for SIGINT
+_TERMINATED = 143  # ... and for SIGTERM
+_SIGTERM = {"received": False}
+
+
+def _on_sigterm(signum, frame) -> None:
+    """SIGTERM as Ctrl-C: a KeyboardInterrupt in the main thread unwinds through every ``finally`` and
+    context manager (Python's default for SIGTERM is to die on the spot, leaving them undone)."""
+    _SIGTERM["received"] = True
+    raise KeyboardInterrupt
 
 
 def main() -> None:
     """Console entry point with the one-line error contract."""
+    signal.signal(signal.SIGTERM, _on_sigterm)
     code = _run_app()
     if code == _INTERRUPTED:
         print("interrupted (the run directory is kept; rerun the same command to resume)", file=sys.stderr)
-        sys.exit(_INTERRUPTED)
+        sys.exit(_TERMINATED if _SIGTERM["received"] else _INTERRUPTED)
     if isinstance(code, int) and code:
         sys.exit(code)
 

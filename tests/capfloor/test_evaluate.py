@@ -301,3 +301,35 @@ def test_eval_knobs_that_do_not_fit_the_strategy_are_refused_in_one_line(tmp_pat
     ]:
         with pytest.raises(CapfloorError, match=match):
             Evaluator(checkpoint, SUITE, options=options, progress=False)
+
+
+def test_a_sigterm_stops_an_evaluation_like_ctrl_c_and_leaves_no_temporary_export(tmp_path):
+    """``kill``/``timeout``/a scheduler's preemption send SIGTERM, which by default kills Python before
+    any clean-up: the ONNX export in the temporary directory stayed behind. The CLI turns it into an
+    interrupt: the pool and the export are cleaned up, and the status is 143."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from capfloor.tasksets import get_taskset
+
+    checkpoint = _checkpoint(tmp_path / "ck", {t.task_id: t.instruction for t in get_taskset(SUITE).tasks})
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    argv = [sys.executable, "-c", "from capfloor.cli import main; main()", "eval", str(checkpoint)]
+    argv += ["--tasks", SUITE, "--episodes", "50", "--runtime", "onnx", "--out", str(tmp_path / "e.json")]
+    proc = subprocess.Popen(argv, env={**os.environ, "TMPDIR": str(tmp)}, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 300
+    while not list(tmp.glob("capfloor-eval-onnx-*/onnx/manifest.json")) and time.time() < deadline:
+        assert proc.poll() is None, proc.stderr.read()
+        time.sleep(0.2)
+    assert list(tmp.glob("capfloor-eval-onnx-*")), "the evaluation never exported its checkpoint"
+    time.sleep(3.0)  # into the worker pool's start or its first rollouts
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, err
+    assert "interrupted" in err and "Traceback" not in err, err
+    assert not list(tmp.glob("capfloor-eval-onnx-*")), "the temporary ONNX export was left behind"
+    assert not (tmp_path / "e.json").exists()

@@ -272,6 +272,24 @@ def test_bench_times_the_onnx_runtime_under_the_same_keys(exported):
         bench_policy(policy, threads=1, steps=1, runtime="tensorrt")
 
 
+def test_an_onnx_runtime_without_a_directory_removes_its_export_with_the_runner(exported_l1):
+    """``capfloor bench --runtime onnx`` exports into a temporary directory: it lives as long as the
+    runner (which opens per-task graphs lazily) and is gone after it, not left in /tmp per call."""
+    import gc
+
+    from capfloor.bench import make_runtime
+
+    policy, _, _ = exported_l1
+    runner = make_runtime("onnx", policy, threads=1)
+    export_dir = runner.path
+    assert (export_dir / "manifest.json").is_file()
+    images = torch.zeros((1, 1, 2, 3, runner.input_size, runner.input_size), dtype=torch.uint8)
+    runner.encode_frames(images, torch.tensor([1]))  # opens a task graph from the directory
+    del runner
+    gc.collect()
+    assert not export_dir.parent.exists()
+
+
 def test_floor_latency_exports_and_times_both_runtimes(exported_l1, tmp_path):
     import shutil
 
