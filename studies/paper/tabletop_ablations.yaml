@@ -3,6 +3,9 @@
 # reached 95.6% on tabletop). Starved vision: 0.29M -> 0.075M at 0.535M total (the paper's ratio,
 # 0.13/0.49, of the 1M). No teacher: distillation is one row, from a MINERVA-1M trained once. The
 # paper's numbers are LIBERO's, printed for the shape of the result, not as a target.
+# Measured here, 2026-12-20 (chunk part, one seed each, 1,000 ONNX rollouts per row): chunk 16 86.7%
+# [84.5, 88.7], chunk 8 90.9% [89.0, 92.5] (paired +4.2 [2.0, 6.4], McNemar p = 2.9e-4), chunk 32
+# 91.9% [90.0, 93.4] (+5.2 [2.9, 7.5], p = 1.8e-5).
 name: tabletop-ablations
 tasks: tabletop
 figure: "Table II (tab:ablations), on tabletop"
