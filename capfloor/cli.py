@@ -62,19 +62,40 @@ def main() -> None:
         sys.exit(code)
 
 
+def _click_exceptions() -> tuple[tuple[type[BaseException], ...], tuple[type[BaseException], ...]]:
+    """(aborts, exits) as typer raises them: typer >= 0.2x ships its own copy of click, whose
+    exception classes are not click's (``typer.Abort``/``typer.Exit`` are public, its usage errors
+    are not); older typer raises click's own."""
+    aborts: list[type[BaseException]] = [typer.Abort]
+    exits: list[type[BaseException]] = [typer.Exit]
+    try:
+        import click
+    except ImportError:  # typer with its own click needs no click installed
+        pass
+    else:
+        aborts.append(click.exceptions.Abort)
+        exits.append(click.exceptions.Exit)
+    return tuple(aborts), tuple(exits)
+
+
+def _is_usage_error(exc: BaseException) -> bool:
+    """A command-line usage error (unknown option, missing argument, bad value) from either click:
+    both copies' ``ClickException`` know how to print themselves (``show``) and their exit status."""
+    return callable(getattr(exc, "show", None)) and isinstance(getattr(exc, "exit_code", None), int)
+
+
 def _run_app() -> int | None:
     """Run the app; returns an exit code. A Ctrl-C comes back as 130 whichever way typer reports it:
     typer 0.2x raises ``Exit(130)``, which non-standalone mode *returns*; click raises ``Abort``."""
-    import click
-
+    aborts, exits = _click_exceptions()
     try:
         return app(standalone_mode=False)
-    except (KeyboardInterrupt, click.exceptions.Abort):
+    except (KeyboardInterrupt, *aborts):
         return _INTERRUPTED
     except Exception as exc:  # noqa: BLE001 - the CLI boundary
-        if isinstance(exc, click.exceptions.Exit):
+        if isinstance(exc, exits):
             return exc.exit_code
-        if isinstance(exc, click.ClickException):
+        if _is_usage_error(exc):
             exc.show()
             return exc.exit_code
         if _DEBUG["on"] or not isinstance(exc, _user_error_types()):
