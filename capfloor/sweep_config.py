@@ -230,6 +230,19 @@ class SweepConfig:
                 raise CapfloorError(f"variant {v.name}: teacher {v.teacher!r} names no variant")
         for v in self.variants:
             self.eval_spec(v)
+        self._check_train_fields()
+
+    def _check_train_fields(self) -> None:
+        """Unknown training fields are refused here, when the file is read (and by ``--dry-run``), not
+        when its first training starts, possibly hours into the sweep."""
+        from capfloor.train_config import TrainConfig
+
+        known = {f.name for f in dataclasses.fields(TrainConfig)}
+        sections = [("train", self.train)] + [(f"variant {v.name}: train", v.train) for v in self.variants]
+        for where, section in sections:
+            bad = sorted(set(section) - known)
+            if bad:
+                raise CapfloorError(f"{where}: unknown field(s) {bad} (TrainConfig fields: {sorted(known)})")
 
     def variant(self, name: str) -> VariantConfig:
         return next(v for v in self.variants if v.name == name)

@@ -75,6 +75,9 @@ def test_variants_that_differ_only_in_evaluation_share_one_training_per_seed():
         ({"variants": [{"name": "base", "scale": {"depth": 2}}]}, "scale keys"),
         ({"variants": [{"name": "base"}, {"name": "base"}]}, "appear twice"),
         ({"seeds": []}, "seeds"),
+        # a typo in a training field is refused when the file is read, not when its training starts
+        ({"train": {"dataset": "data/tabletop", "stepz": 6000}}, r"train: unknown field\(s\) \['stepz'\]"),
+        ({"variants": [{"name": "base", "train": {"bach_size": 8}}]}, r"variant base: train: .*'bach_size'"),
     ],
 )
 def test_bad_sweep_files_are_one_line_errors(changes, match):
