@@ -66,9 +66,9 @@ def test_end_to_end_search_is_killed_mid_training_and_resumes_to_the_same_result
         time.sleep(0.2)
     assert proc.poll() is None, proc.communicate()[1][-2000:]
     assert _training_midway(run_dir, "0001"), "the second training never started"
-    proc.send_signal(signal.SIGTERM)
-    proc.communicate(timeout=60)
-    assert proc.returncode == -signal.SIGTERM
+    proc.send_signal(signal.SIGTERM)  # as a scheduler's preemption does: handled like Ctrl-C
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143 and "rerun the same command to resume" in err, err[-2000:]
     assert not (run_dir / "report").exists()
     first = json.loads((run_dir / "trials" / "0000" / "eval.jsonl").read_text().splitlines()[0])
 
