@@ -144,7 +144,7 @@ def demos(
         summary = record_demos_in_parts(
             ts,
             out,
-            episodes_per_task=episodes_per_task or DEFAULT_EPISODES_PER_TASK,
+            episodes_per_task=DEFAULT_EPISODES_PER_TASK if episodes_per_task is None else episodes_per_task,
             resolution=resolution,
             noise=DEFAULT_NOISE if noise is None else noise,
             workers=workers,
@@ -154,7 +154,7 @@ def demos(
         summary = record_demos(
             ts,
             out,
-            episodes_per_task=episodes_per_task or DEFAULT_EPISODES_PER_TASK,
+            episodes_per_task=DEFAULT_EPISODES_PER_TASK if episodes_per_task is None else episodes_per_task,
             resolution=resolution,
             noise=DEFAULT_NOISE if noise is None else noise,
             overwrite=overwrite,

@@ -63,6 +63,7 @@ __all__ = [
 ]
 
 DEFAULT_EPISODES_PER_TASK = 30
+MIN_RESOLUTION = 8  # camera pixels
 DEFAULT_NOISE = 0.1
 DEFAULT_VCODEC = "libsvtav1"
 _UNBOUNDED_QUEUE = 10**9  # queue.Queue allocates per item, so this only removes the bound
@@ -269,6 +270,23 @@ def _demo_source(taskset: TaskSet, task, resolution: int, noise: float):
     return _ExpertRollouts(taskset, task, resolution, noise, seed=task.task_id)
 
 
+def check_episodes_per_task(episodes_per_task: int) -> None:
+    if isinstance(episodes_per_task, bool) or not isinstance(episodes_per_task, int) or episodes_per_task < 1:
+        raise CapfloorError(f"--episodes-per-task must be an integer >= 1, got {episodes_per_task!r}")
+
+
+def demo_resolution(taskset, resolution: int | None) -> int:
+    """The camera pixels demos are recorded at: ``resolution``, or the task set's own when None."""
+    if resolution is None:
+        return taskset.resolution
+    if isinstance(resolution, bool) or not isinstance(resolution, int) or resolution < MIN_RESOLUTION:
+        raise CapfloorError(
+            f"--resolution must be an integer >= {MIN_RESOLUTION} pixels, got {resolution!r} "
+            f"(leave it out for the task set's {taskset.resolution})"
+        )
+    return resolution
+
+
 def record_demos(
     taskset: TaskSet,
     out: str | Path,
@@ -288,9 +306,8 @@ def record_demos(
     """
     if getattr(taskset, "make_expert", None) is None and getattr(taskset, "make_demo_source", None) is None:
         raise CapfloorError(f"task set {taskset.name!r} has no scripted expert (record demos another way)")
-    if episodes_per_task < 1:
-        raise CapfloorError(f"--episodes-per-task must be at least 1, got {episodes_per_task}")
-    resolution = resolution or taskset.resolution
+    check_episodes_per_task(episodes_per_task)
+    resolution = demo_resolution(taskset, resolution)
     features = demo_features(
         taskset.views,
         resolution,

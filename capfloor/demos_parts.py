@@ -23,7 +23,14 @@ import time
 from dataclasses import asdict
 from pathlib import Path
 
-from capfloor.demos import DEFAULT_VCODEC, DemoSummary, check_video_frames, record_demos
+from capfloor.demos import (
+    DEFAULT_VCODEC,
+    DemoSummary,
+    check_episodes_per_task,
+    check_video_frames,
+    demo_resolution,
+    record_demos,
+)
 from capfloor.errors import CapfloorError
 from capfloor.tasksets.base import taskset_version
 
@@ -98,6 +105,8 @@ def record_demos_in_parts(
     parts = parts_dir(out)
     if workers < 1:
         raise CapfloorError(f"--workers must be at least 1, got {workers}")
+    check_episodes_per_task(episodes_per_task)
+    resolution = demo_resolution(taskset, resolution)
     if out.exists() and any(out.iterdir()):
         if not overwrite:
             raise CapfloorError(
@@ -106,7 +115,6 @@ def record_demos_in_parts(
         shutil.rmtree(out)
     if overwrite and parts.exists():
         shutil.rmtree(parts)
-    resolution = resolution or taskset.resolution
     settings = {
         "taskset": taskset.name,
         "tasks": [t.name for t in taskset.tasks],

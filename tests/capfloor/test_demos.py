@@ -191,3 +191,30 @@ def test_dimension_names_come_from_the_task_set_only():
     assert plain[OBS_STATE]["names"] is None and plain[ACTION]["names"] is None
     named = demo_features(("image",), 16, 8, 7, {OBS_STATE: {"motors": list("abcdefgh")}})
     assert named[OBS_STATE]["names"] == {"motors": list("abcdefgh")} and named[ACTION]["names"] is None
+
+
+@pytest.mark.parametrize("taskset", ["tabletop", "libero_goal"])
+@pytest.mark.parametrize(
+    ("option", "message"),
+    [
+        (["--episodes-per-task", "0"], "--episodes-per-task must be an integer >= 1, got 0"),
+        (["--resolution", "0"], "--resolution must be an integer >= 8 pixels, got 0"),
+    ],
+)
+def test_a_zero_count_or_resolution_is_refused_not_read_as_the_default(
+    taskset, option, message, tmp_path, monkeypatch, capsys
+):
+    """``--episodes-per-task 0`` recorded the default 30 per task (600 tabletop episodes, minutes of
+    rendering), and ``--resolution 0`` the task set's resolution: both read 0 as "not given"."""
+    import sys
+
+    from capfloor import cli
+
+    out = tmp_path / "demos"
+    monkeypatch.setattr(sys, "argv", ["capfloor", "demos", taskset, "--out", str(out), *option])
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main()
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"error: {message}") and "\n" not in err
+    assert not out.exists()
