@@ -182,7 +182,6 @@ def train(cfg: TrainConfig, out_dir: Path, progress: bool = True) -> Path:
 
     retain_freed_memory()  # large feature maps stay in the heap between steps (1.78x at 128 px)
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     resuming = (out_dir / "state" / "state.json").is_file()
     if (out_dir / "train_config.json").is_file():
         check_resume_config(out_dir, cfg)
@@ -202,6 +201,7 @@ def train(cfg: TrainConfig, out_dir: Path, progress: bool = True) -> Path:
         progress=progress,
         crop_size=cfg.model.crop_size,
     )
+    out_dir.mkdir(parents=True, exist_ok=True)  # only now: a refused run leaves no empty directory
     task_map = {t.task_id: t.instruction for t in taskset.tasks}
     suite_of = np.array([t.suite for t in taskset.tasks])
 

@@ -149,6 +149,7 @@ def test_bad_config_values_are_one_line_errors(tiny_root, overrides, match):
 def test_bad_inputs_are_one_line_errors(tiny_root, tmp_path):
     with pytest.raises(CapfloorError, match="not found"):
         train(_config(tmp_path / "missing"), tmp_path / "a", progress=False)
+    assert not (tmp_path / "a").exists()  # a refused run leaves no empty run directory behind
     wrong = _config(tiny_root).model.replace(n_tasks=5)
     with pytest.raises(CapfloorError, match="n_tasks=5 vs 2 task ids"):
         train(_config(tiny_root, model=wrong), tmp_path / "b", progress=False)
