@@ -53,6 +53,7 @@ def _on_sigterm(signum, frame) -> None:
 
 def main() -> None:
     """Console entry point with the one-line error contract."""
+    _SIGTERM["received"] = False
     signal.signal(signal.SIGTERM, _on_sigterm)
     code = _run_app()
     if code == _INTERRUPTED:

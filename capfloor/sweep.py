@@ -111,16 +111,15 @@ def finished_jobs(plan: SweepPlan, run_dir: Path) -> dict[str, str]:
 
 def trained_steps(plan: SweepPlan, run_dir: Path) -> dict[str, int]:
     """``{key: step}`` of the plan's unfinished trainings in ``run_dir`` that a rerun resumes from a
-    checkpoint (``trainings/<key>/state/state.json``)."""
+    checkpoint (:func:`capfloor.train_checkpoint.saved_step`)."""
+    from capfloor.train_checkpoint import saved_step
+
     steps: dict[str, int] = {}
     for job in plan.trainings:
         folder = run_dir / "trainings" / job.key
-        meta = folder / "state" / "state.json"
-        if meta.is_file() and not (folder / "done.json").is_file():
-            try:
-                steps[job.key] = int(json.loads(meta.read_text())["step"])
-            except (ValueError, KeyError, TypeError):  # a state a rerun refuses too: nothing to count
-                continue
+        step = saved_step(folder)
+        if step is not None and not (folder / "done.json").is_file():
+            steps[job.key] = step
     return steps
 
 

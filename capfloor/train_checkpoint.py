@@ -83,6 +83,17 @@ def save_state(out_dir: Path, policy, optimizer, step: int, elapsed: float, samp
     shutil.rmtree(old, ignore_errors=True)
 
 
+def saved_step(out_dir: Path) -> int | None:
+    """The step of the training state in ``out_dir`` a resume would start from (None: no readable one)."""
+    meta = out_dir / "state" / "state.json"
+    if not meta.is_file():
+        return None
+    try:
+        return int(json.loads(meta.read_text())["step"])
+    except (ValueError, KeyError, TypeError):  # a state load_state refuses too
+        return None
+
+
 def load_state(out_dir: Path, policy, optimizer, device) -> dict[str, Any]:
     import torch
     from safetensors.torch import load_file
