@@ -180,7 +180,7 @@ def train(cfg: TrainConfig, out_dir: Path, progress: bool = True) -> Path:
     from capfloor.tasksets import get_taskset
     from minerva_models import MinervaPolicy, count_parameters
 
-    retain_freed_memory()  # large feature maps stay in the heap between steps (1.78x at 128 px)
+    retain_freed_memory()  # large feature maps stay in the heap between steps (1.78-2.34x at 128 px)
     out_dir = Path(out_dir)
     resuming = (out_dir / "state" / "state.json").is_file()
     if (out_dir / "train_config.json").is_file():
