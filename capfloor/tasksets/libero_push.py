@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from capfloor.tasksets.libero_scene import FINGER_BELOW, MAX_OPENING, Goal, Scene
+from capfloor.tasksets.libero_scene import FINGER_BELOW, MAX_OPENING, Goal, Scene, yaw_error
 
 __all__ = ["PushSkill", "needs_push"]
 
@@ -88,12 +88,49 @@ def needs_push(scene: Scene, goal: Goal) -> bool:
     return bool(flat and same_surface and dish_floor(scene, goal.obj) is not None)
 
 
+def sweep_hits(
+    scene: Scene,
+    name: str,
+    start: np.ndarray,
+    end: np.ndarray,
+    floor: float | None = None,
+    closer_only: bool = False,
+) -> int:
+    """How many other objects standing on the table (tops over ``floor`` + 1 cm; default the object's
+    underside) come within SWEEP_MARGIN of the object's footprint disc pushed from ``start`` to ``end``
+    (xy). ``closer_only``: a neighbour already that close at ``start`` counts only if the push brings
+    the disc closer to it."""
+    if floor is None:
+        floor = float(scene.box(name)[0][2])
+    _, extent, _ = scene.footprint(name)
+    reach = max(extent) / 2 + SWEEP_MARGIN
+    path = np.linspace(start, end, 20)
+    hits = 0
+    for other, geoms in scene.geoms.items():
+        corners = scene.corners(geoms).reshape(-1, 3)
+        if other == name or corners[:, 2].max() <= floor + 0.01:
+            continue
+        b_lo, b_hi = corners.min(axis=0)[:2], corners.max(axis=0)[:2]
+        gap = np.linalg.norm(np.maximum(b_lo - path, 0) + np.maximum(path - b_hi, 0), axis=1)
+        near = gap < reach
+        if closer_only:
+            near &= gap < gap[0] - 1e-3
+        hits += bool(near.any())
+    return hits
+
+
 class PushSkill:
     """Push one dish into its goal region (see the module docstring); :meth:`plan` once per step."""
 
-    def __init__(self, scene: Scene, goal: Goal):
+    def __init__(self, scene: Scene, goal: Goal, dest: np.ndarray | None = None, press: float = PRESS_DEPTH):
+        """``dest``: push the dish to this point ``(2,)`` (done within CENTRED of it, the goal's predicate
+        unread), not into the goal's region (:mod:`capfloor.tasksets.libero_clear`). ``press``: how far
+        under the floor the fingers aim (negative: they push its wall from over the floor)."""
         self.scene = scene
         self.goal = goal
+        self.fixed_dest = None if dest is None else np.asarray(dest, dtype=float)
+        self.press = press
+        self.wall = press < 0  # the fingers push the dish's wall, not its floor
         self.done = False
         self.attempt = 0
         self.history: list[str] = []
@@ -107,32 +144,17 @@ class PushSkill:
 
     def _choose_dest(self) -> np.ndarray:
         """The aimed point ``(2,)`` (see the module docstring)."""
+        if self.fixed_dest is not None:
+            return self.fixed_dest
         s = self.scene
         lo, hi = s.site_region(self.goal.target)
         pos = s.pos(self.goal.obj)[:2]
-        _, extent, _ = s.footprint(self.goal.obj)
-        reach = max(extent) / 2 + SWEEP_MARGIN
-        boxes = []
-        for name, geoms in s.geoms.items():
-            corners = s.corners(geoms).reshape(-1, 3)
-            if name != self.goal.obj and corners[:, 2].max() > lo[2] + 0.01:  # stands above the table
-                boxes.append((corners.min(axis=0)[:2], corners.max(axis=0)[:2]))
         margin = np.minimum(DEST_MARGIN, (hi - lo)[:2] / 2)
         best, best_cost = pos, np.inf
         for x in np.linspace(lo[0] + margin[0], hi[0] - margin[0], DEST_GRID):
             for y in np.linspace(lo[1] + margin[1], hi[1] - margin[1], DEST_GRID):
                 end = np.array([x, y])
-                path = np.linspace(pos, end, 20)
-                hits = sum(
-                    bool(
-                        (
-                            np.linalg.norm(np.maximum(b_lo - path, 0) + np.maximum(path - b_hi, 0), axis=1)
-                            < reach
-                        ).any()
-                    )
-                    for b_lo, b_hi in boxes
-                )
-                cost = hits + float(np.linalg.norm(end - pos))
+                cost = sweep_hits(s, self.goal.obj, pos, end, floor=lo[2]) + float(np.linalg.norm(end - pos))
                 if cost < best_cost:
                     best, best_cost = end, cost
         return best
@@ -149,8 +171,12 @@ class PushSkill:
         s = self.scene
         _, hi = s.box(self.goal.obj)
         self.dest = self._choose_dest()
-        self.push_z = s.pos(self.goal.obj)[2] + self.floor_over_origin + FINGER_BELOW - PRESS_DEPTH
+        self.push_z = s.pos(self.goal.obj)[2] + self.floor_over_origin + FINGER_BELOW - self.press
         self.u0 = self._direction()
+        across = _unit(np.cross(UP, self.u0))
+        self.along = self.wall and abs(yaw_error(s.closing_axis(), self.u0)) < abs(
+            yaw_error(s.closing_axis(), across)
+        )
         self.start_point = s.pos(self.goal.obj)
         self.start_point[2] = self.push_z
         top = max(s.top_along(s.eef(), self.start_point, exclude=(), half_width=CORRIDOR), hi[2])
@@ -170,7 +196,9 @@ class PushSkill:
             self.count += 1
             c = self.count
             u = self._direction() if self.phase == "push" else self.u0
-            closing = _unit(np.cross(UP, u))  # the closed fingers side by side across the push
+            # the closed fingers side by side across the push (a wall push: whichever way round the hand
+            # turns least)
+            closing = u if self.along else _unit(np.cross(UP, u))
             if self.phase == "rise":
                 if eef[2] >= self.travel_z - 0.02 or c > MAX_PHASE_STEPS:
                     self._enter("over")
@@ -184,8 +212,9 @@ class PushSkill:
                 return np.array([start[0], start[1], self.travel_z]), DOWN, closing, 1.0
             if self.phase == "descend":  # onto the floor (the target lies under it: stop when standing)
                 start = self.start_point
-                if c == 1 or eef[2] < self.lowest - 0.001:
-                    self.lowest, self.low_count = eef[2], 0
+                aligned = np.linalg.norm(eef[:2] - start[:2]) <= DESCEND_XY_TOL
+                if c == 1 or eef[2] < self.lowest - 0.001 or not aligned:
+                    self.lowest, self.low_count = eef[2], 0  # a pause over the point is no stand
                 self.low_count += 1
                 standing = self.low_count > DESCEND_STALL and eef[2] < self.travel_z - 0.03
                 if standing or c > MAX_PHASE_STEPS:
@@ -193,15 +222,19 @@ class PushSkill:
                     self._enter("push")
                     continue
                 target = start.copy()
-                if np.linalg.norm(eef[:2] - start[:2]) > DESCEND_XY_TOL:
+                if not aligned:
                     target[2] = max(eef[2], start[2])  # the arm drifts when it drops: wait over the point
                 return target, DOWN, closing, 1.0
             if self.phase == "push":
                 pos = s.pos(self.goal.obj)
-                if s.holds(self.goal) and np.linalg.norm(pos[:2] - self.dest) < CENTRED:
+                arrived = self.fixed_dest is not None or s.holds(self.goal)
+                if arrived and np.linalg.norm(pos[:2] - self.dest) < CENTRED:
                     self.done = True
                     self.back_to = eef - u * RETREAT
                     self.back_to[2] = eef[2] + RETREAT
+                    if self.wall:  # straight up out of the dish (backing off drags it back by its wall)
+                        self.back_to = eef.copy()
+                        self.back_to[2] = s.box(self.goal.obj)[1][2] + FINGER_BELOW + CLEARANCE
                     self._enter("back")
                     continue
                 self.mark_count += 1
@@ -225,5 +258,9 @@ class PushSkill:
 
     @property
     def finished(self) -> bool:
-        """Done and backed away: the expert may take the next subgoal."""
-        return self.done and self.phase == "back" and self.count > 15
+        """Done and backed away (a wall push: once up out of the dish): the expert may take the next
+        subgoal."""
+        if not (self.done and self.phase == "back"):
+            return False
+        out = self.wall and self.scene.eef()[2] > self.back_to[2] - 0.01
+        return out or self.count > 15
