@@ -26,7 +26,7 @@ for the same state. ``fps`` is the task set's control rate (20 for tabletop and 
 A task set can supply its own episodes through ``make_demo_source(task, resolution, noise, seed)``, an
 object with ``episode(index) -> frames | None`` and ``close()``: LIBERO's rolls its expert out with the
 cameras off and renders only the successful episodes
-(:class:`capfloor.tasksets.libero_expert.LiberoDemoSource`).
+(:class:`capfloor.tasksets.libero_demo_source.LiberoDemoSource`).
 
 Video: ``libsvtav1`` (lerobot's default) encodes and decodes here through PyAV; read the dataset with
 ``video_backend="pyav"`` unless torchcodec's FFmpeg libraries are installed.

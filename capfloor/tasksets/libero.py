@@ -191,7 +191,7 @@ class LiberoTaskSet:
         self, task: LiberoTask, resolution: int | None = None, noise: float = 0.0, seed: int = 0
     ):
         """Demo episodes of ``task``: expert rollouts with the cameras off, successes re-rendered."""
-        from capfloor.tasksets.libero_expert import LiberoDemoSource
+        from capfloor.tasksets.libero_demo_source import LiberoDemoSource
 
         return LiberoDemoSource(self, task, resolution=resolution or self.resolution, noise=noise, seed=seed)
 

@@ -27,6 +27,7 @@ import numpy as np
 
 from capfloor.tasksets.libero_scene import (
     FINGER_BELOW,
+    HAND_ABOVE,
     MAX_OPENING,
     Articulation,
     Goal,
@@ -60,6 +61,10 @@ ALIGN_TOL = 0.12  # rad between the approach axis and the wanted one
 STUCK_STEPS = 25  # the joint moved less than STUCK_MOVE in this many steps: grasp or push again
 STUCK_MOVE = {"slide": 0.004, "hinge": 0.04}
 RETREAT = 0.06
+DOOR_LEAD = 0.03  # a door's push: the target runs this far ahead of the hand
+DOOR_INSET = 0.04  # a door's push: the fingers this far in from its free edge
+DOOR_HAND_GAP = 0.01  # a door's push: the hand's underside this far over the door's top
+BACK_TOL = 0.015  # backed away: this close to the retreat point
 REACHED_TOL = {"slide": 0.005, "hinge": 0.1}  # short of the aimed joint value by at most this
 MAX_PHASE_STEPS = 80
 KNOB_RADIUS = 0.07  # a hinged part whose geoms all lie this close to a vertical axis is a knob
@@ -192,18 +197,25 @@ class ArticulatedSkill:
         if self.mode == "twist":
             centre = self._twist_grasp(art, lever)
         if self.mode == "push" and art.kind == "hinge":
-            # The fingers' outer edge at the lever's tip: the most torque without reaching past it
-            # (past a knob's pointer lies the stove's burner).
+            # The fingers' outer edge near the lever's tip: the most torque without reaching past it.
             rel = centre - art.anchor
             radial = rel - (rel @ art.axis) * art.axis
             dist = float(np.linalg.norm(radial))
             u = radial / max(dist, 1e-9)
             centre = centre + u * (_support(s, lever, u) - FINGER_ACROSS - PUSH_GAP / 2)
+            # a door (knobs are twisted) swings its tip away from fingers held at the tip, and they
+            # slip past its end
+            centre = centre - u * DOOR_INSET
+            self.push_radius = dist + _support(s, lever, u) - FINGER_ACROSS - PUSH_GAP / 2 - DOOR_INSET
         motion = self._motion(art, centre)
         motion[2] = 0.0
         self.motion0 = _unit(motion)
         self.lever_local = self._to_body(art, centre)
         self.height = centre[2] + FINGER_BELOW - TIP_OVER  # push: the grip site's height
+        if self.mode == "push" and art.kind == "hinge":
+            # a door is pushed by its upper edge: lower, the hand over the fingers meets its top
+            top = float(s.corners(art.geoms).reshape(-1, 3)[:, 2].max())
+            self.height = max(self.height, top + DOOR_HAND_GAP - HAND_ABOVE)
         self.behind = _support(s, lever, self.motion0) + FINGER_HALF + PUSH_GAP
         # A drawer is pushed shut with the fingers tilted into the cabinet, side by side across the push:
         # pointing down, the forearm over the hand meets the cabinet's top edge before the drawer is in.
@@ -320,6 +332,15 @@ class ArticulatedSkill:
                     return point, approach, self._twist_axis(art), 1.0
                 lead = self._motion(art, self._to_world(art, self.lever_local))
                 target = point + lead * (PULL_LEAD if pull else PUSH_LEAD)
+                if art.kind == "hinge" and not self.tilted:  # a door: the fingers turn with its swing
+                    closing = _unit(lead * np.array([1.0, 1.0, 0.0]))
+                    # ...and the hand, pressed on its panel, leads itself along the swing at the push
+                    # point's radius (the panel's face lies ahead of the tip geom the point is set by)
+                    rel = eef - art.anchor
+                    rel = rel - (rel @ art.axis) * art.axis
+                    radius = float(np.linalg.norm(rel))
+                    target = eef + lead * DOOR_LEAD + rel / max(radius, 1e-9) * (self.push_radius - radius)
+                    target[2] = self.height
                 return target, approach, closing, 1.0
             if self.phase == "release":
                 if c > OPEN_STEPS or not grasping:
@@ -341,5 +362,9 @@ class ArticulatedSkill:
 
     @property
     def finished(self) -> bool:
-        """Done and backed away: the expert may take the next subgoal."""
-        return self.done and self.phase == "back" and self.count > 20
+        """Done and backed away (at the retreat point, or after 20 steps): the expert may take the next
+        subgoal."""
+        if not (self.done and self.phase == "back"):
+            return False
+        there = self.count > 3 and np.linalg.norm(self.scene.eef() - self.back_to) < BACK_TOL
+        return there or self.count > 20

@@ -30,19 +30,17 @@ With ``noise > 0`` the executed actions are perturbed and the grasp point and he
 attempt (diverse demos with recoveries), while :attr:`LiberoExpert.label` keeps the clean action for the
 same state, the label a dataset records.
 
-:class:`LiberoDemoSource` is the fast demo path of ``capfloor demos libero*``: the expert runs in a
-cameras-off env from a fresh bddl placement, the sim state before every action is kept, and only a
-successful episode is replayed state by state in a camera env at the requested resolution.
+Its demo source (the fast demo path of ``capfloor demos libero*``) is
+:class:`capfloor.tasksets.libero_demo_source.LiberoDemoSource`.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
-from capfloor.tasksets.base import ACTION, OBS_STATE
 from capfloor.tasksets.libero_articulated import ArticulatedSkill
+from capfloor.tasksets.libero_clear import CLEAR_PRESS, clearing_destination, escape_point
+from capfloor.tasksets.libero_insert import InsertSkill, needs_insert
 from capfloor.tasksets.libero_planner import ARTICULATED_GOALS, SUPPORTED_GOALS, plan_goals
 from capfloor.tasksets.libero_push import PushSkill, needs_push
 from capfloor.tasksets.libero_scene import (
@@ -54,7 +52,7 @@ from capfloor.tasksets.libero_scene import (
     yaw_error,
 )
 
-__all__ = ["LiberoExpert", "LiberoDemoSource", "Recording", "SUPPORTED_GOALS"]
+__all__ = ["LiberoExpert", "SUPPORTED_GOALS"]
 
 # OSC_POSE scales a [-1, 1] delta to 5 cm and 0.5 rad (robosuite controllers/config/osc_pose.json).
 POS_SCALE, ROT_SCALE = 0.05, 0.5
@@ -74,6 +72,7 @@ CLEARANCE = 0.035  # vertical margin over obstacles when travelling
 CORRIDOR = 0.06  # half width of the swept corridor
 TRAVEL_CAP = 0.35  # travel at most this far above the starting grip height
 DESCEND_SPEED = 0.7
+ESCAPE_LIFT = 0.01  # a held object slid out from under an overhang: this far off the table
 DESCEND_XY_TOL = 0.006
 FIT_MARGIN = 0.01  # a held object longer than a region's narrow side less this is turned to fit it
 FIT_TOL = 0.06  # rad: ...and lowered once turned this close
@@ -81,13 +80,32 @@ SLOT_GAP = 0.012  # between the footprints of objects placed side by side in one
 SLOT_MARGIN = 0.01  # an object's body origin at least this far inside the region's edge
 RECOVER_TOL = 0.3  # rad: a hand pointing further than this from down turns back at the start pose first
 # Less noise where the fingers work close to things (into a drawer, onto a rim, on a handle or knob).
-NOISE_SCALE = {"descend": 0.3, "close": 0.3, "lower": 0.5, "open": 0.3, "articulated": 0.3, "push": 0.5}
+NOISE_SCALE = {
+    "descend": 0.3,
+    "close": 0.3,
+    "lower": 0.5,
+    "open": 0.3,
+    "articulated": 0.3,
+    "push": 0.5,
+    "insert": 0.3,
+}
 _DOWN = np.array([0.0, 0.0, -1.0])
 
 
 def _clip_norm(v: np.ndarray, limit: float = 1.0) -> np.ndarray:
     n = float(np.linalg.norm(v))
     return v * (limit / n) if n > limit else v
+
+
+def _rotate_onto(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation ``(3, 3)`` taking unit vector ``a`` onto unit vector ``b`` (Rodrigues)."""
+    v, c = np.cross(a, b), float(a @ b)
+    if c < -1.0 + 1e-9:  # opposite: half a turn about any axis normal to a
+        n = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
+        n /= np.linalg.norm(n)
+        return 2.0 * np.outer(n, n) - np.eye(3)
+    k = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+    return np.eye(3) + k + k @ k / (1.0 + c)
 
 
 class LiberoExpert:
@@ -112,7 +130,7 @@ class LiberoExpert:
         self.count = 0
         self.steps = 0
         self.history: list[str] = []
-        self.skill: ArticulatedSkill | PushSkill | None = None
+        self.skill: ArticulatedSkill | PushSkill | InsertSkill | None = None
         self.approach = _DOWN
 
     def reset(self) -> None:
@@ -123,16 +141,27 @@ class LiberoExpert:
         self.steps = 0
         self.history = []
         self.skill = None
+        self.cleared: list[Goal] = []
         self._take(self._next_goal() or self.goals[0])
         self.hold_axis = self.scene.closing_axis() if self.skill is not None else self._grasp_axis()
 
     def _take(self, goal: Goal) -> None:
         """Start working on ``goal``: an articulated skill, a push, or the first pick-and-place attempt."""
         self.goal, self.attempt = goal, 0
-        if goal.relation in ARTICULATED_GOALS:
+        clearing = self._clearing(goal)
+        if clearing is not None:
+            obj, dest = clearing
+            self.skill = PushSkill(self.scene, Goal("on", obj), dest=dest, press=CLEAR_PRESS)
+            self.phase = "push"
+            self.history.append(f"clear {obj}")
+        elif goal.relation in ARTICULATED_GOALS:
             self.skill = ArticulatedSkill(self.scene, goal)
             self.phase = "articulated"
             self.history.append(f"{goal.relation} {goal.obj}")
+        elif needs_insert(self.scene, goal):
+            self.skill = InsertSkill(self.scene, goal)
+            self.phase = "insert"
+            self.history.append(f"insert {goal.obj}")
         elif needs_push(self.scene, goal):
             self.skill = PushSkill(self.scene, goal)
             self.phase = "push"
@@ -140,6 +169,16 @@ class LiberoExpert:
         else:
             self.skill = None
             self._start_attempt()
+
+    def _clearing(self, goal: Goal) -> tuple[str, np.ndarray] | None:
+        """Before an ``Open``: an object to push out from under the opened drawer first, and where to
+        (:mod:`capfloor.tasksets.libero_clear`); tried once per subgoal."""
+        if goal.relation != "open" or goal in self.cleared:
+            return None
+        self.cleared.append(goal)
+        art = self.scene.articulation(goal)
+        later = self.goals[self.goals.index(goal) + 1 :] if goal in self.goals else []
+        return clearing_destination(self.scene, goal, art, later) if art is not None else None
 
     def _next_goal(self) -> Goal | None:
         """The first predicate of the goal that does not hold (None: all hold)."""
@@ -154,6 +193,7 @@ class LiberoExpert:
         self.jitter = np.zeros(3)
         self.slot = np.zeros(3)
         self.fit: np.ndarray | None = None
+        self.escape: np.ndarray | None = None
         self.travel_extra = 0.0
         if self.noise > 0:
             self.jitter = np.array([*self.rng.normal(0.0, 0.003, size=2), 0.0])
@@ -288,14 +328,16 @@ class LiberoExpert:
         for _ in range(12):  # phase changes within one step (bounded: each branch either returns or moves on)
             self.count += 1
             c = self.count
-            if self.phase == "recover":  # back to the start pose, the hand kept pointing as it does
-                if c == 1:
-                    self.held_approach, self.held_closing = s.eef_mat()[:, 2], s.closing_axis()
+            if self.phase == "recover":  # towards the start pose, turning the hand down on the way
+                down = float(s.eef_mat()[:, 2] @ _DOWN) > np.cos(YAW_TOL)
+                if down and abs(yaw_error(s.closing_axis(), self._grasp_axis())) < 2 * YAW_TOL:
+                    self._set_pick_z()
+                    self._enter("rise")
+                    continue
                 if np.linalg.norm(eef - self.home) < 0.04 or c > 50:
                     self._enter("turn")
                     continue
-                self.approach = self.held_approach
-                return self.home, self.held_closing, self._shape()
+                return self.home, self._grasp_axis(), self._shape()
             if self.phase == "turn":  # ...and turns it down there
                 down = float(s.eef_mat()[:, 2] @ _DOWN) > np.cos(YAW_TOL)
                 if (down and abs(yaw_error(s.closing_axis(), self._grasp_axis())) < 2 * YAW_TOL) or c > 40:
@@ -379,9 +421,24 @@ class LiberoExpert:
                     )
                     carry = max(top + CLEARANCE + self.below, eef[2] + 0.08) + self.travel_extra
                     self.carry_z = min(carry, eef[2] + TRAVEL_CAP)
+                    # something hanging over it (an opened drawer): slide it out from under first
+                    self.escape = escape_point(s, self.goal.obj, self.carry_z - eef[2])
                     self._enter("lift")
                     continue
                 return self.close_at, None, 1.0
+            if self.phase == "lift" and self.escape is not None:  # out from under, just off the table
+                target = np.array([*(eef[:2] + self.escape - s.pos(self.goal.obj)[:2]), 0.0])
+                target[2] = self.grasp_eef[2] + ESCAPE_LIFT
+                if np.linalg.norm(s.pos(self.goal.obj)[:2] - self.escape) < POS_TOL or c > 40:
+                    self.escape = None
+                    self.grasp_eef = eef.copy()
+                    self.obj_z0 = s.pos(self.goal.obj)[2]
+                    self.count = 0
+                    continue
+                if self._lost():
+                    self._fail()
+                    continue
+                return target, None, 1.0
             if self.phase == "lift":
                 rose = eef[2] - self.grasp_eef[2]
                 slipping = rose > 0.03 and (s.pos(self.goal.obj)[2] - self.obj_z0) < 0.5 * rose
@@ -484,8 +541,12 @@ class LiberoExpert:
         if self.approach @ _DOWN > 0.99:
             rot_err[2] += yaw_error(s.closing_axis(), axis)
         else:
+            # The fingers are symmetric, so the closing axis has two signs: take the one nearer to where
+            # the closing axis lands once the approach is turned to. Judged by the closing axis now, a
+            # quarter turn from pointing down to a drawer's front grasp is a tie whose two terms cancel.
             current = s.closing_axis()
-            rot_err += np.cross(current, axis if current @ axis >= 0 else -axis)
+            landing = _rotate_onto(rot[:, 2], self.approach) @ current
+            rot_err += np.cross(current, axis if landing @ axis >= 0 else -axis)
         label[3:6] = _clip_norm(rot_err * KP_ROT / ROT_SCALE)
         label[6] = grip
         self.label = np.clip(label, -1.0, 1.0).astype(np.float32)
@@ -495,69 +556,3 @@ class LiberoExpert:
             action[:3] += self.rng.normal(0.0, noise, size=3)
             action[5] += self.rng.normal(0.0, noise)
         return np.clip(action, -1.0, 1.0).astype(np.float32)
-
-
-@dataclass
-class Recording:
-    """One expert episode of the cameras-off env: the sim state before each action and its label."""
-
-    states: np.ndarray  # (T, S) flattened MuJoCo states
-    actions: np.ndarray  # (T, 7) clean action labels
-    observed: np.ndarray  # (T, 8) the cameras-off env's observation.state at each step
-    fixture_poses: np.ndarray  # (F, 7) fixture placements of the episode (see LiberoEnv.fixture_poses)
-    success: bool
-    attempts: int
-
-
-class LiberoDemoSource:
-    """Demo episodes of one LIBERO task (``record_demos``'s per-task source).
-
-    ``episode(i)`` rolls the expert out from demo init state ``i`` (a fresh bddl placement) with the
-    cameras off, keeping the sim states; a successful episode is replayed in a camera env at
-    ``resolution`` and returned as frames (observation + action label), a failed one as None.
-    """
-
-    def __init__(self, taskset, task, resolution: int, noise: float = 0.0, seed: int = 0):
-        self.task = task
-        self.physics = taskset.make_env(task, cameras=False)
-        self.camera = taskset.make_env(task, resolution=resolution)
-        self.expert = LiberoExpert(self.physics, noise=noise, seed=seed)
-
-    def rollout(self, index: int, eval_init: bool = False) -> Recording:
-        """The expert's episode from demo init state ``index`` (evaluation init state with ``eval_init``)."""
-        env = self.physics
-        obs = env.reset(index) if eval_init else env.reset_demo(index)
-        self.expert.reset()
-        states, actions, observed = [], [], []
-        success = False
-        for _ in range(self.task.max_steps):
-            states.append(env.sim_state())
-            observed.append(obs[OBS_STATE])
-            executed = self.expert.act()
-            actions.append(self.expert.label.copy())
-            obs, success, done = env.step(executed)
-            if done:
-                break
-        return Recording(
-            states=np.asarray(states),
-            actions=np.asarray(actions, dtype=np.float32),
-            observed=np.asarray(observed, dtype=np.float32),
-            fixture_poses=env.fixture_poses(),
-            success=bool(success),
-            attempts=self.expert.attempt + 1,
-        )
-
-    def render(self, recording: Recording) -> list[dict[str, np.ndarray]]:
-        """The recording's frames (both views at the resolution, state, action label)."""
-        return [
-            {**self.camera.render_state(state, recording.fixture_poses), ACTION: action}
-            for state, action in zip(recording.states, recording.actions, strict=True)
-        ]
-
-    def episode(self, index: int) -> list[dict[str, np.ndarray]] | None:
-        recording = self.rollout(index)
-        return self.render(recording) if recording.success else None
-
-    def close(self) -> None:
-        self.physics.close()
-        self.camera.close()

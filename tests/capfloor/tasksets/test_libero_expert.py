@@ -268,3 +268,49 @@ def test_expert_pushes_a_drawer_shut_after_placing_into_it():
         assert expert.skill.mode == "push" and expert.skill.tilted
         assert float(expert.scene.eef_mat()[:, 2] @ expert.skill.motion0) > 0.4
         assert steps < get_taskset("libero_10").tasks[3].max_steps
+
+
+@libero
+def test_expert_pushes_a_bowl_out_from_under_a_drawer_before_opening_it():
+    # LIBERO-Goal: open the top drawer and put the bowl inside. Opened, the drawer hangs over the bowl
+    # and no grasp of its rim is clear, so the bowl is pushed aside first, then the drawer opened.
+    task = get_taskset("libero_goal").tasks[3]
+    with _solved_from_eval_init_0("libero_goal", 3) as (env, expert, steps):
+        assert [g.relation for g in expert.goals] == ["open", "in"]
+        assert expert.history[:2] == ["clear akita_black_bowl_1", "open wooden_cabinet_1_top_region"]
+        # picked straight down afterwards: no slide in under the drawer
+        assert "lower_in" not in expert.history and steps < task.max_steps
+
+
+@libero
+def test_expert_slides_a_mug_into_the_microwave_by_its_handle_and_shuts_the_door():
+    # LIBERO-10: put the yellow and white mug in the microwave and close it. The cavity's ceiling is
+    # 14 cm over its floor: the hand holds the handle and stays out of the opening.
+    ts = get_taskset("libero_10")
+    task = ts.tasks[9]
+    env = ts.make_env(task, cameras=False)
+    expert = ts.make_expert(env)
+    try:
+        env.reset(0)
+        expert.reset()
+        skill = expert.skill
+        assert expert.history[0] == "insert white_yellow_mug_1"
+        deepest, held_handle, success = -np.inf, False, False
+        _, _, handle = expert.scene.ring("white_yellow_mug_1")
+        fingers = set().union(*expert.scene.fingers)
+        for _ in range(task.max_steps):
+            _, success, done = env.step(expert.act())
+            if expert.skill is skill:
+                deepest = max(deepest, float(expert.scene.eef() @ skill.inward))
+                pairs = np.asarray(expert.scene.d.contact.geom)[: expert.scene.d.ncon]
+                held_handle |= any(
+                    (a in fingers and b in handle) or (b in fingers and a in handle) for a, b in pairs
+                )
+            if done:
+                break
+        assert success, f"phases {expert.history}"
+        assert expert.history[-1] == "close microwave_1" and held_handle
+        near = min(skill.region[0] @ skill.inward, skill.region[1] @ skill.inward)
+        assert deepest < near  # the grip site never entered the region
+    finally:
+        env.close()
