@@ -508,9 +508,14 @@ class LiberoExpert:
         return eef, None, -1.0
 
     def _plan_skill(self) -> tuple[np.ndarray, np.ndarray | None, float]:
-        """The articulated skill's step; once it has backed away, the next subgoal's."""
+        """The skill's step; once it has backed away, the next subgoal's."""
         if self.skill.finished:
-            self._take(self._next_goal() or self.goal)  # the next subgoal, or this one again if undone
+            following = self._next_goal()
+            if isinstance(self.skill, InsertSkill) and following == self.goal:
+                # a mug left a few millimetres short of the region: the door's close after it pushes it in
+                later = self.goals[self.goals.index(self.goal) + 1 :]
+                following = next((g for g in later if not self.scene.holds(g)), following)
+            self._take(following or self.goal)  # the next subgoal, or this one again if undone
             if self.skill is None:
                 return self._plan()
         target, approach, closing, grip = self.skill.plan()

@@ -11,9 +11,11 @@ skill:
 - lifts, and carries the mug to a point in front of the opening at the insertion height (its
   underside just over the cavity's floor), turning it on the way so the handle faces out of the
   opening;
-- slides it in along the opening's inward axis until its body origin (what LIBERO's ``In`` reads) is
-  inside the region, no deeper than keeps the hand out of the cavity;
-- releases it, and backs out.
+- slides it in along the opening's inward axis as deep as the hand goes without meeting the
+  container's front (a microwave's: its body origin, what LIBERO's ``In`` reads, 2-10 mm inside the
+  region or a few millimetres short of it; the door's close, which the expert takes next, sweeps a mug
+  left at the edge in);
+- sets it down on the cavity's floor, releases it, and backs out.
 
 The opening is the region's side that the container's door closes: the door's geoms, posed at their
 closed joint value (kinematics only, the state put back), lie along it. Like the other skills, a plan
@@ -38,15 +40,16 @@ OPEN_STEPS = 8
 CLEARANCE = 0.035
 CORRIDOR = 0.06
 FLOOR_GAP = 0.012  # the mug's underside this far over the cavity's floor while sliding in
+SET_GAP, SET_STEPS = 0.003, 12  # set down: its underside this close to the floor, or after these steps
 STANDOFF = 0.06  # the pre-insertion point: the mug's near edge this far out of the opening
 HAND_HALF = 0.03  # the hand's half thickness across its bar
 HAND_GAP = 0.01  # ...kept this far out of the opening's plane
-DEPTH_MARGIN = 0.015  # the body origin at least this far inside the region's near face
-DEPTH_CAP = 0.04  # ...and at most this far
+DEPTH_CAP = 0.04  # the body origin at most this far inside the region's near face
 LATERAL_MARGIN = 0.03  # places along the opening: the body origin this far inside the region's sides
 HAND_BAR = 0.1  # the hand's half length along its closing axis (as Scene.grasps models it)
 POS_TOL = 0.007
 IN_TOL = 0.003  # slid in: the body origin this close to its depth
+STALL_STEPS, STALL_MOVE = 5, 0.002  # ...or inside the region and no deeper by this in these steps
 YAW_TOL = 0.1
 TURN_STEP = 0.6  # rad: the wanted closing axis leads the current one by at most this
 DESCEND_XY_TOL = 0.006
@@ -186,7 +189,9 @@ class InsertSkill:
                 best = (key, mug_lateral, depth)
         _, mug_lateral, depth = best
         self.lateral = mug_lateral
-        self.depth = max(depth, near + DEPTH_MARGIN)  # too shallow for the hand: in as far as LIBERO needs
+        # where the hand stops short of the region, the mug is left at its edge: the door's close, which
+        # the expert takes next, pushes it in (pressed into the container's front, the hand bucks)
+        self.depth = depth
 
     # --- phases ---
 
@@ -276,21 +281,33 @@ class InsertSkill:
                     return target, DOWN, wanted, 1.0
                 dest = self._inserted()
                 target = np.array([*(dest[:2] - offset[:2]), self.insert_z])
-                short = float((dest - s.pos(obj)) @ self.inward)
-                if short < IN_TOL or c > MAX_PHASE_STEPS:
+                depth = float(s.pos(obj) @ self.inward)
+                if c == 1 or depth > self.slid + STALL_MOVE:
+                    self.slid, self.slid_at = depth, c
+                short = float(dest @ self.inward) - depth
+                # in as far as it goes: the hand meets the container's front (a shallower placement)
+                stalled = c - self.slid_at > STALL_STEPS and s.holds(self.goal)
+                if short < IN_TOL or stalled or c > MAX_PHASE_STEPS:
+                    self.release_at = eef.copy()
+                    self._enter("set")
+                    continue
+                return target, DOWN, wanted, 1.0
+            if self.phase == "set":  # down onto the floor, still held (dropped, it slides back out)
+                lo, _ = s.box(obj)
+                if lo[2] - self.floor < SET_GAP or c > SET_STEPS:
                     self.release_at = eef.copy()
                     self._enter("release")
                     continue
-                return target, DOWN, wanted, 1.0
+                target = self.release_at.copy()
+                target[2] -= FLOOR_GAP
+                return target, DOWN, None, 1.0
             if self.phase == "release":
                 if c > OPEN_STEPS:
                     self.done = True
                     self.back_to = self.release_at - self.inward * RETREAT
                     self._enter("back")
                     continue
-                target = self.release_at.copy()
-                target[2] = self.release_at[2] - 0.01  # set it down on the floor as the fingers open
-                return target, DOWN, None, -1.0
+                return self.release_at, DOWN, None, -1.0
             if self.phase == "back":  # out of the opening, then up
                 if c > 12:
                     return self.back_to + UP * RETREAT, DOWN, None, -1.0
