@@ -21,7 +21,7 @@ import numpy as np
 from capfloor.tasksets.libero_push import dish_floor, sweep_hits
 from capfloor.tasksets.libero_scene import Articulation, Goal, Scene
 
-__all__ = ["CLEAR_PRESS", "clearing_destination", "escape_point", "posed"]
+__all__ = ["CLEAR_PRESS", "SLIDE_LIFT", "clearing_destination", "escape_point", "posed"]
 
 # The kinematic arrays that Scene reads: saved before a trial pose, written back after it, so the
 # simulator's data is exactly what it was (mj_kinematics recomputes only these from qpos).
@@ -44,7 +44,9 @@ DIRECTIONS = 16
 MARGIN = 0.02  # the push aims this far past the shortest clear distance (and stops within CENTRED)
 CLEAR_PRESS = -0.008  # a clearing push: the fingertips this far over the floor push the wall (a
 # bowl pressed on its floor drags on the table instead)
-BUMP_GAP = 0.005  # an escape: its footprint this far from a neighbour's
+BUMP_GAP = 0.005  # an escape: its box this far from any geom's
+SLIDE_LIFT = 0.01  # ...slid this far off its support
+ESCAPE_MAX = 0.1  # ...and no further than this (a longer slide drags it across the table)
 LIFT_GAP = 0.015  # an escape: the held object's footprint this far clear of the overhang's
 OVERSHOOT = 0.02  # a joint without limits: checked this far past its goal value
 ON_TABLE = 0.01  # the surface under the destination: the same body, within this of the height now
@@ -138,20 +140,21 @@ def clearing_destination(scene: Scene, opening: Goal, art: Articulation, later: 
 
 
 def escape_point(scene: Scene, name: str, lift: float) -> np.ndarray | None:
-    """Where to slide a just-grasped object first, ``(2,)`` of its centre, when something hangs over
-    it within ``lift`` of its top (an opened drawer over part of a bowl, whose rim grasp is clear but
-    whose straight lift is not): the shortest move along a world axis that takes its footprint
-    LIFT_GAP clear of the overhang and bumps into nothing new (None: nothing over it, or no such
-    move)."""
+    """Where to slide a just-grasped object first, ``(2,)`` of its centre, when a moving part (an
+    opened drawer: a body on a slide or hinge joint) hangs over it within ``lift`` of its top, so its
+    rim grasp is clear but its straight lift is not: the shortest move along a world axis that takes
+    its footprint LIFT_GAP clear of the overhang, at most ESCAPE_MAX, and, just off its support, meets
+    no geom it does not touch now (None: nothing over it, or no such move; a fixed overhang, a
+    cabinet's top over a bowl inside its drawer, is left alone: the object is lifted straight up)."""
     lo, hi = scene.box(name)
     over_lo, over_hi = None, None
     for other, geoms in scene.geoms.items():
         if other == name:
             continue
-        for corners in scene.corners(geoms):
+        for geom, corners in zip(geoms, scene.corners(geoms), strict=True):
             g_lo, g_hi = corners.min(axis=0), corners.max(axis=0)
             above = hi[2] < g_lo[2] < hi[2] + lift
-            if above and np.all((g_lo[:2] < hi[:2]) & (g_hi[:2] > lo[:2])):
+            if above and np.all((g_lo[:2] < hi[:2]) & (g_hi[:2] > lo[:2])) and _moving(scene, geom):
                 over_lo = g_lo if over_lo is None else np.minimum(over_lo, g_lo)
                 over_hi = g_hi if over_hi is None else np.maximum(over_hi, g_hi)
     if over_lo is None:
@@ -166,21 +169,33 @@ def escape_point(scene: Scene, name: str, lift: float) -> np.ndarray | None:
             moves.append(shift)
     moves.sort(key=lambda m: float(np.abs(m).sum()))
     for shift in moves:
-        if not _bumps(scene, name, lo, hi, shift):
+        if np.abs(shift).sum() <= ESCAPE_MAX and not _bumps(scene, name, lo, hi, shift):
             return scene.pos(name)[:2] + shift
     return None
 
 
+def _moving(scene: Scene, geom: int) -> bool:
+    """Whether the geom's body moves on a slide or hinge joint (a drawer, a door)."""
+    import mujoco
+
+    m = scene.m
+    body = m.geom_bodyid[geom]
+    first, count = m.body_jntadr[body], m.body_jntnum[body]
+    kinds = (int(mujoco.mjtJoint.mjJNT_SLIDE), int(mujoco.mjtJoint.mjJNT_HINGE))
+    return count > 0 and any(int(m.jnt_type[j]) in kinds for j in range(first, first + count))
+
+
 def _bumps(scene: Scene, name: str, lo: np.ndarray, hi: np.ndarray, shift: np.ndarray) -> bool:
-    """Whether the object's footprint box moved by ``shift`` (xy) comes within BUMP_GAP of another
-    object standing beside it that it is not that close to now."""
-    for other, geoms in scene.geoms.items():
-        corners = scene.corners(geoms).reshape(-1, 3)
-        if other == name or corners[:, 2].max() <= lo[2] + 0.01:
-            continue
-        o_lo, o_hi = corners.min(axis=0)[:2] - BUMP_GAP, corners.max(axis=0)[:2] + BUMP_GAP
-        now = np.all((lo[:2] < o_hi) & (hi[:2] > o_lo))
-        moved = np.all((lo[:2] + shift < o_hi) & (hi[:2] + shift > o_lo))
-        if moved and not now:
-            return True
-    return False
+    """Whether the object's box, raised SLIDE_LIFT off its support and moved by ``shift`` (xy), comes
+    within BUMP_GAP of a collision geom (a neighbour, a drawer's wall) that it is not that close to
+    now."""
+    corners = scene.corners(scene.obstacle_geoms(exclude=(name,)))  # (G, 8, 3)
+    g_lo, g_hi = corners.min(axis=1), corners.max(axis=1)
+    level = (g_hi[:, 2] > lo[2] + SLIDE_LIFT) & (g_lo[:, 2] < hi[2] + SLIDE_LIFT)
+
+    def near(d: np.ndarray) -> np.ndarray:
+        return level & np.all(
+            (g_lo[:, :2] - BUMP_GAP < hi[:2] + d) & (g_hi[:, :2] + BUMP_GAP > lo[:2] + d), axis=1
+        )
+
+    return bool((near(shift) & ~near(np.zeros(2))).any())

@@ -39,7 +39,7 @@ from __future__ import annotations
 import numpy as np
 
 from capfloor.tasksets.libero_articulated import ArticulatedSkill
-from capfloor.tasksets.libero_clear import CLEAR_PRESS, clearing_destination, escape_point
+from capfloor.tasksets.libero_clear import CLEAR_PRESS, SLIDE_LIFT, clearing_destination, escape_point
 from capfloor.tasksets.libero_insert import InsertSkill, needs_insert
 from capfloor.tasksets.libero_planner import ARTICULATED_GOALS, SUPPORTED_GOALS, plan_goals
 from capfloor.tasksets.libero_push import PushSkill, needs_push
@@ -72,7 +72,6 @@ CLEARANCE = 0.035  # vertical margin over obstacles when travelling
 CORRIDOR = 0.06  # half width of the swept corridor
 TRAVEL_CAP = 0.35  # travel at most this far above the starting grip height
 DESCEND_SPEED = 0.7
-ESCAPE_LIFT = 0.01  # a held object slid out from under an overhang: this far off the table
 DESCEND_XY_TOL = 0.006
 FIT_MARGIN = 0.01  # a held object longer than a region's narrow side less this is turned to fit it
 FIT_TOL = 0.06  # rad: ...and lowered once turned this close
@@ -428,7 +427,7 @@ class LiberoExpert:
                 return self.close_at, None, 1.0
             if self.phase == "lift" and self.escape is not None:  # out from under, just off the table
                 target = np.array([*(eef[:2] + self.escape - s.pos(self.goal.obj)[:2]), 0.0])
-                target[2] = self.grasp_eef[2] + ESCAPE_LIFT
+                target[2] = self.grasp_eef[2] + SLIDE_LIFT
                 if np.linalg.norm(s.pos(self.goal.obj)[:2] - self.escape) < POS_TOL or c > 40:
                     self.escape = None
                     self.grasp_eef = eef.copy()

@@ -314,3 +314,43 @@ def test_expert_slides_a_mug_into_the_microwave_by_its_handle_and_shuts_the_door
         assert deepest < near  # the grip site never entered the region
     finally:
         env.close()
+
+
+@libero
+def test_only_a_moving_part_over_a_grasped_object_makes_it_slide_out_first():
+    clear = importlib.import_module("capfloor.tasksets.libero_clear")
+    # LIBERO-Goal, eval init 0: pushed clear, the bowl still sits partly under the opened top drawer's
+    # front; grasped, it is slid out from under it before the lift
+    ts = get_taskset("libero_goal")
+    env = ts.make_env(ts.tasks[3], cameras=False)
+    try:
+        env.reset(0)
+        expert = ts.make_expert(env)
+        expert.reset()
+        scene = expert.scene
+        for _ in range(ts.tasks[3].max_steps):
+            env.step(expert.act())
+            if expert.phase == "lift" and expert.count == 1:
+                break
+        assert expert.goal.obj == "akita_black_bowl_1" and expert.escape is not None
+        lo, hi = scene.box("akita_black_bowl_1")
+        shift = expert.escape - scene.pos("akita_black_bowl_1")[:2]
+        assert 0 < np.abs(shift).sum() <= clear.ESCAPE_MAX
+        drawer = scene.articulation(expert.goals[0])
+        opened = scene.corners(drawer.geoms).reshape(-1, 3)
+        d_lo, d_hi = opened.min(axis=0)[:2], opened.max(axis=0)[:2]
+        assert np.all((lo[:2] < d_hi) & (hi[:2] > d_lo))  # under it now...
+        assert not np.all((lo[:2] + shift < d_hi) & (hi[:2] + shift > d_lo))  # ...and not once slid
+    finally:
+        env.close()
+    # LIBERO-Spatial's bowl inside the open top drawer, the cabinet's fixed top over part of it: lifted
+    # straight up (a slide would drive it into the drawer's wall)
+    ts = get_taskset("libero_spatial")
+    env = ts.make_env(ts.tasks[4], cameras=False)
+    try:
+        env.reset(0)
+        expert = ts.make_expert(env)
+        expert.reset()
+        assert clear.escape_point(expert.scene, expert.goal.obj, lift=0.1) is None
+    finally:
+        env.close()
