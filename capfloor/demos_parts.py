@@ -36,6 +36,7 @@ from capfloor.tasksets.base import taskset_version
 
 __all__ = ["parts_dir", "record_demos_in_parts"]
 
+ETA_WINDOW_S = 24 * 3600.0
 _SUMMARY = "capfloor_demos.json"
 _PARTIAL = "capfloor_demos.partial"
 
@@ -165,7 +166,9 @@ def _run(taskset, todo, parts, kwargs, workers, progress, kept, total) -> None:
         TimeRemainingColumn(),
     )
     jobs = list(todo.items())
-    with Progress(*columns, disable=not progress, transient=False) as bar:
+    # rich's speed is over its last 30 s by default: with a kept demo every 15-60 s that window often
+    # holds one sample and the ETA shows -:--:--; over the whole run it is the rate so far
+    with Progress(*columns, disable=not progress, transient=False, speed_estimate_period=ETA_WINDOW_S) as bar:
         resumed = f"resumed, {kept} kept" if kept else ""
         job = bar.add_task("demos", total=total, completed=kept, note=resumed)
         if workers == 1 or len(jobs) <= 1:
