@@ -1,15 +1,19 @@
-"""The scripted LIBERO expert's clearing push: an object that a drawer about to open would hang over,
-pushed out from under it before the drawer opens.
+"""The scripted LIBERO expert's clearing moves: an object that a drawer about to open would hang over,
+pushed out from under it before the drawer opens, and slid out from under a moving part before it is
+lifted.
 
 LIBERO-Goal's "open the top drawer and put the bowl inside": the bowl stands in front of the closed top
 drawer. Opened as far as ``Open`` needs, the drawer's underside hangs 10 cm over the bowl's
 cabinet-side half, and the hand's bar, over a rim grasp on any side, meets it: the bowl cannot be
 picked any more. So before an ``Open``, the expert asks of each object a later subgoal picks: with the
-drawer moved to its goal value (kinematics only; the simulator state is put back afterwards), does the
-object still have a clear top-down grasp (:meth:`Scene.grasps`, cost 0 or less, not reached in from the
-side)? If not, :func:`clearing_destination` finds the nearest point of the same table where it would,
-and :class:`capfloor.tasksets.libero_push.PushSkill` pushes the object there, the closed fingers
-pressed on its floor (only a dish, which has one, is pushed; anything else is left for the old path).
+drawer at the end of its joint range that way (a pull overshoots its goal value; kinematics only, the
+simulator's arrays are put back afterwards), does the object still have a clear top-down grasp
+(:meth:`Scene.grasps`, cost 0 or less, not reached in from the side)? If not,
+:func:`clearing_destination` finds the nearest point of the same table where it would, and
+:class:`capfloor.tasksets.libero_push.PushSkill` pushes the object there by its wall, the closed
+fingers just over its floor (only a dish, which has one, is pushed; anything else is left to the
+slide-in grasp). Pushed clear of the grasp, the bowl may still lie partly under the opened drawer:
+:func:`escape_point` is where the expert slides it, just off the table, before lifting it.
 """
 
 from __future__ import annotations
