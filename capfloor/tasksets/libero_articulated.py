@@ -103,6 +103,7 @@ class ArticulatedSkill:
         self.attempt = 0
         self.done = False
         self.history: list[str] = []
+        self.hands_on = False  # finished with its goal unmet: the expert does it again
         self._start()
 
     # --- geometry ---

@@ -106,8 +106,8 @@ def _surface(scene: Scene, name: str, shift: np.ndarray) -> tuple[int, float]:
     return int(scene.m.body_rootid[scene.m.geom_bodyid[hit[0]]]), float(start[2] - dist)
 
 
-def clearing_destination(scene: Scene, opening: Goal, art: Articulation, later: list[Goal]):
-    """``(object, destination (2,))`` to push before ``opening`` moves ``art`` (checked at the end of the
+def clearing_destination(scene: Scene, art: Articulation, later: list[Goal]):
+    """``(object, destination (2,))`` to push before an ``Open`` moves ``art`` (checked at the end of the
     joint's range that way), or
     None when every object that a subgoal in ``later`` picks keeps a clear grasp (or none is a dish)."""
     picked = [g.obj for g in later if g.relation in ("in", "on") and g.obj in scene.geoms]

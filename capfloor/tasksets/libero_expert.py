@@ -177,7 +177,7 @@ class LiberoExpert:
         self.cleared.append(goal)
         art = self.scene.articulation(goal)
         later = self.goals[self.goals.index(goal) + 1 :] if goal in self.goals else []
-        return clearing_destination(self.scene, goal, art, later) if art is not None else None
+        return clearing_destination(self.scene, art, later) if art is not None else None
 
     def _next_goal(self) -> Goal | None:
         """The first predicate of the goal that does not hold (None: all hold)."""
@@ -510,8 +510,9 @@ class LiberoExpert:
         """The skill's step; once it has backed away, the next subgoal's."""
         if self.skill.finished:
             following = self._next_goal()
-            if isinstance(self.skill, InsertSkill) and following == self.goal:
-                # a mug left a few millimetres short of the region: the door's close after it pushes it in
+            if self.skill.hands_on and following == self.goal:
+                # its goal is left to the next subgoal (a mug a few mm short of the microwave's region
+                # is swept in by the door's close)
                 later = self.goals[self.goals.index(self.goal) + 1 :]
                 following = next((g for g in later if not self.scene.holds(g)), following)
             self._take(following or self.goal)  # the next subgoal, or this one again if undone

@@ -100,6 +100,9 @@ class InsertSkill:
         self.goal = goal
         self.done = False
         self.history: list[str] = []
+        # finished with the mug short of the region: the expert goes on to the next subgoal (the door's
+        # close, which sweeps it in) instead of inserting again
+        self.hands_on = True
         s = scene
         lo, hi = s.site_region(goal.target)
         self.region = (lo, hi)
@@ -149,13 +152,12 @@ class InsertSkill:
         radial = _unit(radial)
         return point, _unit(np.cross(UP, radial)), radial
 
-    def _hand_front(self, lateral: float) -> float:
-        """The inward coordinate of the nearest geom face ahead of the hand's bar with its grip site at
-        ``lateral`` (the bar HAND_BAR either side along the opening, at the hand's heights over the
-        insertion height): how far in the grip site may go is this less HAND_HALF and HAND_GAP."""
-        s = self.scene
+    def _hand_front(self, lateral: float, corners: np.ndarray) -> float:
+        """The inward coordinate of the nearest face of the obstacle geoms (``corners``, ``(G, 8, 3)``)
+        ahead of the hand's bar with its grip site at ``lateral`` (the bar HAND_BAR either side along
+        the opening, at the hand's heights over the insertion height): how far in the grip site may go
+        is this less HAND_HALF and HAND_GAP."""
         side = _unit(np.cross(UP, self.inward))
-        corners = s.corners(s.obstacle_geoms(exclude=(self.goal.obj,)))  # (G, 8, 3)
         inward = corners @ self.inward
         along = corners @ side
         z_lo, z_hi = corners[:, :, 2].min(axis=1), corners[:, :, 2].max(axis=1)
@@ -180,10 +182,11 @@ class InsertSkill:
         centre = (a + b) / 2
         offset = s.pos(self.goal.obj) - s.eef()
         reach = float(offset @ self.inward)  # the body origin this far ahead of the grip site
+        corners = s.corners(s.obstacle_geoms(exclude=(self.goal.obj,)))  # (G, 8, 3)
         best = None
         for mug_lateral in np.linspace(a + LATERAL_MARGIN, b - LATERAL_MARGIN, 9):
             hand = mug_lateral - float(offset @ side)
-            depth = min(self._hand_front(hand) - HAND_GAP - HAND_HALF + reach, near + DEPTH_CAP)
+            depth = min(self._hand_front(hand, corners) - HAND_GAP - HAND_HALF + reach, near + DEPTH_CAP)
             key = (round(depth, 3), -abs(mug_lateral - centre))
             if best is None or key > best[0]:
                 best = (key, mug_lateral, depth)

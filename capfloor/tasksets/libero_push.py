@@ -134,6 +134,7 @@ class PushSkill:
         self.done = False
         self.attempt = 0
         self.history: list[str] = []
+        self.hands_on = False  # finished with its goal unmet: the expert does it again
         # the floor over the body origin, read now (later the fingers may be over it and meet the ray)
         self.floor_over_origin = dish_floor(scene, goal.obj) - scene.pos(goal.obj)[2]
         _, extent, _ = scene.footprint(goal.obj)

@@ -316,19 +316,28 @@ def test_expert_slides_a_mug_into_the_microwave_by_its_handle_and_shuts_the_door
         env.close()
 
 
+@contextlib.contextmanager
+def _expert_at_eval_init_0(suite: str, task_index: int):
+    """A cameras-off env at eval init 0 of a task and its expert, reset; yields ``(env, expert)``."""
+    ts = get_taskset(suite)
+    env = ts.make_env(ts.tasks[task_index], cameras=False)
+    try:
+        env.reset(0)
+        expert = ts.make_expert(env)
+        expert.reset()
+        yield env, expert
+    finally:
+        env.close()
+
+
 @libero
 def test_only_a_moving_part_over_a_grasped_object_makes_it_slide_out_first():
     clear = importlib.import_module("capfloor.tasksets.libero_clear")
     # LIBERO-Goal, eval init 0: pushed clear, the bowl still sits partly under the opened top drawer's
     # front; grasped, it is slid out from under it before the lift
-    ts = get_taskset("libero_goal")
-    env = ts.make_env(ts.tasks[3], cameras=False)
-    try:
-        env.reset(0)
-        expert = ts.make_expert(env)
-        expert.reset()
+    with _expert_at_eval_init_0("libero_goal", 3) as (env, expert):
         scene = expert.scene
-        for _ in range(ts.tasks[3].max_steps):
+        for _ in range(get_taskset("libero_goal").tasks[3].max_steps):
             env.step(expert.act())
             if expert.phase == "lift" and expert.count == 1:
                 break
@@ -341,16 +350,7 @@ def test_only_a_moving_part_over_a_grasped_object_makes_it_slide_out_first():
         d_lo, d_hi = opened.min(axis=0)[:2], opened.max(axis=0)[:2]
         assert np.all((lo[:2] < d_hi) & (hi[:2] > d_lo))  # under it now...
         assert not np.all((lo[:2] + shift < d_hi) & (hi[:2] + shift > d_lo))  # ...and not once slid
-    finally:
-        env.close()
     # LIBERO-Spatial's bowl inside the open top drawer, the cabinet's fixed top over part of it: lifted
     # straight up (a slide would drive it into the drawer's wall)
-    ts = get_taskset("libero_spatial")
-    env = ts.make_env(ts.tasks[4], cameras=False)
-    try:
-        env.reset(0)
-        expert = ts.make_expert(env)
-        expert.reset()
+    with _expert_at_eval_init_0("libero_spatial", 4) as (_, expert):
         assert clear.escape_point(expert.scene, expert.goal.obj, lift=0.1) is None
-    finally:
-        env.close()
