@@ -78,6 +78,10 @@ FIT_TOL = 0.06  # rad: ...and lowered once turned this close
 SLOT_GAP = 0.012  # between the footprints of objects placed side by side in one region
 SLOT_MARGIN = 0.01  # an object's body origin at least this far inside the region's edge
 RECOVER_TOL = 0.3  # rad: a hand pointing further than this from down turns back at the start pose first
+# ...and turns about the vertical to the grasp's closing axis only once it points this close to down:
+# both turns at once from a drawer's front grasp folded the elbow onto its joint limit (the arm then
+# could not reach the start pose, LIBERO-Goal "open the top drawer...", eval init 36)
+YAW_AFTER = np.pi / 4
 # Less noise where the fingers work close to things (into a drawer, onto a rim, on a handle or knob).
 NOISE_SCALE = {
     "descend": 0.3,
@@ -336,7 +340,8 @@ class LiberoExpert:
                 if np.linalg.norm(eef - self.home) < 0.04 or c > 50:
                     self._enter("turn")
                     continue
-                return self.home, self._grasp_axis(), self._shape()
+                pitched = float(s.eef_mat()[:, 2] @ _DOWN) > np.cos(YAW_AFTER)
+                return self.home, self._grasp_axis() if pitched else s.closing_axis(), self._shape()
             if self.phase == "turn":  # ...and turns it down there
                 down = float(s.eef_mat()[:, 2] @ _DOWN) > np.cos(YAW_TOL)
                 if (down and abs(yaw_error(s.closing_axis(), self._grasp_axis())) < 2 * YAW_TOL) or c > 40:

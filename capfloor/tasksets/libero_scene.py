@@ -14,6 +14,10 @@ Grasps (:meth:`Scene.grasps`):
   around the bowl the one whose finger and hand volumes hit the fewest obstacle geoms wins (drawer walls,
   a stove, a neighbouring bowl, a mug's own handle), with a slight preference for the side facing the
   robot. A mug's rim is the circle fitted through its wall geoms (its box includes the handle).
+
+Both kinds also count the obstacles that the arm's wrist link (the box of the first arm link over the
+hand, 20 cm above the grip site when it points down) would rest on at the grasp: an opened drawer's wall
+beside a bowl stops the arm there, the fingers 4 cm over the rim.
 """
 
 from __future__ import annotations
@@ -133,6 +137,8 @@ class Scene:
             if len(geoms):
                 self.bodies[name] = body
                 self.geoms[name] = geoms
+        self.base = self.d.xpos[sim.model.body_name2id(robot.robot_model.root_body)].copy()
+        self._wrist = self._wrist_box(collide)
 
     # --- robot ---
 
@@ -146,6 +152,54 @@ class Scene:
         """Unit vector from one finger pad to the other (the direction the fingers close along)."""
         v = self.d.geom_xpos[self.pads[0]] - self.d.geom_xpos[self.pads[1]]
         return v / max(np.linalg.norm(v), 1e-9)
+
+    def _wrist_box(self, collide: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """The arm's first link with collision geoms above the gripper (the Panda's link 6: 20 cm over the
+        grip site, reaching 12 cm back towards the base) as an oriented box: ``(centre relative to the
+        grip site, axes (3, 3) as columns, half sizes (3,), the grip site's azimuth from the robot's
+        base)``, read now (at a reset the hand points down)."""
+        m = self.m
+        body, geoms = int(m.site_bodyid[self.grip_site]), np.zeros(0, dtype=int)
+        while body > 0 and len(geoms) == 0:  # up the chain from the hand, past the gripper's own bodies
+            if not m.body(body).name.startswith(self.gripper.naming_prefix):
+                geoms = np.flatnonzero(collide & (m.geom_bodyid == body))
+            body = int(m.body_parentid[body])
+        if len(geoms) == 0:
+            return np.zeros(3), np.eye(3), np.zeros(3), 0.0
+        g = int(geoms[0])
+        rot = self.d.geom_xmat[g].reshape(3, 3).copy()
+        centre = self.d.geom_xpos[g] + rot @ m.geom_aabb[g, :3]
+        eef = self.eef()
+        return centre - eef, rot, m.geom_aabb[g, 3:].copy(), self._azimuth(eef)
+
+    def _azimuth(self, point: np.ndarray) -> float:
+        return float(np.arctan2(point[1] - self.base[1], point[0] - self.base[0]))
+
+    def wrist_hits(self, grip: np.ndarray, obstacles: np.ndarray, margin: float = 0.004) -> int:
+        """How many obstacle geoms' boxes the wrist's box overlaps, the hand pointing down with its grip
+        site at ``grip``: the reset pose's wrist turned about the vertical by the change of azimuth from
+        the base (the arm's first joint swings it). Boxes, not sample points: a drawer's 6 mm wall
+        passes between points spread over a 20 cm link."""
+        rel, axes, half, azimuth = self._wrist
+        if not half.any() or len(obstacles) == 0:
+            return 0
+        turn = self._azimuth(grip) - azimuth
+        c, s = np.cos(turn), np.sin(turn)
+        spin = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        a_axes, a_centre = spin @ axes, grip + spin @ rel  # columns: the wrist box's axes
+        aabb = self.m.geom_aabb[obstacles]
+        b_axes = self.d.geom_xmat[obstacles].reshape(-1, 3, 3)  # (G, 3, 3), columns: each box's axes
+        b_centre = self.d.geom_xpos[obstacles] + np.einsum("gij,gj->gi", b_axes, aabb[:, :3])
+        b_half = aabb[:, 3:] + margin
+        # separating axis test over the 3 + 3 face normals and their 9 cross products
+        a_rows, b_rows = a_axes.T, np.swapaxes(b_axes, 1, 2)  # axes as rows: (3, 3), (G, 3, 3)
+        cross = np.cross(a_rows[None, :, None, :], b_rows[:, None, :, :]).reshape(-1, 9, 3)
+        tests = np.concatenate([np.broadcast_to(a_rows, b_rows.shape), b_rows, cross], axis=1)  # (G, 15, 3)
+        r_a = np.abs(tests @ a_axes) @ half  # (G, 15)
+        r_b = np.einsum("glk,gk->gl", np.abs(tests @ b_axes), b_half)
+        gap = np.abs(np.einsum("gli,gi->gl", tests, b_centre - a_centre)) - r_a - r_b
+        real = np.linalg.norm(tests, axis=-1) > 1e-9  # parallel axes have no cross product
+        return int((~((gap > 0) & real).any(axis=1)).sum())
 
     def opening(self) -> float:
         q = self.d.qpos[self.finger_qpos]
@@ -399,6 +453,7 @@ class Scene:
                 point = np.array([*(centre_xy + (radius - RIM_WALL) * u[:2]), z])
                 pose, sweep = gripper_points(point, u, RIM_OPENING, split=True)
                 at, above = (int(self.points_in_geoms(p, obstacles).sum()) for p in (pose, sweep))
+                at += self.wrist_hits(point, obstacles)
                 facing = 0.5 * float(u[:2] @ toward_hand)
                 scored.append((at + above - facing, to_body(point, u, "rim", RIM_OPENING)))
                 if at == 0 and above > 0:
@@ -429,7 +484,7 @@ class Scene:
                 p = point + along * shift * reach
                 hits = int(
                     self.points_in_geoms(gripper_points(p, horizontal[k], MAX_OPENING), obstacles).sum()
-                )
+                ) + self.wrist_hits(p, obstacles)
                 if centred is None:
                     centred = hits
                     options.append((hits + rank, to_body(p, horizontal[k], "top")))

@@ -283,6 +283,35 @@ def test_expert_pushes_a_bowl_out_from_under_a_drawer_before_opening_it():
 
 
 @libero
+@pytest.mark.parametrize("init", [13, 36])
+def test_expert_keeps_the_wrist_off_the_opened_drawer_when_it_picks_the_bowl(init):
+    # LIBERO-Goal: open the top drawer and put the bowl inside. From these inits, the pushed bowl's
+    # best-ranked rim grasps put the arm's wrist link, 20 cm over the fingers, onto the opened drawer's
+    # wall (13), and turning the hand down and about the vertical at once, after the drawer's front
+    # grasp, folded the elbow onto its joint limit (36): each ran out of the 300 steps.
+    ts = get_taskset("libero_goal")
+    task = ts.tasks[3]
+    env = ts.make_env(task, cameras=False)
+    expert = ts.make_expert(env)
+    try:
+        env.reset(init)
+        expert.reset()
+        m = expert.scene.m
+        wrist = [g for g in range(m.ngeom) if m.body(m.geom_bodyid[g]).name == "robot0_link6"]
+        touched, success = False, False
+        for _ in range(task.max_steps):
+            _, success, done = env.step(expert.act())
+            pairs = np.asarray(expert.scene.d.contact.geom)[: expert.scene.d.ncon]
+            touched |= bool(np.isin(pairs, wrist).any())
+            if done:
+                break
+        assert success, f"phases {expert.history}"
+        assert "back_off" not in expert.history and not touched
+    finally:
+        env.close()
+
+
+@libero
 def test_expert_slides_a_mug_into_the_microwave_by_its_handle_and_shuts_the_door():
     # LIBERO-10: put the yellow and white mug in the microwave and close it. The cavity's ceiling is
     # 14 cm over its floor: the hand holds the handle and stays out of the opening.
@@ -317,12 +346,12 @@ def test_expert_slides_a_mug_into_the_microwave_by_its_handle_and_shuts_the_door
 
 
 @contextlib.contextmanager
-def _expert_at_eval_init_0(suite: str, task_index: int):
-    """A cameras-off env at eval init 0 of a task and its expert, reset; yields ``(env, expert)``."""
+def _expert_at_eval_init(suite: str, task_index: int, init: int = 0):
+    """A cameras-off env at an eval init of a task and its expert, reset; yields ``(env, expert)``."""
     ts = get_taskset(suite)
     env = ts.make_env(ts.tasks[task_index], cameras=False)
     try:
-        env.reset(0)
+        env.reset(init)
         expert = ts.make_expert(env)
         expert.reset()
         yield env, expert
@@ -333,9 +362,9 @@ def _expert_at_eval_init_0(suite: str, task_index: int):
 @libero
 def test_only_a_moving_part_over_a_grasped_object_makes_it_slide_out_first():
     clear = importlib.import_module("capfloor.tasksets.libero_clear")
-    # LIBERO-Goal, eval init 0: pushed clear, the bowl still sits partly under the opened top drawer's
+    # LIBERO-Goal, eval init 1: pushed clear, the bowl still sits partly under the opened top drawer's
     # front; grasped, it is slid out from under it before the lift
-    with _expert_at_eval_init_0("libero_goal", 3) as (env, expert):
+    with _expert_at_eval_init("libero_goal", 3, init=1) as (env, expert):
         scene = expert.scene
         for _ in range(get_taskset("libero_goal").tasks[3].max_steps):
             env.step(expert.act())
@@ -352,5 +381,5 @@ def test_only_a_moving_part_over_a_grasped_object_makes_it_slide_out_first():
         assert not np.all((lo[:2] + shift < d_hi) & (hi[:2] + shift > d_lo))  # ...and not once slid
     # LIBERO-Spatial's bowl inside the open top drawer, the cabinet's fixed top over part of it: lifted
     # straight up (a slide would drive it into the drawer's wall)
-    with _expert_at_eval_init_0("libero_spatial", 4) as (_, expert):
+    with _expert_at_eval_init("libero_spatial", 4) as (_, expert):
         assert clear.escape_point(expert.scene, expert.goal.obj, lift=0.1) is None
