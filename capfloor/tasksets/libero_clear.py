@@ -1,6 +1,6 @@
 """The scripted LIBERO expert's clearing moves: an object that a drawer about to open would hang over,
-pushed out from under it before the drawer opens, and slid out from under a moving part before it is
-lifted.
+pushed out from under it before the drawer opens, and a grasped object slid out from under whatever
+hangs over it before it is lifted.
 
 LIBERO-Goal's "open the top drawer and put the bowl inside": the bowl stands in front of the closed top
 drawer. Opened as far as ``Open`` needs, the drawer's underside hangs 10 cm over the bowl's
@@ -13,7 +13,9 @@ simulator's arrays are put back afterwards), does the object still have a clear 
 :class:`capfloor.tasksets.libero_push.PushSkill` pushes the object there by its wall, the closed
 fingers just over its floor (only a dish, which has one, is pushed; anything else is left to the
 slide-in grasp). Pushed clear of the grasp, the bowl may still lie partly under the opened drawer:
-:func:`escape_point` is where the expert slides it, just off the table, before lifting it.
+:func:`escape_point` is where the expert slides it, just off the table, before lifting it. The same
+slide takes LIBERO-Spatial's bowl inside an open drawer out from under the cabinet's fixed top, along
+the drawer's own axis.
 """
 
 from __future__ import annotations
@@ -48,10 +50,9 @@ DIRECTIONS = 16
 MARGIN = 0.02  # the push aims this far past the shortest clear distance (and stops within CENTRED)
 CLEAR_PRESS = -0.008  # a clearing push: the fingertips this far over the floor push the wall (a
 # bowl pressed on its floor drags on the table instead)
-BUMP_GAP = 0.005  # an escape: its box this far from any geom's
 SLIDE_LIFT = 0.01  # ...slid this far off its support
 ESCAPE_MAX = 0.1  # ...and no further than this (a longer slide drags it across the table)
-LIFT_GAP = 0.015  # an escape: the held object's footprint this far clear of the overhang's
+ESCAPE_GAP = 0.005  # an escape: the slid box this far clear of the overhang
 OVERSHOOT = 0.02  # a joint without limits: checked this far past its goal value
 ON_TABLE = 0.01  # the surface under the destination: the same body, within this of the height now
 
@@ -91,19 +92,24 @@ def _clear(scene: Scene, name: str) -> bool:
 def _surface(scene: Scene, name: str, shift: np.ndarray) -> tuple[int, float]:
     """The root body and height of the collision surface under the object's centre moved by ``shift``
     (a ray down from over it, the object's own body left out); ``(-1, nan)`` where it meets none."""
+    geom, height = _ray_down(scene, name, shift)
+    return (int(scene.m.body_rootid[scene.m.geom_bodyid[geom]]) if geom >= 0 else -1), height
+
+
+def _ray_down(scene: Scene, name: str, shift: np.ndarray, above: float = 0.05) -> tuple[int, float]:
+    """The collision geom under the object's centre moved by ``shift``, and its height there: a ray
+    from ``above`` over the object's top (negative: from inside it)."""
     import mujoco
 
     _, hi = scene.box(name)
     start = scene.pos(name) + shift
-    start[2] = hi[2] + 0.05
+    start[2] = hi[2] + above
     hit = np.array([-1], dtype=np.int32)
     collision = np.array([1, 0, 0, 0, 0, 0], dtype=np.uint8)  # robosuite's collision geoms: group 0
     dist = mujoco.mj_ray(
         scene.m, scene.d, start, np.array([0.0, 0.0, -1.0]), collision, 1, scene.bodies[name], hit
     )
-    if hit[0] < 0:
-        return -1, float("nan")
-    return int(scene.m.body_rootid[scene.m.geom_bodyid[hit[0]]]), float(start[2] - dist)
+    return (int(hit[0]), float(start[2] - dist)) if hit[0] >= 0 else (-1, float("nan"))
 
 
 def clearing_destination(scene: Scene, art: Articulation, later: list[Goal]):
@@ -143,63 +149,64 @@ def clearing_destination(scene: Scene, art: Articulation, later: list[Goal]):
     return None
 
 
-def escape_point(scene: Scene, name: str, lift: float) -> np.ndarray | None:
-    """Where to slide a just-grasped object first, ``(2,)`` of its centre, when a moving part (an
-    opened drawer: a body on a slide or hinge joint) hangs over it within ``lift`` of its top, so its
-    rim grasp is clear but its straight lift is not: the shortest move along a world axis that takes
-    its footprint LIFT_GAP clear of the overhang, at most ESCAPE_MAX, and, just off its support, meets
-    no geom it does not touch now (None: nothing over it, or no such move; a fixed overhang, a
-    cabinet's top over a bowl inside its drawer, is left alone: the object is lifted straight up)."""
+def escape_point(scene: Scene, name: str, lift: float) -> tuple[np.ndarray, float] | None:
+    """Where to slide a just-grasped object first, and how far off its support, when something hangs
+    over it within ``lift`` of its top (an opened drawer over a bowl on the table; a cabinet's top over
+    a bowl inside its open drawer), so its rim grasp is clear but its straight lift is not:
+    ``(centre (2,), raise)``, or None when nothing hangs over it or no slide clears it.
+
+    The object is taken as its box, turned to the axes of the drawer it stands in (its slide joint's
+    and the horizontal normal to it) or else to the world's; every box test is oriented
+    (:meth:`Scene.box_overlaps`): a turned cabinet's world-aligned boxes would overlap the bowl inside.
+    The slide is the shortest along one of those axes, at most ESCAPE_MAX, after which the raised box
+    meets nothing over it up to ``lift``, and along which it meets no geom it does not touch now; it
+    rises SLIDE_LIFT off its support, or less where the overhang is lower than that over it."""
     lo, hi = scene.box(name)
-    over_lo, over_hi = None, None
-    for other, geoms in scene.geoms.items():
-        if other == name:
-            continue
-        for geom, corners in zip(geoms, scene.corners(geoms), strict=True):
-            g_lo, g_hi = corners.min(axis=0), corners.max(axis=0)
-            above = hi[2] < g_lo[2] < hi[2] + lift
-            if above and np.all((g_lo[:2] < hi[:2]) & (g_hi[:2] > lo[:2])) and _moving(scene, geom):
-                over_lo = g_lo if over_lo is None else np.minimum(over_lo, g_lo)
-                over_hi = g_hi if over_hi is None else np.maximum(over_hi, g_hi)
-    if over_lo is None:
+    axes = _slide_axes(scene, name)
+    local = scene.corners(scene.geoms[name]).reshape(-1, 3) @ axes  # the object's extent in that frame
+    l_lo, l_hi = local.min(axis=0), local.max(axis=0)
+    centre, half = axes @ ((l_lo + l_hi) / 2), (l_hi - l_lo) / 2
+    obstacles = scene.obstacle_geoms(exclude=(name,))
+    up = np.array([0.0, 0.0, 1.0])
+
+    def column(shift: np.ndarray, rise: float, height: float, margin: float = 0.0) -> np.ndarray:
+        """Obstacles in the box raised ``rise`` and stretched ``height`` upwards, moved by ``shift``."""
+        h = half + np.array([0.0, 0.0, height / 2])
+        return scene.box_overlaps(centre + shift + up * (rise + height / 2), axes, h, obstacles, margin)
+
+    still = np.zeros(3)
+    over = column(still, 0.002, lift) & ~column(still, 0.0, 0.0)
+    if not over.any():
         return None
-    moves = []
-    for k in range(2):
-        for sign in (-1.0, 1.0):
-            # how far along this axis until the footprint's near edge passes the overhang's far edge
-            need = (over_hi[k] - lo[k]) if sign > 0 else (hi[k] - over_lo[k])
-            shift = np.zeros(2)
-            shift[k] = sign * (need + LIFT_GAP)
-            moves.append(shift)
-    moves.sort(key=lambda m: float(np.abs(m).sum()))
-    for shift in moves:
-        if np.abs(shift).sum() <= ESCAPE_MAX and not _bumps(scene, name, lo, hi, shift):
-            return scene.pos(name)[:2] + shift
+    rises = [r for r in (SLIDE_LIFT, SLIDE_LIFT / 2, 0.003) if not (column(still, r, 0.0) & over).any()]
+    if not rises:
+        return None
+    touching = column(still, rises[0], 0.0)
+    for distance in np.arange(0.01, ESCAPE_MAX + 1e-9, 0.005):
+        for k in range(2):
+            for sign in (-1.0, 1.0):
+                shift = sign * distance * axes[:, k]
+                if (column(shift, 0.002, lift, ESCAPE_GAP) & over).any():
+                    continue  # still under it
+                path = [column(shift * f, rises[0], 0.0) for f in np.linspace(0.25, 1.0, 4)]
+                if not any((hit & ~touching).any() for hit in path):
+                    return scene.pos(name)[:2] + shift[:2], rises[0]
     return None
 
 
-def _moving(scene: Scene, geom: int) -> bool:
-    """Whether the geom's body moves on a slide or hinge joint (a drawer, a door)."""
+def _slide_axes(scene: Scene, name: str) -> np.ndarray:
+    """``(3, 3)`` columns: the horizontal axes to slide an object along (the slide joint's of the drawer
+    it stands in, and the normal to it; else the world's) and up."""
     import mujoco
 
     m = scene.m
-    body = m.geom_bodyid[geom]
-    first, count = m.body_jntadr[body], m.body_jntnum[body]
-    kinds = (int(mujoco.mjtJoint.mjJNT_SLIDE), int(mujoco.mjtJoint.mjJNT_HINGE))
-    return count > 0 and any(int(m.jnt_type[j]) in kinds for j in range(first, first + count))
-
-
-def _bumps(scene: Scene, name: str, lo: np.ndarray, hi: np.ndarray, shift: np.ndarray) -> bool:
-    """Whether the object's box, raised SLIDE_LIFT off its support and moved by ``shift`` (xy), comes
-    within BUMP_GAP of a collision geom (a neighbour, a drawer's wall) that it is not that close to
-    now."""
-    corners = scene.corners(scene.obstacle_geoms(exclude=(name,)))  # (G, 8, 3)
-    g_lo, g_hi = corners.min(axis=1), corners.max(axis=1)
-    level = (g_hi[:, 2] > lo[2] + SLIDE_LIFT) & (g_lo[:, 2] < hi[2] + SLIDE_LIFT)
-
-    def near(d: np.ndarray) -> np.ndarray:
-        return level & np.all(
-            (g_lo[:, :2] - BUMP_GAP < hi[:2] + d) & (g_hi[:, :2] + BUMP_GAP > lo[:2] + d), axis=1
-        )
-
-    return bool((near(shift) & ~near(np.zeros(2))).any())
+    lo, hi = scene.box(name)
+    geom, _ = _ray_down(scene, name, np.zeros(3), above=lo[2] - hi[2] + 0.01)  # from just over its underside
+    if geom >= 0:
+        body = int(m.geom_bodyid[geom])
+        for j in range(m.body_jntadr[body], m.body_jntadr[body] + m.body_jntnum[body]):
+            a = scene.d.xmat[body].reshape(3, 3) @ m.jnt_axis[j]
+            if int(m.jnt_type[j]) == int(mujoco.mjtJoint.mjJNT_SLIDE) and np.linalg.norm(a[:2]) > 0.7:
+                a = np.array([a[0], a[1], 0.0]) / np.linalg.norm(a[:2])
+                return np.stack([a, np.array([-a[1], a[0], 0.0]), np.array([0.0, 0.0, 1.0])], axis=1)
+    return np.eye(3)

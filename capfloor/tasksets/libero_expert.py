@@ -39,7 +39,7 @@ from __future__ import annotations
 import numpy as np
 
 from capfloor.tasksets.libero_articulated import ArticulatedSkill
-from capfloor.tasksets.libero_clear import CLEAR_PRESS, SLIDE_LIFT, clearing_destination, escape_point
+from capfloor.tasksets.libero_clear import CLEAR_PRESS, clearing_destination, escape_point
 from capfloor.tasksets.libero_insert import InsertSkill, needs_insert
 from capfloor.tasksets.libero_planner import ARTICULATED_GOALS, SUPPORTED_GOALS, plan_goals
 from capfloor.tasksets.libero_push import PushSkill, needs_push
@@ -73,6 +73,8 @@ CORRIDOR = 0.06  # half width of the swept corridor
 TRAVEL_CAP = 0.35  # travel at most this far above the starting grip height
 DESCEND_SPEED = 0.7
 DESCEND_XY_TOL = 0.006
+MIN_DESCEND_XY_TOL = 0.002
+ROOM_MARGIN = 0.002
 FIT_MARGIN = 0.01  # a held object longer than a region's narrow side less this is turned to fit it
 FIT_TOL = 0.06  # rad: ...and lowered once turned this close
 SLOT_GAP = 0.012  # between the footprints of objects placed side by side in one region
@@ -194,6 +196,13 @@ class LiberoExpert:
         candidates = s.grasps(self.goal.obj, prefer_from=s.eef())
         self.grasp = candidates[self.attempt % len(candidates)]
         self.jitter = np.zeros(3)
+        # How far the open fingers clear a top grasp's object either side; the descent waits over the
+        # grasp within DESCEND_XY_TOL, less where they clear it by less than that and a margin.
+        self.room, self.descend_tol = np.inf, DESCEND_XY_TOL
+        if self.grasp.kind == "top":
+            width = s.width_at(self.goal.obj, self._grasp_point(), self._grasp_axis())
+            self.room = max((self.grasp.width - width) / 2, 0.0)
+            self.descend_tol = float(np.clip(self.room - ROOM_MARGIN, MIN_DESCEND_XY_TOL, DESCEND_XY_TOL))
         self.slot = np.zeros(3)
         self.fit: np.ndarray | None = None
         self.escape: np.ndarray | None = None
@@ -201,6 +210,12 @@ class LiberoExpert:
         if self.noise > 0:
             self.jitter = np.array([*self.rng.normal(0.0, 0.003, size=2), 0.0])
             self.travel_extra = float(self.rng.uniform(0.0, 0.03))
+            if self.grasp.kind == "top":
+                # along the closing axis no further than half the open fingers' room either side of the
+                # object (a moka pot is nearly as wide as they open: a finger jittered onto it pushes it)
+                axis, half = self._grasp_axis(), self.room / 2
+                along = float(self.jitter @ axis)
+                self.jitter += (np.clip(along, -half, half) - along) * axis
         self._set_pick_z()
         self.lost = 0
         # After a drawer's front grasp the hand points sideways: turning it down in place can swing the
@@ -384,7 +399,7 @@ class LiberoExpert:
                 if np.linalg.norm(eef[:2] - grasp[:2]) > 0.03:
                     self._enter("over")
                     continue
-                over = np.linalg.norm(eef[:2] - grasp[:2]) <= DESCEND_XY_TOL
+                over = np.linalg.norm(eef[:2] - grasp[:2]) <= self.descend_tol
                 if c == 1 or not over:
                     self.descend_from, self.descend_count = eef[2], 0  # window restarts while paused
                 self.descend_count += 1
@@ -426,13 +441,14 @@ class LiberoExpert:
                     carry = max(top + CLEARANCE + self.below, eef[2] + 0.08) + self.travel_extra
                     self.carry_z = min(carry, eef[2] + TRAVEL_CAP)
                     # something hanging over it (an opened drawer): slide it out from under first
-                    self.escape = escape_point(s, self.goal.obj, self.carry_z - eef[2])
+                    escape = escape_point(s, self.goal.obj, self.carry_z - eef[2])
+                    self.escape, self.escape_rise = escape if escape is not None else (None, 0.0)
                     self._enter("lift")
                     continue
                 return self.close_at, None, 1.0
             if self.phase == "lift" and self.escape is not None:  # out from under, just off the table
                 target = np.array([*(eef[:2] + self.escape - s.pos(self.goal.obj)[:2]), 0.0])
-                target[2] = self.grasp_eef[2] + SLIDE_LIFT
+                target[2] = self.grasp_eef[2] + self.escape_rise
                 if np.linalg.norm(s.pos(self.goal.obj)[:2] - self.escape) < POS_TOL or c > 40:
                     self.escape = None
                     self.grasp_eef = eef.copy()

@@ -38,6 +38,10 @@ RIM_OPENING = 0.05
 # site's height, the fingertips reach FINGER_BELOW under it, and the hand starts HAND_ABOVE over it.
 FINGER_BELOW = 0.015
 HAND_ABOVE = 0.04
+# A finger's thickness behind its pad (mj_ray on the Panda's finger mesh): 1.6 cm at the tip, 2.0 cm up
+# to 2 cm over the grip site, 2.4 cm above that (its back lands on a drawer's wall beside a bowl).
+FINGER_THICK_TO = (0.0, 0.02)
+FINGER_THICK = (0.016, 0.02, 0.024)
 GRASP_DEPTH = 0.03  # top grasps: pad centre this far under the object's top
 MIN_PAD_HEIGHT = 0.017  # ...but the pads no lower than this over the object's underside
 RIM_DEPTH = 0.026  # rim grasps: pad centre under the rim
@@ -187,19 +191,29 @@ class Scene:
         c, s = np.cos(turn), np.sin(turn)
         spin = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
         a_axes, a_centre = spin @ axes, grip + spin @ rel  # columns: the wrist box's axes
-        aabb = self.m.geom_aabb[obstacles]
-        b_axes = self.d.geom_xmat[obstacles].reshape(-1, 3, 3)  # (G, 3, 3), columns: each box's axes
-        b_centre = self.d.geom_xpos[obstacles] + np.einsum("gij,gj->gi", b_axes, aabb[:, :3])
+        return int(self.box_overlaps(a_centre, a_axes, half, obstacles, margin).sum())
+
+    def box_overlaps(
+        self, centre: np.ndarray, axes: np.ndarray, half: np.ndarray, geoms: np.ndarray, margin: float = 0.0
+    ) -> np.ndarray:
+        """``(G,)`` whether an oriented box (``centre``, ``axes`` as columns, ``half`` sizes) comes within
+        ``margin`` of each geom's oriented bounding box (separating axis test over the 3 + 3 face
+        normals and their 9 cross products; world boxes of a turned cabinet's walls overlap whatever
+        stands inside it)."""
+        if len(geoms) == 0:
+            return np.zeros(0, dtype=bool)
+        aabb = self.m.geom_aabb[geoms]
+        b_axes = self.d.geom_xmat[geoms].reshape(-1, 3, 3)  # (G, 3, 3), columns: each box's axes
+        b_centre = self.d.geom_xpos[geoms] + np.einsum("gij,gj->gi", b_axes, aabb[:, :3])
         b_half = aabb[:, 3:] + margin
-        # separating axis test over the 3 + 3 face normals and their 9 cross products
-        a_rows, b_rows = a_axes.T, np.swapaxes(b_axes, 1, 2)  # axes as rows: (3, 3), (G, 3, 3)
+        a_rows, b_rows = axes.T, np.swapaxes(b_axes, 1, 2)  # axes as rows: (3, 3), (G, 3, 3)
         cross = np.cross(a_rows[None, :, None, :], b_rows[:, None, :, :]).reshape(-1, 9, 3)
         tests = np.concatenate([np.broadcast_to(a_rows, b_rows.shape), b_rows, cross], axis=1)  # (G, 15, 3)
-        r_a = np.abs(tests @ a_axes) @ half  # (G, 15)
+        r_a = np.abs(tests @ axes) @ half  # (G, 15)
         r_b = np.einsum("glk,gk->gl", np.abs(tests @ b_axes), b_half)
-        gap = np.abs(np.einsum("gli,gi->gl", tests, b_centre - a_centre)) - r_a - r_b
+        gap = np.abs(np.einsum("gli,gi->gl", tests, b_centre - centre)) - r_a - r_b
         real = np.linalg.norm(tests, axis=-1) > 1e-9  # parallel axes have no cross product
-        return int((~((gap > 0) & real).any(axis=1)).sum())
+        return ~((gap > 0) & real).any(axis=1)
 
     def opening(self) -> float:
         q = self.d.qpos[self.finger_qpos]
@@ -423,6 +437,23 @@ class Scene:
                 )
         return None
 
+    def width_at(self, name: str, point: np.ndarray, axis: np.ndarray) -> float:
+        """The object's width along ``axis`` (horizontal, unit) where the finger pads of a grip site at
+        ``point`` would close on it: its collision boxes sampled every millimetre along the axis,
+        across the pads' width and height (an octagonal moka pot is 8 cm across its middle, 6.5 cm 2 cm
+        off it)."""
+        t = np.array([-axis[1], axis[0], 0.0])
+        steps = np.arange(-0.08, 0.0805, 0.001)
+        offsets = [
+            dt * t + np.array([0.0, 0.0, dz]) for dt in (-PAD_HALF, 0.0, PAD_HALF) for dz in (-0.008, 0.008)
+        ]
+        points = np.concatenate([point + o + steps[:, None] * axis for o in offsets])
+        inside = self.points_in_geoms(points, self.geoms[name], margin=0.0).reshape(len(offsets), -1)
+        if not inside.any():
+            return 0.0
+        hit = steps[inside.any(axis=0)]
+        return float(hit.max() - hit.min())
+
     def grasps(self, name: str, prefer_from: np.ndarray) -> list[Grasp]:
         """Ranked grasps of object ``name`` in its body frame; ``prefer_from`` is where the hand is."""
         corners = self.corners(self.geoms[name]).reshape(-1, 3)
@@ -504,11 +535,11 @@ def gripper_points(point: np.ndarray, axis: np.ndarray, width: float, split: boo
     z = np.array([0.0, 0.0, 1.0])
     pts = []
     finger_heights = (-FINGER_BELOW, 0.0, 0.02, 0.04, 0.08, 0.12)
-    for side in (-1.0, 1.0):  # the two open fingers
-        for du, dt, dz in itertools.product(
-            (width / 2, width / 2 + 0.01), (-0.01, 0.0, 0.01), finger_heights
-        ):
-            pts.append(point + side * du * u + dt * t + dz * z)
+    for side in (-1.0, 1.0):  # the two open fingers, from the pad's face out to the finger's back
+        for dt, dz in itertools.product((-0.01, 0.0, 0.01), finger_heights):
+            thick = FINGER_THICK[int(np.searchsorted(FINGER_THICK_TO, dz))]
+            for du in (width / 2, width / 2 + thick / 2, width / 2 + thick):
+                pts.append(point + side * du * u + dt * t + dz * z)
     hand_heights = (HAND_ABOVE, HAND_ABOVE + 0.02, 0.08, 0.12, 0.16)
     # every 1 cm along the bar: a drawer's 3 mm front panel passes between samples 2.5 cm apart
     for du, dt, dz in itertools.product(np.linspace(-0.1, 0.1, 21), (-0.03, 0.0, 0.03), hand_heights):
@@ -519,7 +550,7 @@ def gripper_points(point: np.ndarray, axis: np.ndarray, width: float, split: boo
     # the fingers up to 0.04 and the hand up to 0.08 over the grip site are the pose; the rest is the
     # column the hand comes down through
     heights = pts[:, 2] - point[2]
-    fingers = np.arange(len(pts)) < 2 * 2 * 3 * len(finger_heights)
+    fingers = np.arange(len(pts)) < 2 * 3 * 3 * len(finger_heights)
     pose = np.where(fingers, heights <= 0.04 + 1e-9, heights <= 0.08 + 1e-9)
     return pts[pose], pts[~pose]
 

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from capfloor.tasksets import OBS_STATE, get_taskset, image_key, taskset_names
+from capfloor.tasksets.libero_scene import Goal
 
 taskset_names()  # register the built-in task sets in their own order before importing libero directly
 scene_module = importlib.import_module("capfloor.tasksets.libero_scene")
@@ -360,7 +361,7 @@ def _expert_at_eval_init(suite: str, task_index: int, init: int = 0):
 
 
 @libero
-def test_only_a_moving_part_over_a_grasped_object_makes_it_slide_out_first():
+def test_a_grasped_object_under_an_overhang_slides_out_from_under_it_first():
     clear = importlib.import_module("capfloor.tasksets.libero_clear")
     # LIBERO-Goal, eval init 1: pushed clear, the bowl still sits partly under the opened top drawer's
     # front; grasped, it is slid out from under it before the lift
@@ -379,7 +380,19 @@ def test_only_a_moving_part_over_a_grasped_object_makes_it_slide_out_first():
         d_lo, d_hi = opened.min(axis=0)[:2], opened.max(axis=0)[:2]
         assert np.all((lo[:2] < d_hi) & (hi[:2] > d_lo))  # under it now...
         assert not np.all((lo[:2] + shift < d_hi) & (hi[:2] + shift > d_lo))  # ...and not once slid
-    # LIBERO-Spatial's bowl inside the open top drawer, the cabinet's fixed top over part of it: lifted
-    # straight up (a slide would drive it into the drawer's wall)
-    with _expert_at_eval_init("libero_spatial", 4) as (_, expert):
-        assert clear.escape_point(expert.scene, expert.goal.obj, lift=0.1) is None
+    # LIBERO-Spatial, eval init 5: the bowl inside the open top drawer of a turned cabinet, the cabinet's
+    # fixed top 1 cm over part of it. It slides along the drawer's own axis, a few mm off the floor, and
+    # then comes out (lifted straight up, it caught on the top and slipped; slid along a world axis, with
+    # world-aligned boxes, it was driven into the drawer's wall)
+    task = get_taskset("libero_spatial").tasks[4]
+    with _expert_at_eval_init("libero_spatial", 4, init=5) as (env, expert):
+        scene, name = expert.scene, expert.goal.obj
+        escape = clear.escape_point(scene, name, lift=0.1)
+        assert escape is not None
+        point, rise = escape
+        assert 0 < rise <= clear.SLIDE_LIFT
+        shift = point - scene.pos(name)[:2]
+        joint = scene.articulation(Goal("open", "wooden_cabinet_1_top_region")).axis[:2]
+        assert abs(shift @ joint) == pytest.approx(np.linalg.norm(shift) * np.linalg.norm(joint))
+        success, _ = _run(env, expert, task)
+        assert success and "back_off" not in expert.history, f"phases {expert.history}"
