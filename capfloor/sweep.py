@@ -41,7 +41,7 @@ def _open_study(cfg_name: str, run_dir: Path, storage: str | None, create: bool)
 
     from capfloor.search import open_storage
 
-    store = open_storage(storage, run_dir)
+    store = open_storage(storage, run_dir, create=create)
     if create:
         return optuna.create_study(
             study_name=cfg_name, storage=store, direction="maximize", load_if_exists=True
@@ -59,7 +59,9 @@ def is_sweep_study(storage: str, study_name: str) -> bool:
     from capfloor.search import open_storage
 
     try:
-        study = optuna.load_study(study_name=study_name, storage=open_storage(storage, Path(".")))
+        study = optuna.load_study(
+            study_name=study_name, storage=open_storage(storage, Path("."), create=False)
+        )
     except KeyError:
         return False
     return ATTR_SWEEP in study.user_attrs

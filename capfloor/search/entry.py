@@ -70,8 +70,8 @@ def _check_inputs(cfg: StudyConfig, taskset) -> None:
     dataset = dataset if dataset is not None else taskset.dataset
     if dataset is None:
         raise CapfloorError(
-            f"task set {taskset.name!r} names no default demos (set train.dataset to a LeRobot v3 root in "
-            "a study file and pass it with --study FILE)"
+            f"task set {taskset.name!r} names no default demos (pass `--set train.dataset=DIR` with a "
+            "LeRobot v3 root, or set train.dataset in a study file and pass --study FILE)"
         )
     if Path(dataset).expanduser().exists():
         resolve_dataset_root(dataset)  # a cut-off recording or a directory that is no dataset says so
@@ -79,14 +79,20 @@ def _check_inputs(cfg: StudyConfig, taskset) -> None:
     try:
         resolve_dataset_root(dataset)
     except CapfloorError as exc:
+        scripted = hasattr(taskset, "make_expert")
         if looks_like_repo_id(str(dataset)):
             how = f"download them: `huggingface-cli download {dataset} --repo-type dataset`, or"
+            if scripted:  # no hub needed: the scripted expert records the same schema
+                out = f"data/{cfg.tasks}"
+                how += (
+                    f" record them here: `capfloor demos {cfg.tasks} --out {out}` and add "
+                    f"`--set train.dataset={out}`, or"
+                )
         else:
             how = f"record them: `capfloor demos {cfg.tasks} --out {dataset}`, or"
         raise CapfloorError(
             f"task set {taskset.name!r} has no demos here: {str(dataset)!r} is neither a local dataset nor "
-            f"in the Hugging Face cache ({how} set train.dataset to a LeRobot v3 root in a study file "
-            "and pass --study FILE)"
+            f"in the Hugging Face cache ({how} point `--set train.dataset=DIR` at a LeRobot v3 root)"
         ) from exc
 
 
@@ -96,7 +102,7 @@ def run_worker(storage_spec: str | None, study_name: str, run_dir: Path | None =
 
     quiet_optuna()
     run_dir = Path(run_dir) if run_dir is not None else Path("runs") / study_name
-    storage = open_storage(storage_spec, run_dir)
+    storage = open_storage(storage_spec, run_dir, create=False)
     try:
         stored = optuna.load_study(study_name=study_name, storage=storage)
     except KeyError as exc:

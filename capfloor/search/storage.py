@@ -44,8 +44,10 @@ ATTR_TASKS = "capfloor_tasks"
 ATTR_TASKSET_VERSION = "capfloor_taskset_version"
 
 
-def open_storage(spec: str | None, run_dir: Path, heartbeat_s: int | None = None) -> Any:
-    """An Optuna storage: ``None`` -> a journal in ``run_dir``; an RDB URL; ``:memory:``; a .journal path."""
+def open_storage(spec: str | None, run_dir: Path, heartbeat_s: int | None = None, create: bool = True) -> Any:
+    """An Optuna storage: ``None`` -> a journal in ``run_dir``; an RDB URL; ``:memory:``; a .journal path.
+    ``create=False`` (joining a study) refuses a journal file that does not exist instead of making an
+    empty one."""
     import optuna
     from optuna.storages import JournalStorage, RDBStorage, RetryHeartbeatStaleTrialCallback
     from optuna.storages.journal import JournalFileBackend
@@ -55,6 +57,11 @@ def open_storage(spec: str | None, run_dir: Path, heartbeat_s: int | None = None
         return optuna.storages.InMemoryStorage()
     if spec is None or spec.endswith(".journal") or spec.startswith("journal:"):
         path = Path(spec.removeprefix("journal:")) if spec else run_dir / "study.journal"
+        if not create and not path.is_file():
+            raise CapfloorError(
+                f"no study journal at {path} (start the study with capfloor search, or pass the --storage "
+                "it was started with)"
+            )
         path.parent.mkdir(parents=True, exist_ok=True)
         return JournalStorage(JournalFileBackend(str(path)))
     if "://" in spec:

@@ -208,10 +208,12 @@ class LiberoTaskSet:
                 f"task set {self.name!r} has no default dataset (pass --dataset with a LeRobot v3 conversion "
                 "of its demos)"
             )
-        return find_libero_dataset(path, repo_id=self.dataset or DATASET_REPO)
+        return find_libero_dataset(path, repo_id=self.dataset or DATASET_REPO, tasks=self.name)
 
 
-def find_libero_dataset(path: str | os.PathLike | None = None, repo_id: str = DATASET_REPO) -> Path:
+def find_libero_dataset(
+    path: str | os.PathLike | None = None, repo_id: str = DATASET_REPO, tasks: str = "libero"
+) -> Path:
     """The ``lerobot/libero`` demos: ``path`` (``--dataset``) or ``repo_id`` in the Hugging Face / lerobot
     cache (``$HF_LEROBOT_HOME/<repo_id>`` or the hub's snapshot directory).
 
@@ -228,7 +230,8 @@ def find_libero_dataset(path: str | os.PathLike | None = None, repo_id: str = DA
         )
         raise CapfloorError(
             f"LIBERO demos {where} (run `huggingface-cli download {repo_id} --repo-type dataset "
-            f"--local-dir DIR` and pass --dataset DIR)"
+            f"--local-dir DIR`, or record them without the hub: `capfloor demos {tasks} --out DIR`; "
+            "then pass --dataset DIR)"
         ) from None
 
 

@@ -349,4 +349,8 @@ def test_a_search_without_its_demos_fails_before_anything_is_written(tmp_path, m
     with pytest.raises(CapfloorError, match="huggingface-cli download lerobot/libero") as err:
         run_search(cfg, run_dir=tmp_path / "runs" / "libero", progress=False)
     assert "\n" not in str(err.value) and "has no demos here" in str(err.value)
+    # ...and the way without the hub: the scripted expert's recording, passed with --set
+    assert "`capfloor demos libero --out data/libero` and add `--set train.dataset=data/libero`" in str(
+        err.value
+    )
     assert not (tmp_path / "runs").exists()

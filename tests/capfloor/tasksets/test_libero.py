@@ -83,8 +83,9 @@ def test_missing_dataset_names_the_download_command_and_flag(tmp_path, monkeypat
         msg = str(err.value)
         assert "huggingface-cli download lerobot/libero --repo-type dataset --local-dir DIR" in msg
         assert "--dataset DIR" in msg and "\n" not in msg
-    with pytest.raises(CapfloorError, match="huggingface-cli download lerobot/libero"):
+    with pytest.raises(CapfloorError, match="huggingface-cli download lerobot/libero") as err:
         lib.make_libero("libero_object").find_dataset()
+    assert "record them without the hub: `capfloor demos libero_object --out DIR`" in str(err.value)
     with pytest.raises(CapfloorError, match="no default dataset.*pass --dataset"):
         lib.make_libero("libero_90").find_dataset()
 
