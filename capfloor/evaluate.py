@@ -34,7 +34,7 @@ This module is the main side (the worker pool, checkpoint checks, job order); a 
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from capfloor.errors import CapfloorError
@@ -178,9 +178,15 @@ class Evaluator:
             ),
         )
 
-    def run(self, init_indices: Sequence[int], tasks: Sequence[int] | None = None) -> EvalResult:
+    def run(
+        self,
+        init_indices: Sequence[int],
+        tasks: Sequence[int] | None = None,
+        on_rollout: Callable[[int, int, int], None] | None = None,
+    ) -> EvalResult:
         """Roll out every task in ``tasks`` (indices into the task set's ``tasks``; default: all but the
-        left-out ones) from each init state in ``init_indices``.
+        left-out ones) from each init state in ``init_indices``; ``on_rollout(done, total, successes)``
+        is called as each rollout finishes (a search's progress line counts them).
 
         Rollouts are handed to workers one at a time as they free up, so long and short tasks balance.
         """
@@ -228,8 +234,10 @@ class Evaluator:
             job = bar.add_task("eval", total=len(jobs), rate="-")
             for episode in self._pool.imap_unordered(run_episode, jobs, chunksize=1):
                 episodes.append(episode)
-                rate = sum(e.success for e in episodes) / len(episodes)
-                bar.update(job, advance=1, rate=f"{rate:.1%}")
+                successes = sum(e.success for e in episodes)
+                bar.update(job, advance=1, rate=f"{successes / len(episodes):.1%}")
+                if on_rollout is not None:
+                    on_rollout(len(episodes), len(jobs), successes)
         names = {t: self.taskset.tasks[t].name for t in task_ids}
         options = self.options.to_dict() if self.checkpoint != EXPERT else {}
         if self.runtime != "torch" and self.checkpoint != EXPERT:

@@ -39,7 +39,8 @@ class Backend(Protocol):
     ``describe`` resolves knobs at a training budget (a multiple of the study's steps; the candidate
     carries the steps it trains). ``train`` must resume from whatever it left in ``trial_dir`` (a
     retried trial calls it again with the same directory); ``evaluator`` yields a callable mapping a
-    range of init indices to the per-suite counts over all tasks on those init states.
+    range of init indices to the per-suite counts over all tasks on those init states, calling its
+    ``on_rollout(done, total, successes)`` keyword, where given, as rollouts finish.
     """
 
     n_init_states: int
@@ -48,7 +49,7 @@ class Backend(Protocol):
 
     def train(self, candidate: Candidate, seed: int, trial_dir: Path) -> Any: ...
 
-    def evaluator(self, model: Any) -> contextlib.AbstractContextManager[Callable[[range], Counts]]: ...
+    def evaluator(self, model: Any) -> contextlib.AbstractContextManager[Callable[..., Counts]]: ...
 
 
 class TrainEvalBackend:
@@ -129,13 +130,13 @@ class TrainEvalBackend:
             torch.set_num_threads(threads)
 
     @contextlib.contextmanager
-    def evaluator(self, model: Path) -> Iterator[Callable[[range], Counts]]:
+    def evaluator(self, model: Path) -> Iterator[Callable[..., Counts]]:
         from capfloor.evaluate import Evaluator
 
         with Evaluator(model, self.cfg.tasks, workers=self.cfg.eval.workers, progress=False) as ev:
 
-            def run(inits: range) -> Counts:
-                res = ev.run(init_indices=list(inits))
+            def run(inits: range, on_rollout: Callable[[int, int, int], None] | None = None) -> Counts:
+                res = ev.run(init_indices=list(inits), on_rollout=on_rollout)
                 return Counts({s: [int(v["successes"]), int(v["n"])] for s, v in res.per_suite().items()})
 
             yield run

@@ -181,8 +181,8 @@ class OracleBackend:
         return {"success": float(np.clip(success, 0.0, 1.0)), "key": key}
 
     @contextlib.contextmanager
-    def evaluator(self, model: dict[str, Any]) -> Iterator[Callable[[range], Counts]]:
-        def run(inits: range) -> Counts:
+    def evaluator(self, model: dict[str, Any]) -> Iterator[Callable[..., Counts]]:
+        def run(inits: range, on_rollout=None) -> Counts:  # drawn at once: no rollouts to count
             rng = np.random.default_rng(stable_seed(self.oracle_seed, model["key"], inits.start, inits.stop))
             n = self.tasks_per_suite * len(inits)
             return Counts({s: [int(rng.binomial(n, model["success"])), n] for s in self.suites})

@@ -271,7 +271,9 @@ class Search:
         # Confirmation seeds feed a pooled estimate: stopping them early would bias it, so they run
         # the whole evaluation budget (only a hopeless candidate stops).
         role = attrs.get("role", "search")
-        counts, verdict, rule = self._evaluate(model, trial_dir, sequential=not role.endswith("confirm"))
+        counts, verdict, rule = self._evaluate(
+            model, trial_dir, sequential=not role.endswith("confirm"), label=f"evaluate {key}"
+        )
         low, high = wilson_interval(counts.successes, counts.rollouts)
         success = counts.overall
         trial.set_user_attr("success", success)
@@ -286,8 +288,11 @@ class Search:
         trial.set_user_attr("constraint", constraint)  # written to ``constraints`` by the sampler
         return math.log10(cand.params) + (INFEASIBLE_PENALTY if constraint > 0 else 0.0)
 
-    def _evaluate(self, model: Any, trial_dir: Path, sequential: bool = True) -> tuple[Counts, str, str]:
-        """Sequential test over batches of init states; finished batches replay from ``eval.jsonl``."""
+    def _evaluate(
+        self, model: Any, trial_dir: Path, sequential: bool = True, label: str = "evaluate"
+    ) -> tuple[Counts, str, str]:
+        """Sequential test over batches of init states; finished batches replay from ``eval.jsonl``.
+        Each finished rollout updates the progress line: ``label: 17/40 rollouts of inits 0-1, ...``."""
         log_path = trial_dir / "eval.jsonl"
         done: dict[tuple[int, int], Counts] = {}
         if log_path.exists():
@@ -307,7 +312,17 @@ class Search:
                 if counts is None:
                     if run is None:
                         run = stack.enter_context(self.backend.evaluator(model))
-                    counts = run(inits)
+
+                    def counted(
+                        k: int, n: int, won: int, before: Counts = total, batch: range = inits
+                    ) -> None:
+                        self.on_event(
+                            f"{label}: {k}/{n} rollouts of inits {batch.start}-{batch.stop - 1}, "
+                            f"{before.successes + won}/{before.rollouts + k} successes so far",
+                            None,
+                        )
+
+                    counts = run(inits, on_rollout=counted)
                     with open(log_path, "a") as fh:
                         fh.write(
                             json.dumps({"inits": [inits.start, inits.stop], "per_suite": counts.per_suite})

@@ -96,9 +96,13 @@ def _expert_directly(taskset_name, task_ids, inits):
 
 def test_evaluating_the_scripted_expert_reports_its_true_success():
     """The pool over two workers and two batches reproduces the expert's own rollouts exactly."""
+    calls = []
     with Evaluator("expert", SUITE, workers=2, progress=False) as ev:
-        first = ev.run(range(0, 2), tasks=[0, 3])
+        first = ev.run(range(0, 2), tasks=[0, 3], on_rollout=lambda *c: calls.append(c))
         second = ev.run(range(2, 4), tasks=[0, 3])  # the same workers serve the next batch
+    # each finished rollout is counted as it comes in (a search's progress line shows them)
+    assert [(done, total) for done, total, _ in calls] == [(1, 4), (2, 4), (3, 4), (4, 4)]
+    assert calls[-1][2] == first.successes
     result = first.merge(second)
     assert result.episodes == sorted(
         _expert_directly(SUITE, [0, 3], range(4)), key=lambda e: (e.task_id, e.init_index)

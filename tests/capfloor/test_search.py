@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import os
@@ -51,6 +52,46 @@ class CountingOracle(OracleBackend):
             (trial_dir / "partial.ckpt").write_text("half-trained")
             raise KeyboardInterrupt
         return super().train(candidate, seed, trial_dir)
+
+
+class RolloutOracle(OracleBackend):
+    """The oracle's counts, reported rollout by rollout as an Evaluator does."""
+
+    @contextlib.contextmanager
+    def evaluator(self, model):
+        with super().evaluator(model) as draw:
+
+            def run(inits, on_rollout=None):
+                counts = draw(inits)
+                won = 0
+                for k in range(1, counts.rollouts + 1):
+                    won = min(counts.successes, k)
+                    if on_rollout is not None:
+                        on_rollout(k, counts.rollouts, won)
+                return counts
+
+            yield run
+
+
+def test_a_trials_evaluation_reports_its_rollouts_as_they_finish(tmp_path):
+    # a LIBERO evaluation of one init per task takes 30-50 minutes here: the search's line counts them
+    cfg = _paper_study("rollouts", seed=3)
+    events = []
+    search = Search(
+        cfg,
+        RolloutOracle(),
+        tmp_path,
+        open_storage(":memory:", tmp_path),
+        on_event=lambda e, _: events.append(e),
+    )
+    search.work()
+    lines = [e for e in events if e.startswith("evaluate 0000: ")]
+    n = RolloutOracle().tasks_per_suite * len(RolloutOracle().suites) * cfg.eval.batch_inits
+    assert lines[0].startswith(f"evaluate 0000: 1/{n} rollouts of inits 0-4, ")
+    assert f"evaluate 0000: {n}/{n} rollouts of inits 0-4, " in lines[n - 1]
+    # a second batch (the sequential test went on) counts on from the first's rollouts
+    assert len(lines) > n and lines[n].startswith(f"evaluate 0000: 1/{n} rollouts of inits 5-9, ")
+    assert lines[n].endswith(f"/{n + 1} successes so far")
 
 
 def test_sequential_test_stops_early_on_clear_cases():
