@@ -15,6 +15,7 @@ Euler loop, and ONNX Runtime folds the BatchNorms into the convolutions itself.
 from __future__ import annotations
 
 import json
+import logging
 import shutil
 import tempfile
 import warnings
@@ -177,6 +178,12 @@ def _export_graph(
     import torch
 
     dim = torch.export.Dim("batch", min=1, max=4096)
+    # The exporter logs a warning per unannotated custom-op parameter through torch's "torch.onnx"
+    # logger: with torchvision imported (lerobot imports it), 4 lines for roi_align/roi_pool per graph,
+    # a dozen in a search's report. Raised to errors for the export, then put back.
+    onnx_log = logging.getLogger("torch.onnx")
+    level = onnx_log.level
+    onnx_log.setLevel(logging.ERROR)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the exporter's deprecation and axis-naming chatter
@@ -196,6 +203,8 @@ def _export_graph(
         raise CapfloorError(
             f"ONNX export of {graph['file']} failed: {first} (rerun with --debug for the trace)"
         ) from exc
+    finally:
+        onnx_log.setLevel(level)
     program.save(str(directory / graph["file"]))
 
 

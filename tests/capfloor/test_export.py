@@ -11,6 +11,8 @@ every task.
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -209,6 +211,27 @@ def test_manifest_describes_the_graphs_and_the_normalisation(exported):
     with torch.inference_mode():
         expected_chunk = policy.predict_chunk(images, state, task, temperature=0.0)
     assert np.abs(raw - expected_chunk.numpy()).max() <= 1e-4
+
+
+def test_an_export_prints_none_of_the_exporters_custom_op_warnings(tmp_path):
+    # With torchvision imported (lerobot imports it in a search), torch's exporter logged 4 warning
+    # lines per graph for roi_align and roi_pool's unannotated parameters: 12 in make demo's report.
+    # A process of its own: torch's log handler writes to the stderr it found at import.
+    ckpt = save_checkpoint(
+        tmp_path / "ck", _policy("l1"), task_map=TASKS, extra={"data_resolution": TINY["image_size"]}
+    )
+    code = (
+        "import sys, logging, torchvision\n"
+        "from capfloor.export import export\n"
+        "level = logging.getLogger('torch.onnx').level\n"
+        "export(sys.argv[1], 'onnx', sys.argv[2])\n"
+        "assert logging.getLogger('torch.onnx').level == level, 'the logger was not put back'\n"
+    )
+    run = subprocess.run(
+        [sys.executable, "-c", code, str(ckpt), str(tmp_path / "onnx")], capture_output=True, text=True
+    )
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert "Missing annotation" not in run.stderr and (tmp_path / "onnx" / "manifest.json").is_file()
 
 
 def test_bad_exports_and_bad_export_dirs_give_one_line_errors(exported, tmp_path):
