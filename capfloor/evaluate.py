@@ -232,9 +232,10 @@ class Evaluator:
             disable=not self.progress,
         ) as bar:
             job = bar.add_task("eval", total=len(jobs), rate="-")
+            successes = 0
             for episode in self._pool.imap_unordered(run_episode, jobs, chunksize=1):
                 episodes.append(episode)
-                successes = sum(e.success for e in episodes)
+                successes += int(episode.success)
                 bar.update(job, advance=1, rate=f"{successes / len(episodes):.1%}")
                 if on_rollout is not None:
                     on_rollout(len(episodes), len(jobs), successes)

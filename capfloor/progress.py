@@ -96,6 +96,8 @@ class SearchBar:
         self.progress = progress
         self.task = progress.add_task("search", total=cfg.decision.max_trainings) if progress else None
         self.search: Search | None = None
+        self._base = f"search {cfg.name}"  # with the bracket, as the last full refresh read it
+        self._doing: str | None = None
 
     def attach(self, search: Search) -> None:
         self.search = search
@@ -114,11 +116,17 @@ class SearchBar:
             bracket = f" floor<={state.hi.params / 1e6:.3g}M"
         if state.lo is not None:
             bracket += f" fail>={state.lo.params / 1e6:.3g}M"
-        desc = f"search {self.cfg.name}{bracket}" + (f" | {doing}" if doing else "")
+        self._base, self._doing = f"search {self.cfg.name}{bracket}", doing
+        desc = self._base + (f" | {doing}" if doing else "")
         self.progress.update(self.task, completed=done, description=desc)
 
     def event(self, kind: str, rec: TrialRecord | None) -> None:
         if self.progress is None:
+            return
+        if rec is None and self._doing is not None and kind.startswith(f"{self._doing}: "):
+            # a step within what the line already says (a rollout of the evaluation it names): the
+            # bracket stays as read, without reading every trial from the storage again
+            self.progress.update(self.task, description=f"{self._base} | {kind}")
             return
         if rec is not None:
             self.progress.console.print(

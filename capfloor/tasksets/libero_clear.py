@@ -96,14 +96,13 @@ def _surface(scene: Scene, name: str, shift: np.ndarray) -> tuple[int, float]:
     return (int(scene.m.body_rootid[scene.m.geom_bodyid[geom]]) if geom >= 0 else -1), height
 
 
-def _ray_down(scene: Scene, name: str, shift: np.ndarray, above: float = 0.05) -> tuple[int, float]:
+def _ray_down(scene: Scene, name: str, shift: np.ndarray, start_z: float | None = None) -> tuple[int, float]:
     """The collision geom under the object's centre moved by ``shift``, and its height there: a ray
-    from ``above`` over the object's top (negative: from inside it)."""
+    down from ``start_z`` (default 5 cm over the object's top; the object's own geoms are passed)."""
     import mujoco
 
-    _, hi = scene.box(name)
     start = scene.pos(name) + shift
-    start[2] = hi[2] + above
+    start[2] = scene.box(name)[1][2] + 0.05 if start_z is None else start_z
     hit = np.array([-1], dtype=np.int32)
     collision = np.array([1, 0, 0, 0, 0, 0], dtype=np.uint8)  # robosuite's collision geoms: group 0
     dist = mujoco.mj_ray(
@@ -161,7 +160,6 @@ def escape_point(scene: Scene, name: str, lift: float) -> tuple[np.ndarray, floa
     The slide is the shortest along one of those axes, at most ESCAPE_MAX, after which the raised box
     meets nothing over it up to ``lift``, and along which it meets no geom it does not touch now; it
     rises SLIDE_LIFT off its support, or less where the overhang is lower than that over it."""
-    lo, hi = scene.box(name)
     axes = _slide_axes(scene, name)
     local = scene.corners(scene.geoms[name]).reshape(-1, 3) @ axes  # the object's extent in that frame
     l_lo, l_hi = local.min(axis=0), local.max(axis=0)
@@ -200,8 +198,8 @@ def _slide_axes(scene: Scene, name: str) -> np.ndarray:
     import mujoco
 
     m = scene.m
-    lo, hi = scene.box(name)
-    geom, _ = _ray_down(scene, name, np.zeros(3), above=lo[2] - hi[2] + 0.01)  # from just over its underside
+    underside = scene.box(name)[0][2]
+    geom, _ = _ray_down(scene, name, np.zeros(3), start_z=underside + 0.01)  # what it stands on
     if geom >= 0:
         body = int(m.geom_bodyid[geom])
         for j in range(m.body_jntadr[body], m.body_jntadr[body] + m.body_jntnum[body]):

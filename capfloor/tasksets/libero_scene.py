@@ -159,39 +159,38 @@ class Scene:
 
     def _wrist_box(self, collide: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
         """The arm's first link with collision geoms above the gripper (the Panda's link 6: 20 cm over the
-        grip site, reaching 12 cm back towards the base) as an oriented box: ``(centre relative to the
-        grip site, axes (3, 3) as columns, half sizes (3,), the grip site's azimuth from the robot's
-        base)``, read now (at a reset the hand points down)."""
+        grip site, reaching 12 cm back towards the base) as oriented boxes, one per geom: ``(centres
+        relative to the grip site (K, 3), axes (K, 3, 3) as columns, half sizes (K, 3), the grip site's
+        azimuth from the robot's base)``, read now (at a reset the hand points down)."""
         m = self.m
         body, geoms = int(m.site_bodyid[self.grip_site]), np.zeros(0, dtype=int)
         while body > 0 and len(geoms) == 0:  # up the chain from the hand, past the gripper's own bodies
             if not m.body(body).name.startswith(self.gripper.naming_prefix):
                 geoms = np.flatnonzero(collide & (m.geom_bodyid == body))
             body = int(m.body_parentid[body])
-        if len(geoms) == 0:
-            return np.zeros(3), np.eye(3), np.zeros(3), 0.0
-        g = int(geoms[0])
-        rot = self.d.geom_xmat[g].reshape(3, 3).copy()
-        centre = self.d.geom_xpos[g] + rot @ m.geom_aabb[g, :3]
+        rot = self.d.geom_xmat[geoms].reshape(-1, 3, 3).copy()
+        centres = self.d.geom_xpos[geoms] + np.einsum("kij,kj->ki", rot, m.geom_aabb[geoms, :3])
         eef = self.eef()
-        return centre - eef, rot, m.geom_aabb[g, 3:].copy(), self._azimuth(eef)
+        return centres - eef, rot, m.geom_aabb[geoms, 3:].copy(), self._azimuth(eef)
 
     def _azimuth(self, point: np.ndarray) -> float:
         return float(np.arctan2(point[1] - self.base[1], point[0] - self.base[0]))
 
     def wrist_hits(self, grip: np.ndarray, obstacles: np.ndarray, margin: float = 0.004) -> int:
-        """How many obstacle geoms' boxes the wrist's box overlaps, the hand pointing down with its grip
+        """How many obstacle geoms' boxes the wrist's boxes overlap, the hand pointing down with its grip
         site at ``grip``: the reset pose's wrist turned about the vertical by the change of azimuth from
         the base (the arm's first joint swings it). Boxes, not sample points: a drawer's 6 mm wall
         passes between points spread over a 20 cm link."""
         rel, axes, half, azimuth = self._wrist
-        if not half.any() or len(obstacles) == 0:
+        if len(obstacles) == 0:
             return 0
         turn = self._azimuth(grip) - azimuth
         c, s = np.cos(turn), np.sin(turn)
         spin = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        a_axes, a_centre = spin @ axes, grip + spin @ rel  # columns: the wrist box's axes
-        return int(self.box_overlaps(a_centre, a_axes, half, obstacles, margin).sum())
+        hit = np.zeros(len(obstacles), dtype=bool)
+        for k in range(len(half)):  # columns: the wrist box's axes
+            hit |= self.box_overlaps(grip + spin @ rel[k], spin @ axes[k], half[k], obstacles, margin)
+        return int(hit.sum())
 
     def box_overlaps(
         self, centre: np.ndarray, axes: np.ndarray, half: np.ndarray, geoms: np.ndarray, margin: float = 0.0
@@ -516,13 +515,15 @@ class Scene:
                 hits = int(
                     self.points_in_geoms(gripper_points(p, horizontal[k], MAX_OPENING), obstacles).sum()
                 ) + self.wrist_hits(p, obstacles)
+                grasp = to_body(p, horizontal[k], "top")
+                grasp.cost = float(hits)  # as a rim grasp's: what the open gripper would hit there
                 if centred is None:
                     centred = hits
-                    options.append((hits + rank, to_body(p, horizontal[k], "top")))
+                    options.append((hits + rank, grasp))
                     if hits == 0:
                         break
                 elif hits < centred:
-                    options.append((hits + rank + OFF_CENTRE_COST, to_body(p, horizontal[k], "top")))
+                    options.append((hits + rank + OFF_CENTRE_COST, grasp))
         options.sort(key=lambda item: item[0])
         return [g for _, g in options]
 

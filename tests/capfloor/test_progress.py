@@ -49,3 +49,37 @@ def test_no_plain_lines_on_a_terminal_or_when_switched_off(monkeypatch):
             assert bar._log_thread is None
     monkeypatch.setenv("CAPFLOOR_LOG_EVERY", "0")
     assert _progress(Console(file=io.StringIO(), force_terminal=False)).log_every == 0
+
+
+def test_a_rollout_step_updates_the_search_line_without_rereading_the_study():
+    # The search reports every finished rollout; a full refresh reads every trial from the storage (a
+    # database query on PostgreSQL) and decides the floor again, so rollout steps reuse what it read.
+    import dataclasses
+
+    from capfloor.progress import SearchBar
+    from capfloor.study import resolve_study
+
+    @dataclasses.dataclass
+    class CountingSearch:
+        reads: int = 0
+
+        def records(self):
+            self.reads += 1
+            return []
+
+    cfg = resolve_study(None, "tabletop")
+    with Progress(TextColumn("{task.description}"), console=Console(file=io.StringIO())) as progress:
+        bar, search = SearchBar(cfg, progress), CountingSearch()
+        bar.attach(search)
+        bar.event("evaluate 0001", None)
+        assert search.reads == 2
+        bar.event("evaluate 0001: 3/40 rollouts of inits 0-0, 1/3 successes so far", None)
+        bar.event("evaluate 0001: 4/40 rollouts of inits 0-0, 1/4 successes so far", None)
+        assert search.reads == 2
+        task = progress.tasks[0]
+        assert (
+            task.description
+            == "search tabletop | evaluate 0001: 4/40 rollouts of inits 0-0, 1/4 successes so far"
+        )
+        bar.event("train 0002", None)  # anything else is a full refresh
+        assert search.reads == 3 and progress.tasks[0].description == "search tabletop | train 0002"

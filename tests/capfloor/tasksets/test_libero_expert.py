@@ -290,13 +290,8 @@ def test_expert_keeps_the_wrist_off_the_opened_drawer_when_it_picks_the_bowl(ini
     # best-ranked rim grasps put the arm's wrist link, 20 cm over the fingers, onto the opened drawer's
     # wall (13), and turning the hand down and about the vertical at once, after the drawer's front
     # grasp, folded the elbow onto its joint limit (36): each ran out of the 300 steps.
-    ts = get_taskset("libero_goal")
-    task = ts.tasks[3]
-    env = ts.make_env(task, cameras=False)
-    expert = ts.make_expert(env)
-    try:
-        env.reset(init)
-        expert.reset()
+    task = get_taskset("libero_goal").tasks[3]
+    with _expert_at_eval_init("libero_goal", 3, init=init) as (env, expert):
         m = expert.scene.m
         wrist = [g for g in range(m.ngeom) if m.body(m.geom_bodyid[g]).name == "robot0_link6"]
         touched, success = False, False
@@ -308,8 +303,6 @@ def test_expert_keeps_the_wrist_off_the_opened_drawer_when_it_picks_the_bowl(ini
                 break
         assert success, f"phases {expert.history}"
         assert "back_off" not in expert.history and not touched
-    finally:
-        env.close()
 
 
 @libero
