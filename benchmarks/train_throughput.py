@@ -9,6 +9,9 @@ resolution (images 144, crops 128):
   default malloc, which maps every buffer over 32 MiB afresh).
 - ``after``: the step ``capfloor train`` takes by default now (fused AdamW, freed memory kept in the
   heap: :mod:`capfloor.cpu_memory`).
+- ``no_history_grad`` (with ``--with-no-history-grad``): the ``after`` step with the older
+  observation frames encoded without autograd (``--no-history-grad``; not the default: it lowers
+  closed-loop success, ``benchmarks/train_loss_band.py``).
 - ``bf16`` (with ``--with-bf16``): the ``after`` step with the forward under CPU autocast to
   bfloat16 (what AVX512-BF16 or AMX hardware would speed up; emulated elsewhere).
 - ``compile`` (with ``--with-compile``): the step with :meth:`MinervaPolicy.compile_hot_paths`,
@@ -90,9 +93,10 @@ def _measure(args, name: str, dataset: str, image_size: int, crop_size: int, thr
     }
 
 
-def _step_fn(policy, fused_adamw: bool, bf16: bool = False):
+def _step_fn(policy, fused_adamw: bool, bf16: bool = False, history_grad: bool = True):
     """One optimiser step as ``capfloor.train.train`` takes it (loss, backward, clip at 10, AdamW);
     ``bf16``: the forward under CPU autocast to bfloat16 (convolutions and matmuls in bf16)."""
+    policy.history_grad = history_grad
     optimizer = torch.optim.AdamW(
         policy.parameters(), lr=1e-4, weight_decay=1e-4, **({"fused": True} if fused_adamw else {})
     )
@@ -139,6 +143,7 @@ def _time_variants(spec: dict) -> dict:
         "before": lambda: _step_fn(policy(), fused_adamw=False),
         "after": lambda: _step_fn(policy(), fused_adamw=True),
         "bf16": lambda: _step_fn(policy(), fused_adamw=True, bf16=True),
+        "no_history_grad": lambda: _step_fn(policy(), fused_adamw=True, history_grad=False),
         "compile": lambda: _step_fn(policy().compile_hot_paths(), fused_adamw=True),
     }
     variants = {key: make[key]() for key in spec["variants"]}
@@ -176,7 +181,9 @@ def _compare(args, name: str, dataset: str, image_size: int, crop_size: int, thr
         "rounds": 1,
     }
     groups = [{"variants": ["before"], "retain_memory": False}]
-    groups.append({"variants": ["after"] + (["bf16"] if args.with_bf16 else []), "retain_memory": True})
+    after = ["after"] + (["bf16"] if args.with_bf16 else [])
+    after += ["no_history_grad"] if args.with_no_history_grad else []
+    groups.append({"variants": after, "retain_memory": True})
     runs: dict[str, dict] = {}
 
     def child(extra: dict) -> None:
@@ -223,7 +230,7 @@ def _compare(args, name: str, dataset: str, image_size: int, crop_size: int, thr
     out["cpu_speedup"] = round(
         out["before"]["main_thread_cpu_ms_per_step"] / out["after"]["main_thread_cpu_ms_per_step"], 3
     )
-    for key in ("compile", "bf16"):
+    for key in ("compile", "bf16", "no_history_grad"):
         if key in out:
             out[f"{key}_speedup"] = round(out[key]["samples_per_s"] / out["before"]["samples_per_s"], 3)
     out.update({"load_avg_before": round(load0, 2), "load_avg_after": round(os.getloadavg()[0], 2)})
@@ -248,6 +255,11 @@ def main() -> None:
     parser.add_argument("--with-compile", action="store_true", help="--compare: also time --compile")
     parser.add_argument(
         "--with-bf16", action="store_true", help="--compare: also time bf16 CPU autocast (AVX512-BF16/AMX)"
+    )
+    parser.add_argument(
+        "--with-no-history-grad",
+        action="store_true",
+        help="--compare: also time the step with the older frames encoded without autograd",
     )
     parser.add_argument("--skip", type=int, default=5, help="warm-up steps left out of the rates")
     parser.add_argument("--threads", default=None, help="torch thread counts (default: 2 with --compare)")

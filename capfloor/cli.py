@@ -252,6 +252,12 @@ def train_command(
     compile_model: bool = typer.Option(
         False, "--compile/--no-compile", help="torch.compile the loss and backward (compiles first)."
     ),
+    history_grad: bool = typer.Option(
+        True,
+        "--history-grad/--no-history-grad",
+        help="Gradients through the older observation frames' encoding (off: 1.3x faster at 64 px, "
+        "but lower success).",
+    ),
 ):
     """Train a MINERVA policy on a task set's demos; resumes if --out holds an unfinished run."""
     from capfloor.tasksets import get_taskset
@@ -272,6 +278,7 @@ def train_command(
         device=device,
         view_map=_parse_view_map(view_map),
         compile=compile_model,
+        history_grad=history_grad,
     )
     _run_training(cfg, out, quiet)
 

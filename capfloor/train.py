@@ -211,6 +211,7 @@ def train(cfg: TrainConfig, out_dir: Path, progress: bool = True) -> Path:
     policy = MinervaPolicy(model_cfg)
     policy.set_normalization(data.stats)
     policy.to(device).train()
+    policy.history_grad = cfg.history_grad
     n_params = count_parameters(policy)["total"]
     if cfg.compile:
         policy.compile_hot_paths()  # compiles at the first step; state-dict keys stay those of policy

@@ -137,6 +137,7 @@ def save_model(out_dir: Path, policy, task_map: dict[int, str], extra: dict[str,
 def check_resume_config(out_dir: Path, cfg: TrainConfig) -> None:
     saved = json.loads((out_dir / "train_config.json").read_text())
     now = json.loads(json.dumps(cfg.to_dict()))
+    saved.setdefault("history_grad", True)  # runs from before the option trained with it
     diff = sorted(
         k for k in set(saved) | set(now) if k not in RESUME_FREE_FIELDS and saved.get(k) != now.get(k)
     )

@@ -67,6 +67,10 @@ class TrainConfig:
             float rounding, checkpoints unchanged. Off by default: measured on a shared 2-core CPU
             (``benchmarks/train_throughput.py --compare``) it trained only 1.1-1.3x faster after a
             compile of many minutes that every new model width pays again.
+        history_grad: backpropagate into the encoder through the older observation frames too
+            (:attr:`MinervaPolicy.history_grad`; the default). False encodes them without autograd:
+            measured on the tabletop recipe, 1.3x the samples/s at 64 px, but 65% against 73%
+            closed-loop success over three seeds at 2,000 steps (README, "Training speed").
     """
 
     tasks: str
@@ -88,6 +92,7 @@ class TrainConfig:
     log_every: int = 50
     view_map: dict[str, str] | None = None
     compile: bool = False
+    history_grad: bool = True
 
     def __post_init__(self) -> None:
         for name in ("steps", "batch_size", "checkpoint_every", "log_every"):
@@ -123,8 +128,9 @@ class TrainConfig:
                 raise CapfloorError(
                     f"TrainConfig.suite_weights has non-positive weights {bad} (use numbers > 0)"
                 )
-        if not isinstance(self.compile, bool):
-            raise CapfloorError(f"TrainConfig.compile={self.compile!r} must be true or false")
+        for name in ("compile", "history_grad"):
+            if not isinstance(getattr(self, name), bool):
+                raise CapfloorError(f"TrainConfig.{name}={getattr(self, name)!r} must be true or false")
         if not (self.device in ("auto", "cpu", "cuda") or self.device.startswith("cuda:")):
             raise CapfloorError(f"TrainConfig.device={self.device!r} must be auto, cpu, cuda or cuda:N")
         if self.teacher is not None and not (Path(self.teacher) / "config.json").is_file():

@@ -116,6 +116,14 @@ class _FoldedBN:
         return self._value
 
 
+def _batch_norm(bn: nn.BatchNorm2d, x: torch.Tensor, update_stats: bool) -> torch.Tensor:
+    """``bn(x)``; in train mode with ``update_stats=False``, normalised with the batch's statistics
+    and no running statistic updated."""
+    if update_stats or not bn.training:
+        return bn(x)
+    return F.batch_norm(x, None, None, bn.weight, bn.bias, True, 0.0, bn.eps)
+
+
 def _conv(conv: nn.Conv2d, x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None) -> torch.Tensor:
     return F.conv2d(x, weight, bias, conv.stride, conv.padding, conv.dilation, conv.groups)
 
@@ -146,11 +154,13 @@ class _FiLMResBlock(nn.Module):
         nn.init.zeros_(self.film.bias)
         self._folded = _FoldedBN()
 
-    def forward(self, x: torch.Tensor, cond: torch.Tensor, fold_bn: bool = False) -> torch.Tensor:
-        """``fold_bn``: eval-mode inference without autograd (see :class:`VisionEncoder`)."""
+    def forward(
+        self, x: torch.Tensor, cond: torch.Tensor, fold_bn: bool = False, update_stats: bool = True
+    ) -> torch.Tensor:
+        """``fold_bn``: eval-mode inference without autograd; ``update_stats``: see :class:`VisionEncoder`."""
         gamma, beta = self.film(cond).unsqueeze(-1).unsqueeze(-1).chunk(2, dim=1)  # (N, C, 1, 1) each
         if not fold_bn:
-            h = torch.addcmul(beta, self.norm(self.dw(x)), 1.0 + gamma)
+            h = torch.addcmul(beta, _batch_norm(self.norm, self.dw(x), update_stats), 1.0 + gamma)
             return x + self.pw(F.silu(h))
         # BatchNorm folded into the depthwise conv, in-place activation and residual
         h = torch.addcmul(beta, _conv(self.dw, x, *self._folded(self.dw, self.norm)), 1.0 + gamma)
@@ -164,10 +174,12 @@ class _ConvBNAct(nn.Sequential):
         super().__init__(*convs, nn.BatchNorm2d(convs[-1].out_channels), nn.SiLU())
         self._folded = _FoldedBN()
 
-    def forward(self, x: torch.Tensor, fold_bn: bool = False) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, fold_bn: bool = False, update_stats: bool = True) -> torch.Tensor:
+        *convs, bn, act = list(self)
         if not fold_bn:
-            return super().forward(x)
-        *convs, bn, _ = list(self)
+            for conv in convs:
+                x = conv(x)
+            return act(_batch_norm(bn, x, update_stats))
         for conv in convs[:-1]:
             x = conv(x)
         last = convs[-1]
@@ -211,6 +223,8 @@ class VisionEncoder(nn.Module):
 
     ``fold_bn=True`` folds every BatchNorm into the conv before it and uses in-place activations:
     valid only in eval mode with autograd off (the policy passes it under ``torch.inference_mode``).
+    ``update_stats=False`` (train mode): the BatchNorms normalise with the batch's statistics but
+    leave their running statistics as they are (the policy's no-grad pass over older frames).
     The caller decides, not the module, so that a traced or compiled graph has no mode check in it.
     """
 
@@ -230,7 +244,9 @@ class VisionEncoder(nn.Module):
         self.keypoints = _SpatialSoftmax(c_prev, cfg.n_keypoints)
         self.proj = nn.ModuleList(nn.Linear(2 * cfg.n_keypoints, cfg.view_feature_dim) for _ in cfg.views)
 
-    def forward(self, images: torch.Tensor, task_embed: torch.Tensor, fold_bn: bool = False) -> torch.Tensor:
+    def forward(
+        self, images: torch.Tensor, task_embed: torch.Tensor, fold_bn: bool = False, update_stats: bool = True
+    ) -> torch.Tensor:
         """images (M, V, 3, S, S) float in [0, 1]; task_embed (M, E) -> (M, V, F)."""
         m, v = images.shape[:2]
         cond = (task_embed[:, None, :] + self.view_embed[None]).reshape(m * v, -1)  # (M*V, E)
@@ -238,11 +254,11 @@ class VisionEncoder(nn.Module):
         x = (images.reshape(m * v, *images.shape[2:]) * 2.0 - 1.0).contiguous(
             memory_format=torch.channels_last
         )
-        x = self.stem(x, fold_bn)
+        x = self.stem(x, fold_bn, update_stats)
         for down, blocks in zip(self.downs, self.stages, strict=True):
-            x = x if isinstance(down, nn.Identity) else down(x, fold_bn)
+            x = x if isinstance(down, nn.Identity) else down(x, fold_bn, update_stats)
             for block in blocks:
-                x = block(x, cond, fold_bn)
+                x = block(x, cond, fold_bn, update_stats)
         kp = self.keypoints(x).reshape(m, v, -1)  # (M, V, 2K)
         return torch.stack([proj(kp[:, i]) for i, proj in enumerate(self.proj)], dim=1)  # (M, V, F)
 

@@ -71,7 +71,17 @@ class MinervaPolicy(nn.Module):
         config: the architecture and objective.
         seed: when given, parameters are initialised from this seed without touching the global RNG
             (same seed, same weights); otherwise from the global torch RNG.
+
+    Attributes:
+        history_grad: whether the training loss backpropagates into the encoder through the older
+            observation frames too (default True). False encodes the older frames without autograd,
+            in a pass of their own, which halves the encoder's backward at ``n_obs_steps=2``; their
+            features still condition the head. Measured at 64 px (``benchmarks/train_loss_band.py``):
+            1.3x faster, but 8 points lower closed-loop success. A training option, not part of the
+            architecture: it is not saved with the weights.
     """
+
+    history_grad: bool = True
 
     def __init__(self, config: MinervaConfig, seed: int | None = None):
         super().__init__()
@@ -343,7 +353,7 @@ class MinervaPolicy(nn.Module):
         images, state, task = inputs["images"], inputs["state"], inputs["task"]
         valid, weight = inputs["valid"], inputs["weight"]
         crops = preprocess_images(images, cfg.image_size, cfg.crop_size, False, None, noise["offsets"])
-        features = self._encode_crops(crops, task)
+        features = self._encode_crops_for_loss(crops, task)
         cond = self._conditioning(features, state, task)
         target_actions = self.normalize_action(inputs["actions"])
         terms = self.head.loss_terms(cond, target_actions, noise["head"])
@@ -421,7 +431,8 @@ class MinervaPolicy(nn.Module):
                 t_crops = crops  # the same view of the observation the student saw
             else:
                 t_crops = preprocess_images(images, tcfg.image_size, tcfg.crop_size, False, None)
-            t_cond = teacher._conditioning(teacher._encode_crops(t_crops, task), state, task)
+            t_feats = teacher._encode_crops_for_loss(t_crops, task)  # as it would encode them in training
+            t_cond = teacher._conditioning(t_feats, state, task)
             if cfg.head == "flow":
                 t_target = teacher.head.velocity(terms["x_tau"], terms["tau"], t_cond).float()
             else:
@@ -435,12 +446,25 @@ class MinervaPolicy(nn.Module):
             err = (pred - t_target).abs()
         return _masked_mean(err, valid, weight)
 
-    def _encode_crops(self, crops: torch.Tensor, task: torch.Tensor, fold_bn: bool = False) -> torch.Tensor:
+    def _encode_crops_for_loss(self, crops: torch.Tensor, task: torch.Tensor) -> torch.Tensor:
+        """(B, T, V, 3, S, S) crops -> (B, T, V, F) in train mode; unless :attr:`history_grad`, the
+        older T - 1 frames are encoded without autograd, in a pass of their own whose BatchNorms
+        normalise with its batch statistics and leave the running statistics to the newest frames."""
+        if self.history_grad or crops.shape[1] == 1:
+            return self._encode_crops(crops, task)
+        with torch.no_grad():
+            older = self._encode_crops(crops[:, :-1], task, update_stats=False)
+        return torch.cat([older, self._encode_crops(crops[:, -1:], task)], dim=1)
+
+    def _encode_crops(
+        self, crops: torch.Tensor, task: torch.Tensor, fold_bn: bool = False, update_stats: bool = True
+    ) -> torch.Tensor:
         """(B, T, V, 3, S, S) float crops -> (B, T, V, F)."""
         b, t = crops.shape[:2]
         task_e = self.task_embed(task)  # (B, E)
         task_e = task_e[:, None, :].expand(b, t, -1).reshape(b * t, -1)
-        feats = self.encoder(crops.reshape(b * t, *crops.shape[2:]), task_e, fold_bn)  # (B*T, V, F)
+        images = crops.reshape(b * t, *crops.shape[2:])
+        feats = self.encoder(images, task_e, fold_bn, update_stats)  # (B*T, V, F)
         return feats.reshape(b, t, *feats.shape[1:])
 
     def _fold_bn(self) -> bool:

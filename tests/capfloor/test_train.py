@@ -105,6 +105,27 @@ def test_resume_after_a_failure_continues_bit_identically(tiny_root, tmp_path, m
     assert len(straight) == 8 and resumed == straight
 
 
+def test_history_grad_reaches_the_policy_and_older_runs_resume_with_it(tiny_root, tmp_path):
+    from capfloor.train_checkpoint import check_resume_config
+
+    train(_config(tiny_root, steps=3, history_grad=False), tmp_path / "newest", progress=False)
+    train(_config(tiny_root, steps=3), tmp_path / "every", progress=False)
+    newest, every = _losses(tmp_path / "newest"), _losses(tmp_path / "every")
+    assert newest[0] != every[0]  # the same seed and batches; BatchNorm sees the frames apart or together
+    with pytest.raises(CapfloorError, match="history_grad differ"):
+        check_resume_config(tmp_path / "every", _config(tiny_root, steps=3, history_grad=False))
+
+    # a run directory written before the option existed trained with gradients through every frame
+    legacy = tmp_path / "legacy"
+    legacy.mkdir()
+    saved = _config(tiny_root).to_dict()
+    del saved["history_grad"]
+    (legacy / "train_config.json").write_text(json.dumps(saved))
+    check_resume_config(legacy, _config(tiny_root))
+    with pytest.raises(CapfloorError, match="history_grad differ"):
+        check_resume_config(legacy, _config(tiny_root, history_grad=False))
+
+
 def test_distillation_adds_the_teacher_term(tiny_root, tmp_path):
     teacher = train(_config(tiny_root, head="flow", steps=4), tmp_path / "teacher", progress=False)
     student = build_model_config("0.5", TinyTaskSet(), base=_config(tiny_root, head="flow").model)
@@ -137,6 +158,7 @@ def test_long_horizon_suites_weigh_3x_below_1m_parameters():
         ({"suite_weights": {"long": 0}}, "suite_weights"),
         ({"device": "tpu"}, "device='tpu'"),
         ({"compile": "yes"}, "compile='yes'"),
+        ({"history_grad": 0}, "history_grad=0"),
         ({"teacher": "no/such/ckpt"}, "teacher checkpoint 'no/such/ckpt' not found"),
     ],
 )

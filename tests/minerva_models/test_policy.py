@@ -262,3 +262,49 @@ def test_folded_inference_matches_unfolded_eval():
         policy.encoder.stem[0].weight.mul_(2.0)
     with torch.inference_mode():  # the fold is recomputed after the weights change
         assert not torch.allclose(policy.encode_frames(batch["observation.images"], task), folded, atol=1e-3)
+
+
+def _encoder_calls(policy: MinervaPolicy, batch: dict) -> tuple[list[tuple[int, bool]], dict, float]:
+    """One training loss + backward: (images, output requires grad) per encoder pass, the BatchNorm
+    running statistics after it, and the loss."""
+    calls: list[tuple[int, bool]] = []
+    hook = policy.encoder.register_forward_hook(
+        lambda module, args, out: calls.append((args[0].shape[0], out.requires_grad))
+    )
+    try:
+        loss = policy.compute_loss(batch)["loss"]
+        loss.backward()
+    finally:
+        hook.remove()
+    stats = {
+        k: v.clone() for k, v in policy.state_dict().items() if k.endswith(("running_mean", "running_var"))
+    }
+    return calls, stats, float(loss)
+
+
+@pytest.mark.parametrize("history_grad", [False, True])
+def test_older_frames_get_no_gradient_or_statistics_unless_history_grad(history_grad):
+    cfg = tiny_config(head="l1")
+    batch = tiny_batch(cfg, b=4)
+    older_changed = dict(batch)
+    older_changed["observation.images"] = batch["observation.images"].clone()
+    older_changed["observation.images"][:, :-1] = 255 - older_changed["observation.images"][:, :-1]
+
+    runs = []
+    for b in (batch, older_changed):
+        policy = MinervaPolicy(cfg, seed=0)
+        policy.set_normalization(STATS)
+        policy.train().history_grad = history_grad
+        torch.manual_seed(0)
+        runs.append(_encoder_calls(policy, b))
+    (calls, stats, loss), (_, stats_changed, loss_changed) = runs
+    assert loss != loss_changed  # the older frames condition the head either way
+    same_stats = all(torch.equal(stats[k], stats_changed[k]) for k in stats)
+    if history_grad:
+        assert calls == [(4 * cfg.n_obs_steps, True)]
+        assert not same_stats  # the older frames entered the running statistics
+    else:
+        # the older frames in a pass of their own without autograd, then the newest with it; only the
+        # newest frames move BatchNorm's running statistics
+        assert calls == [(4 * (cfg.n_obs_steps - 1), False), (4, True)]
+        assert same_stats

@@ -146,6 +146,11 @@ def test_forward_is_the_minerva_loss_of_the_same_batch_and_leaves_the_batch_alon
     assert all(g is not None for g in grads) and any(float(g.abs().sum()) > 0 for g in grads)
 
 
+def test_history_grad_reaches_the_model():
+    assert _policy().model.history_grad is True
+    assert _policy(history_grad=False).model.history_grad is False
+
+
 def test_select_action_looks_tasks_up_by_name_and_starts_from_the_first_chunk():
     policy = _policy()
     policy.eval()

@@ -71,6 +71,8 @@ class MinervaConfig(PreTrainedConfig):
         n_action_steps: actions executed per chunk for ``chunking``, ``bid`` and ``rtc``.
         optimizer_*, scheduler_*: AdamW with linear warm-up and cosine decay, as ``capfloor train``
             (lerobot shortens the schedule to the run's ``--steps`` when that is shorter).
+        history_grad: backpropagate into the encoder through the older observation frames too
+            (``minerva_models.MinervaPolicy.history_grad``; on, as in ``capfloor train``).
     """
 
     preset: str | None = None
@@ -125,6 +127,7 @@ class MinervaConfig(PreTrainedConfig):
     scheduler_warmup_steps: int = 500
     scheduler_decay_steps: int = 30_000
     scheduler_decay_lr: float = 0.0
+    history_grad: bool = True
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -60,6 +60,7 @@ class MinervaPolicy(PreTrainedPolicy):
         if not config.task_instructions and dataset_meta is not None:
             config.task_instructions = dataset_task_instructions(dataset_meta)
         self.model = mm.MinervaPolicy(config.model_config())
+        self.model.history_grad = config.history_grad
         self._task_ids = {normalize_instruction(t): i for i, t in enumerate(config.task_instructions)}
         kwargs = (
             {"coeff": config.temporal_ensemble_coeff}
