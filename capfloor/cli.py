@@ -255,7 +255,7 @@ def train_command(
     history_grad: bool = typer.Option(
         True,
         "--history-grad/--no-history-grad",
-        help="Gradients through the older observation frames' encoding (off: 1.3x faster at 64 px, "
+        help="Gradients through the older observation frames' encoding (off: 1.3-1.7x faster at 64 px, "
         "but lower success).",
     ),
 ):

@@ -69,7 +69,7 @@ class TrainConfig:
             compile of many minutes that every new model width pays again.
         history_grad: backpropagate into the encoder through the older observation frames too
             (:attr:`MinervaPolicy.history_grad`; the default). False encodes them without autograd:
-            measured on the tabletop recipe, 1.3x the samples/s at 64 px, but 65% against 73%
+            measured on the tabletop recipe, 1.3-1.7x the samples/s at 64 px, but 65% against 73%
             closed-loop success over three seeds at 2,000 steps (README, "Training speed").
     """
 

@@ -77,7 +77,7 @@ class MinervaPolicy(nn.Module):
             observation frames too (default True). False encodes the older frames without autograd,
             in a pass of their own, which halves the encoder's backward at ``n_obs_steps=2``; their
             features still condition the head. Measured at 64 px (``benchmarks/train_loss_band.py``):
-            1.3x faster, but 8 points lower closed-loop success. A training option, not part of the
+            1.3-1.7x faster, but 8 points lower closed-loop success. A training option, not part of the
             architecture: it is not saved with the weights.
     """
 
