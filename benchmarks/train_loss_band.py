@@ -44,12 +44,12 @@ def _cli(*args: str) -> list[str]:
     return [sys.executable, "-c", "from capfloor.cli import main; main()", *args]
 
 
-def _run(cmd: list[str], core: int | None, log: Path) -> None:
+def _run(cmd: list[str], core: int, log: Path) -> None:
+    """``cmd`` on one torch thread, pinned to ``core`` where the OS can pin, its output in ``log``."""
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    if core is not None and hasattr(os, "sched_setaffinity"):
-        cmd = ["taskset", "-c", str(core), *cmd]
+    pin = (lambda: os.sched_setaffinity(0, {core})) if hasattr(os, "sched_setaffinity") else None
     with log.open("w") as out:
-        subprocess.run(cmd, env=env, stdout=out, stderr=subprocess.STDOUT, check=True)
+        subprocess.run(cmd, env=env, stdout=out, stderr=subprocess.STDOUT, check=True, preexec_fn=pin)
 
 
 def _curve(run_dir: Path) -> tuple[dict[int, float], dict]:
@@ -85,15 +85,14 @@ def main() -> None:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     if args.dataset is None:  # record the default demos once, before the parallel runs race for them
-        _run(
-            _cli("train", "--steps", "1", "--batch-size", "2", "--out", str(out / "_record")),
-            None,
-            out / "_record.log",
-        )
+        from capfloor.demos import default_demos_study, ensure_demos
+        from capfloor.tasksets import get_taskset
+
+        taskset = get_taskset("tabletop")
+        ensure_demos(default_demos_study("tabletop", taskset), taskset)
 
     jobs = [(name, seed) for seed in seeds for name in variants]
-    cores = list(range(args.jobs))
-    free = list(cores)
+    free = list(range(args.jobs))  # the cores no run holds
 
     def job(item: tuple[str, int]) -> None:
         name, seed = item

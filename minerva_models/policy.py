@@ -76,8 +76,9 @@ class MinervaPolicy(nn.Module):
         history_grad: whether the training loss backpropagates into the encoder through the older
             observation frames too (default True). False encodes the older frames without autograd,
             in a pass of their own, which halves the encoder's backward at ``n_obs_steps=2``; their
-            features still condition the head. Measured at 64 px (``benchmarks/train_loss_band.py``):
-            1.3-1.7x faster, but 8 points lower closed-loop success. A training option, not part of the
+            features still condition the head. Measured at 64 px: 1.3-1.7x the samples/s
+            (``benchmarks/train_throughput.py``), but 8 points lower closed-loop success
+            (``benchmarks/train_loss_band.py``). A training option, not part of the
             architecture: it is not saved with the weights.
     """
 
