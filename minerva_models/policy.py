@@ -80,9 +80,15 @@ class MinervaPolicy(nn.Module):
             (``benchmarks/train_throughput.py``), but 8 points lower closed-loop success
             (``benchmarks/train_loss_band.py``). A training option, not part of the
             architecture: it is not saved with the weights.
+        fold_batchnorm: whether eval-mode inference under ``torch.inference_mode`` folds every
+            BatchNorm into the conv before it (default True, what the executors and ``capfloor bench``
+            run). False runs the BatchNorms as separate ops: the same function, rounded differently,
+            which is the float-noise baseline that ``benchmarks/onnx_rollouts.py`` compares the ONNX
+            runtime's rollouts against.
     """
 
     history_grad: bool = True
+    fold_batchnorm: bool = True
 
     def __init__(self, config: MinervaConfig, seed: int | None = None):
         super().__init__()
@@ -471,7 +477,7 @@ class MinervaPolicy(nn.Module):
     def _fold_bn(self) -> bool:
         """Fold BatchNorms into the convs: eval mode under ``torch.inference_mode`` (executors, bench),
         where no statistic updates and no gradients can be missed."""
-        return not self.training and torch.is_inference_mode_enabled()
+        return self.fold_batchnorm and not self.training and torch.is_inference_mode_enabled()
 
     def _draw_crop_offsets(
         self, b: int, generator: torch.Generator | None

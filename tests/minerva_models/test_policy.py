@@ -264,6 +264,27 @@ def test_folded_inference_matches_unfolded_eval():
         assert not torch.allclose(policy.encode_frames(batch["observation.images"], task), folded, atol=1e-3)
 
 
+def test_fold_batchnorm_false_runs_the_unfolded_ops_under_inference_mode():
+    cfg = tiny_config(head="l1")
+    policy = MinervaPolicy(cfg, seed=0)
+    policy.compute_loss(tiny_batch(cfg))  # non-trivial BatchNorm running statistics
+    policy.eval()
+    batch = tiny_batch(cfg, seed=1)
+    images, task = batch["observation.images"], batch["task_index"]
+    with torch.no_grad():
+        plain = policy.encode_frames(images, task)
+    policy.fold_batchnorm = False
+    with torch.inference_mode():
+        unfolded = policy.encode_frames(images, task)
+    assert policy.encoder.stem._folded._key is None  # nothing was folded
+    assert torch.equal(unfolded, plain)  # the very ops of the plain eval path
+    policy.fold_batchnorm = True
+    with torch.inference_mode():
+        folded = policy.encode_frames(images, task)
+    assert policy.encoder.stem._folded._key is not None
+    assert torch.allclose(folded, plain, atol=1e-5)
+
+
 def _encoder_calls(policy: MinervaPolicy, batch: dict) -> tuple[list[tuple[int, bool]], dict, float]:
     """One training loss + backward: (images, output requires grad) per encoder pass, the BatchNorm
     running statistics after it, and the loss."""
