@@ -9,6 +9,7 @@ task's ``max_steps``, and optionally writes the rollout as an mp4. :data:`WORKER
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -41,11 +42,14 @@ def worker_init(
     policy_ids: list[int] | None = None,
     executor_kwargs: dict[str, Any] | None = None,
     onnx_dir: str | None = None,
+    setup: Callable[[dict[str, Any]], None] | None = None,
 ) -> None:
     """Runs once in each spawned worker: one torch thread, load the policy and the task set
     (``onnx_dir``: run the checkpoint's ONNX export there with ONNX Runtime, one thread).
 
     ``policy_ids[i]`` is the embedding row task ``i`` runs with (default: ``tasks[i].task_id``).
+    ``setup`` (a picklable function) is called last with :data:`WORKER`, e.g. to set an option on the
+    loaded policy.
     """
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     os.environ.setdefault("MKL_NUM_THREADS", "1")
@@ -75,6 +79,8 @@ def worker_init(
             policy = OnnxPolicy(onnx_dir, threads=1)
         WORKER["policy"] = policy
         WORKER["data_resolution"] = (info.extra or {}).get("data_resolution")
+    if setup is not None:
+        setup(WORKER)
 
 
 def _write_video(path: Path, frames: list, fps: int) -> None:

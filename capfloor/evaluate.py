@@ -113,6 +113,9 @@ class Evaluator:
         options: the strategy, its knobs and the permutation probe (:class:`EvalOptions`).
         runtime: ``torch``, or ``onnx``: the checkpoint is exported to ONNX once (into a temporary
             directory removed at :meth:`close`) and every worker runs it with ONNX Runtime.
+        worker_setup: a picklable function each worker calls with its state (:data:`WORKER
+            <capfloor.eval_worker.WORKER>`) once the policy is loaded (``benchmarks/onnx_rollouts.py``
+            unfolds the policy's BatchNorms with it).
     """
 
     def __init__(
@@ -125,6 +128,7 @@ class Evaluator:
         progress: bool = True,
         options: EvalOptions | None = None,
         runtime: str = "torch",
+        worker_setup: Callable[[dict], None] | None = None,
     ):
         from capfloor.tasksets import get_taskset
 
@@ -175,6 +179,7 @@ class Evaluator:
                 self.policy_ids,
                 self.options.executor_kwargs(),
                 onnx_dir,
+                worker_setup,
             ),
         )
 

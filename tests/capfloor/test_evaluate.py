@@ -204,6 +204,24 @@ def test_tasks_sharing_an_instruction_run_with_their_shared_id(tmp_path, monkeyp
     assert rows == [0, 1, 0]
 
 
+def test_each_worker_runs_the_evaluators_worker_setup_on_its_loaded_state(tmp_path):
+    """``worker_setup`` reaches every worker after the policy is loaded: one that drops the policy
+    turns the untrained checkpoint's rollouts into the scripted expert's, episode for episode."""
+    import operator
+
+    from capfloor.tasksets import get_taskset
+
+    full = get_taskset("tabletop")
+    checkpoint = _checkpoint(tmp_path / "ck", {t.task_id: t.instruction for t in full.tasks})
+    drop_policy = operator.methodcaller("__setitem__", "policy", None)  # picklable for spawn
+    runs = {}
+    for name, setup in (("plain", None), ("dropped", drop_policy)):
+        with Evaluator(checkpoint, "tabletop", workers=2, progress=False, worker_setup=setup) as ev:
+            runs[name] = ev.run(range(2), tasks=[0]).episodes
+    assert runs["dropped"] == _expert_directly("tabletop", [0], range(2))
+    assert runs["plain"] != runs["dropped"]  # the untrained policy does not roll out as the expert
+
+
 def test_a_pooled_checkpoint_runs_on_one_suite_by_instruction(tmp_path):
     from capfloor.tasksets import get_taskset
 
