@@ -549,7 +549,7 @@ def load_run(
 
 
 def _latency_lines(rep: FloorReport) -> list[str]:
-    """The floor's deployment cost, from ``floor/latency.json`` (written when the search ended)."""
+    """The floor's deployment cost, from ``floor/latency.json`` (written when the search stopped)."""
     lat = rep.latency
     if not lat:
         return []
@@ -579,9 +579,10 @@ def report_run(run_dir: Path, storage: str | None = None, console: Any = None) -
         rep = build_report(cfg, records, params_of)
     except CapfloorError:  # the study's simulator is not installed here: the status without the planner
         rep = build_report(cfg, records)
-    latency = Path(run_dir) / "floor" / "latency.json"
-    if latency.is_file():
-        rep.latency = json.loads(latency.read_text())
+    from capfloor.search.entry import floor_checkpoint, floor_latency_of
+
+    # shown only for the floor named now: a resumed search may have moved it since the measurement
+    rep.latency = floor_latency_of(run_dir, floor_checkpoint(records, cfg, run_dir))
     out = write_report(rep, run_dir)
     print_report(rep, console)
     if console is not None:

@@ -21,7 +21,7 @@ from capfloor.search.runner import Search
 from capfloor.search.storage import ATTR_BACKEND, ATTR_CONFIG, check_task_list, open_storage, quiet_optuna
 from capfloor.study import StudyConfig, study_from_dict
 
-__all__ = ["floor_checkpoint", "measure_floor_latency", "run_search", "run_worker"]
+__all__ = ["floor_checkpoint", "floor_latency_of", "measure_floor_latency", "run_search", "run_worker"]
 
 
 def _worker_entry(
@@ -191,7 +191,10 @@ def run_search(
                 )
             state = search.state()
         bar.refresh()
-    if bench_floor and backend_spec.get("kind") == "train_eval" and state.done:
+    if bench_floor:
+        # done or stopped with a best-so-far floor (trial budget spent): either way the run hands back
+        # a checkpoint, so its deployment cost goes with it; a resumed search re-measures a new floor
+        # (a backend that trains no checkpoints, the oracle's, has none to measure)
         measure_floor_latency(search.records(), cfg, run_dir)
     return state
 
@@ -221,8 +224,25 @@ def measure_floor_latency(
     if ckpt is None:
         return None
     out = Path(run_dir) / "floor"
+    path = out / "latency.json"
+    if floor_latency_of(run_dir, ckpt) is not None:  # measured when this floor's search ended before
+        return path
     print(f"measuring the floor's CPU latency ({ckpt}): ONNX export, then PyTorch and ONNX Runtime")
     result = floor_latency(ckpt, out, steps=steps, warmup=warmup)
-    path = out / "latency.json"
     path.write_text(json.dumps(result, indent=1))
     return path
+
+
+def floor_latency_of(run_dir: Path, checkpoint: Path | None) -> dict[str, Any] | None:
+    """``run_dir/floor/latency.json`` if it measured ``checkpoint``; None if it is missing, unreadable
+    or of an earlier floor (a resumed search moved it)."""
+    path = Path(run_dir) / "floor" / "latency.json"
+    if checkpoint is None or not path.is_file():
+        return None
+    try:
+        latency = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    # by the trial's own tail (trials/KEY/train/checkpoint): the run folder may be named another way
+    measured = Path(str(latency.get("checkpoint", ""))).parts[-4:]
+    return latency if measured == Path(checkpoint).parts[-4:] else None

@@ -424,6 +424,59 @@ def test_a_finished_search_reports_its_floors_latency_and_export(exported_l1, tm
     )
 
 
+def test_a_search_stopped_by_its_trial_budget_measures_its_best_floor_so_far(exported_l1, tmp_path):
+    """A search that ends with its trial budget spent still hands back a checkpoint: run_search
+    measures it (once), and the report shows a measurement only for the floor it names now."""
+    import math
+    import os
+    import shutil
+
+    from capfloor.report import report_run
+    from capfloor.search import PAPER_CURVE, OracleBackend, run_search
+    from capfloor.study import DecisionConfig, EvalBudget, SpaceConfig, StudyConfig
+
+    _, ckpt, out = exported_l1
+    base = OracleBackend().base_params
+    width = (math.sqrt(PAPER_CURVE[0][0] / base), math.sqrt(PAPER_CURVE[-1][0] / base))
+    cfg = StudyConfig(
+        name="spent",
+        tasks="oracle",
+        target=0.95,
+        space=SpaceConfig(base="oracle", width=width),
+        eval=EvalBudget(batch_inits=5, max_inits=50),
+        decision=DecisionConfig(max_trainings=8),
+        seed=5,
+    )
+    run, spec = tmp_path / "run", {"kind": "oracle", "oracle_seed": 5}
+    state = run_search(cfg, run_dir=run, backend_spec=spec, progress=False)
+    assert not state.done and state.reason == "trial budget spent" and state.floor is not None
+    latency = run / "floor" / "latency.json"
+    assert not latency.exists()  # the oracle trains no checkpoint
+    first = min(state.floor.records, key=lambda r: r.seed)
+    floor_ckpt = run / "trials" / first.key / "train" / "checkpoint"
+    shutil.copytree(ckpt, floor_ckpt)
+    shutil.copytree(out, run / "floor" / "onnx")  # the export of these weights (tens of seconds to redo)
+
+    again = run_search(cfg, run_dir=run, backend_spec=spec, progress=False)  # nothing left to train
+    assert again.reason == "trial budget spent" and again.floor.params == state.floor.params
+    measured = json.loads(latency.read_text())
+    assert measured["checkpoint"] == str(floor_ckpt)
+    assert set(measured["ms_per_control_step"]) == {"torch", "onnx"}
+    rep = report_run(run)
+    assert rep.status.startswith("stopped: trial budget spent") and rep.latency == measured
+    assert "latency per control step at 1/2 threads" in (run / "report" / "floor.md").read_text()
+
+    stamp = os.stat(latency).st_mtime_ns
+    run_search(cfg, run_dir=run, backend_spec=spec, progress=False)
+    assert os.stat(latency).st_mtime_ns == stamp  # the same floor is not measured twice
+
+    # a measurement of another floor (before a resumed search moved it) is not shown as this one's
+    other = run / "trials" / "9999" / "train" / "checkpoint"
+    latency.write_text(json.dumps({**measured, "checkpoint": str(other)}))
+    rep = report_run(run)
+    assert rep.latency is None and "latency per control step" not in (run / "report" / "floor.md").read_text()
+
+
 def test_an_untrained_policy_exports_its_task_graph(tmp_path):
     """Zero-initialised FiLM makes many folded biases equal: no exporter pass may merge them away
     (``capfloor bench PRESET --runtime onnx`` exports an untrained preset)."""
