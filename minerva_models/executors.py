@@ -100,6 +100,7 @@ class TemporalEnsembler:
         self.chunk_size = chunk_size
         self.coeff = float(coeff)
         self._chunks: deque[torch.Tensor] = deque(maxlen=chunk_size)
+        self._weights: dict[tuple, tuple[torch.Tensor, torch.Tensor]] = {}  # (n, dtype, device) -> w, sum
 
     def reset(self) -> None:
         self._chunks.clear()
@@ -111,12 +112,16 @@ class TemporalEnsembler:
     def update(self, chunk: torch.Tensor) -> torch.Tensor:
         self._chunks.append(chunk)
         n = len(self._chunks)
-        # the chunk made `age` steps ago predicts the current step at its index `age`
-        preds = torch.stack(
-            [c[:, n - 1 - i] for i, c in enumerate(self._chunks)], dim=1
-        )  # (B, n, A) oldest first
-        w = self.weights(n).to(preds)
-        return (preds * w[None, :, None]).sum(1) / w.sum()
+        # the chunk made `age` steps ago predicts the current step at its index `age`: the
+        # anti-diagonal of (chunk, index) over the first n indices, oldest chunk first
+        stacked = torch.stack(tuple(self._chunks), dim=1)[:, :, :n]  # (B, n, n, A)
+        preds = stacked.flip(2).diagonal(dim1=1, dim2=2).transpose(1, 2).contiguous()  # (B, n, A)
+        key = (n, preds.dtype, preds.device)
+        if key not in self._weights:  # a control loop's steps reuse them
+            w = self.weights(n).to(preds)
+            self._weights[key] = (w[None, :, None], w.sum())
+        w, total = self._weights[key]
+        return (preds * w).sum(1) / total
 
 
 class Executor:
@@ -206,13 +211,17 @@ class Executor:
             key = f"observation.images.{view}"
             if key not in obs:
                 raise MinervaError(f"observation has no {key!r} (keys: {sorted(obs)})")
-            img = torch.as_tensor(np.asarray(obs[key]))
-            if img.ndim == 3:
-                img = img[None]
-            if img.shape[-1] == 3:  # (B, H, W, 3) -> (B, 3, H, W)
-                img = img.permute(0, 3, 1, 2)
-            views.append(img)
-        frame = torch.stack(views, dim=1).to(dev)  # (B, V, 3, H, W)
+            img = np.asarray(obs[key])
+            views.append(img[None] if img.ndim == 3 else img)
+        if all(v.shape == views[0].shape for v in views):  # one copy: stack, then the layout
+            frame = torch.from_numpy(np.stack(views, axis=1))  # (B, V, ...)
+            if frame.shape[-1] == 3:  # (B, V, H, W, 3) -> (B, V, 3, H, W)
+                frame = frame.permute(0, 1, 4, 2, 3)
+            frame = frame.contiguous().to(dev)
+        else:  # views in different layouts
+            imgs = [torch.from_numpy(v) for v in views]
+            imgs = [v.permute(0, 3, 1, 2) if v.shape[-1] == 3 else v for v in imgs]
+            frame = torch.stack(imgs, dim=1).to(dev)  # (B, V, 3, H, W)
         if OBS_STATE not in obs:
             raise MinervaError(f"observation has no {OBS_STATE!r} (keys: {sorted(obs)})")
         state = torch.as_tensor(np.asarray(obs[OBS_STATE], dtype=np.float32)).to(dev)
@@ -231,7 +240,10 @@ class Executor:
         if self.incremental:
             missing = [i for i, f in enumerate(self._feats) if f is None]
             if missing:
-                frames = torch.stack([self._frames[i] for i in missing], dim=1)  # (B, m, V, 3, H, W)
+                if len(missing) == 1:  # a control loop's step: the newest frame, no copy
+                    frames = self._frames[missing[0]].unsqueeze(1)  # (B, 1, V, 3, H, W)
+                else:
+                    frames = torch.stack([self._frames[i] for i in missing], dim=1)  # (B, m, V, 3, H, W)
                 if len(missing) == len(self._frames) and all(
                     self._frames[i] is self._frames[0] for i in missing
                 ):

@@ -160,6 +160,7 @@ class OnnxPolicy:
         norm = manifest["normalization"]
         self._action_min = torch.tensor(norm[ACTION]["min"], dtype=torch.float32)
         self._action_max = torch.tensor(norm[ACTION]["max"], dtype=torch.float32)
+        self._action_span = (self._action_max - self._action_min).clamp_min(1e-6)
         self.head = _OnnxHead(self)
 
     @property
@@ -179,8 +180,7 @@ class OnnxPolicy:
 
     def unnormalize_action(self, action: torch.Tensor) -> torch.Tensor:
         """Normalised [-1, 1] actions -> raw (as :meth:`MinervaPolicy.unnormalize_action` computes it)."""
-        span = (self._action_max - self._action_min).clamp_min(1e-6)
-        return (action.float() + 1.0) * 0.5 * span + self._action_min
+        return (action.float() + 1.0) * 0.5 * self._action_span + self._action_min
 
     def encode_frames(
         self, images: torch.Tensor, task_index: torch.Tensor, generator: torch.Generator | None = None
@@ -199,7 +199,9 @@ class OnnxPolicy:
         frames = np.ascontiguousarray(images.to(torch.uint8).reshape(b * t, *images.shape[2:]).numpy())
         if self._task_model is None:
             (feats,) = self._sessions["encode"].run(None, {"images": frames, "task_index": task})
-        else:  # one run per task in the batch (one in a control loop)
+        elif task.size and (task == task[0]).all():  # one task (a control loop): one run, no scatter
+            (feats,) = self._task_session(int(task[0])).run(None, {"images": frames})
+        else:  # one run per task in the batch
             feats = np.empty((b * t, cfg.n_views, cfg.view_feature_dim), np.float32)
             for u in np.unique(task):
                 rows = task == u
@@ -294,14 +296,15 @@ class OnnxPolicy:
         b = cond.shape[0]
         n_feat = cfg.n_obs_steps * cfg.n_views * cfg.view_feature_dim
         n_state = cfg.n_obs_steps * cfg.state_dim
-        cond = cond.float()
+        packed = cond.float().numpy()  # unpacked with numpy: a few microseconds against torch's tens
         feeds = {
-            "features": cond[:, :n_feat]
-            .reshape(b, cfg.n_obs_steps, cfg.n_views, cfg.view_feature_dim)
-            .contiguous()
-            .numpy(),
-            "state": cond[:, n_feat : n_feat + n_state].reshape(b, cfg.n_obs_steps, cfg.state_dim).numpy(),
-            "task_index": cond[:, -1].round().long().numpy(),
+            "features": np.ascontiguousarray(
+                packed[:, :n_feat].reshape(b, cfg.n_obs_steps, cfg.n_views, cfg.view_feature_dim)
+            ),
+            "state": np.ascontiguousarray(
+                packed[:, n_feat : n_feat + n_state].reshape(b, cfg.n_obs_steps, cfg.state_dim)
+            ),
+            "task_index": np.rint(packed[:, -1]).astype(np.int64),
         }
         if cfg.head == "flow":
             temp = cfg.noise_temperature if temperature is None else float(temperature)
@@ -325,7 +328,10 @@ class OnnxPolicy:
         return torch.from_numpy(raw), torch.from_numpy(normalized)
 
     def _task_array(self, task_index: Any, b: int) -> np.ndarray:
-        task = np.asarray(torch.as_tensor(task_index, dtype=torch.long).cpu(), dtype=np.int64).reshape(-1)
+        if isinstance(task_index, torch.Tensor) and task_index.dtype == torch.long and not task_index.is_cuda:
+            task = task_index.numpy().reshape(-1)  # shares its memory: nothing here writes to it
+        else:
+            task = np.asarray(torch.as_tensor(task_index, dtype=torch.long).cpu(), dtype=np.int64).reshape(-1)
         if task.size == 1 and b > 1:
             task = np.repeat(task, b)
         if task.size != b or (task.size and (task.min() < 0 or task.max() >= self.config.n_tasks)):

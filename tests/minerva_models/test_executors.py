@@ -47,6 +47,44 @@ def test_temporal_ensembling_weights_by_hand():
     assert ens.update(chunks[3]).item() == pytest.approx((30 + 200 * w1 + 7 * w2) / (1 + w1 + w2))
 
 
+def test_temporal_ensembling_gathers_and_weighs_exactly_as_the_definition():
+    """Batched, several action dims, past the window: bit for bit the weighted mean written out
+    (the chunk made ``age`` steps ago predicts the current step at its index ``age``)."""
+    ens = TemporalEnsembler(chunk_size=5, coeff=0.3)
+    gen = torch.Generator().manual_seed(0)
+    chunks = [torch.randn(2, 5, 3, generator=gen) for _ in range(8)]
+    for t, chunk in enumerate(chunks):
+        window = chunks[max(0, t - 4) : t + 1]  # oldest first
+        n = len(window)
+        preds = torch.stack([c[:, n - 1 - i] for i, c in enumerate(window)], dim=1)
+        w = torch.exp(-0.3 * torch.arange(n, dtype=torch.float64)).to(preds)
+        assert torch.equal(ens.update(chunk), (preds * w[None, :, None]).sum(1) / w.sum())
+    ens.reset()
+    assert torch.equal(ens.update(chunks[3]), chunks[3][:, 0])
+
+
+def test_views_may_come_in_either_layout():
+    """Frames as (H, W, 3) or (3, H, W), per view and batched: the same frames, the same actions."""
+    policy = _policy("l1")
+    for batch in (None, 2):
+        runs = []
+        for chw in (
+            (),
+            ("observation.images.image",),
+            ("observation.images.image", "observation.images.wrist_image"),
+        ):
+            ex = make_executor("temporal_ensembling", policy, seed=0)
+            ex.reset(1)
+            actions = []
+            for t in range(3):
+                obs = _obs(t, batch=batch)
+                for key in chw:
+                    obs[key] = np.moveaxis(obs[key], -1, -3)
+                actions.append(ex.act(obs))
+            runs.append(np.stack(actions))
+        assert all(np.array_equal(r, runs[0]) for r in runs[1:])
+
+
 def test_rtc_prefix_weights_by_hand():
     w = rtc_prefix_weights(chunk_size=8, horizon=2, delay=1).tolist()
     assert w[0] == 1.0 and w[6:] == [0.0, 0.0]
