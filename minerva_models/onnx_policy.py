@@ -195,7 +195,8 @@ class OnnxPolicy:
                 f"{s}, {s}) uint8 (render at the export's input_size, views in the order {list(cfg.views)})"
             )
         b, t = images.shape[:2]
-        task = np.repeat(self._task_array(task_index, b), t)  # (B*T,)
+        task = self._task_array(task_index, b)
+        task = task if t == 1 else np.repeat(task, t)  # (B*T,)
         frames = np.ascontiguousarray(images.to(torch.uint8).reshape(b * t, *images.shape[2:]).numpy())
         if self._task_model is None:
             (feats,) = self._sessions["encode"].run(None, {"images": frames, "task_index": task})
@@ -257,8 +258,10 @@ class OnnxPolicy:
                 f"got {t} feature steps and {state.shape[1]} state steps, config.n_obs_steps="
                 f"{cfg.n_obs_steps} (pass exactly n_obs_steps observation steps)"
             )
-        task = torch.from_numpy(self._task_array(task_index, b)).float()[:, None]  # exact below 2**24
-        return torch.cat([features.float().flatten(1), state.float().flatten(1), task], dim=1)
+        task = self._task_array(task_index, b).astype(np.float32)[:, None]  # exact below 2**24
+        # packed with numpy (a copy of each part, as torch.cat makes, at a fraction of its call cost)
+        parts = [np.asarray(x.float().cpu()).reshape(b, -1) for x in (features, state)]
+        return torch.from_numpy(np.concatenate([*parts, task], axis=1))
 
     def predict_chunk_from_features(
         self,
