@@ -260,7 +260,7 @@ class OnnxPolicy:
             )
         task = self._task_array(task_index, b).astype(np.float32)[:, None]  # exact below 2**24
         # packed with numpy (a copy of each part, as torch.cat makes, at a fraction of its call cost)
-        parts = [np.asarray(x.float().cpu()).reshape(b, -1) for x in (features, state)]
+        parts = [np.asarray(x.detach().float().cpu()).reshape(b, -1) for x in (features, state)]
         return torch.from_numpy(np.concatenate([*parts, task], axis=1))
 
     def predict_chunk_from_features(

@@ -382,25 +382,35 @@ def test_evaluation_workers_give_the_same_episodes_under_both_runtimes(exported_
     assert episodes["onnx"] == episodes["torch"]
 
 
-def test_a_finished_search_reports_its_floors_latency_and_export(exported_l1, tmp_path):
+def _oracle_study(name: str, target: float, seed: int = 0, **decision):
+    """A search of the paper curve's simulated oracle over the curve's span of sizes."""
     import math
+
+    from capfloor.search import PAPER_CURVE, OracleBackend
+    from capfloor.study import DecisionConfig, EvalBudget, SpaceConfig, StudyConfig
+
+    base = OracleBackend().base_params
+    width = (math.sqrt(PAPER_CURVE[0][0] / base), math.sqrt(PAPER_CURVE[-1][0] / base))
+    return StudyConfig(
+        name=name,
+        tasks="oracle",
+        target=target,
+        space=SpaceConfig(base="oracle", width=width),
+        eval=EvalBudget(batch_inits=5, max_inits=50),
+        decision=DecisionConfig(**decision),
+        seed=seed,
+    )
+
+
+def test_a_finished_search_reports_its_floors_latency_and_export(exported_l1, tmp_path):
     import shutil
 
     from capfloor.report import report_run
-    from capfloor.search import PAPER_CURVE, OracleBackend, run_search
+    from capfloor.search import run_search
     from capfloor.search.entry import floor_checkpoint, measure_floor_latency
-    from capfloor.study import EvalBudget, SpaceConfig, StudyConfig
 
     _, ckpt, out = exported_l1
-    base = OracleBackend().base_params
-    width = (math.sqrt(PAPER_CURVE[0][0] / base), math.sqrt(PAPER_CURVE[-1][0] / base))
-    cfg = StudyConfig(
-        name="latency",
-        tasks="oracle",
-        target=0.9,
-        space=SpaceConfig(base="oracle", width=width),
-        eval=EvalBudget(batch_inits=5, max_inits=50),
-    )
+    cfg = _oracle_study("latency", 0.9)
     run = tmp_path / "run"
     state = run_search(cfg, run_dir=run, backend_spec={"kind": "oracle"}, progress=False)
     assert state.done and state.floor is not None
@@ -427,26 +437,14 @@ def test_a_finished_search_reports_its_floors_latency_and_export(exported_l1, tm
 def test_a_search_stopped_by_its_trial_budget_measures_its_best_floor_so_far(exported_l1, tmp_path):
     """A search that ends with its trial budget spent still hands back a checkpoint: run_search
     measures it (once), and the report shows a measurement only for the floor it names now."""
-    import math
     import os
     import shutil
 
     from capfloor.report import report_run
-    from capfloor.search import PAPER_CURVE, OracleBackend, run_search
-    from capfloor.study import DecisionConfig, EvalBudget, SpaceConfig, StudyConfig
+    from capfloor.search import run_search
 
     _, ckpt, out = exported_l1
-    base = OracleBackend().base_params
-    width = (math.sqrt(PAPER_CURVE[0][0] / base), math.sqrt(PAPER_CURVE[-1][0] / base))
-    cfg = StudyConfig(
-        name="spent",
-        tasks="oracle",
-        target=0.95,
-        space=SpaceConfig(base="oracle", width=width),
-        eval=EvalBudget(batch_inits=5, max_inits=50),
-        decision=DecisionConfig(max_trainings=8),
-        seed=5,
-    )
+    cfg = _oracle_study("spent", 0.95, seed=5, max_trainings=8)
     run, spec = tmp_path / "run", {"kind": "oracle", "oracle_seed": 5}
     state = run_search(cfg, run_dir=run, backend_spec=spec, progress=False)
     assert not state.done and state.reason == "trial budget spent" and state.floor is not None
