@@ -67,7 +67,7 @@ class _OpenVinoSession:
 
 
 def _openvino_runtime(policy, threads: int, onnx_dir: Path | None):
-    from capfloor.bench import make_runtime
+    from capfloor.deploy.bench import make_runtime
     from minerva_models.onnx_policy import OnnxPolicy
 
     runner = OnnxPolicy(make_runtime("onnx", policy, threads, onnx_dir).path, threads, use_task_graph=False)
@@ -80,7 +80,7 @@ def _openvino_runtime(policy, threads: int, onnx_dir: Path | None):
 def _onnx_generic_runtime(policy, threads: int, onnx_dir: Path | None):
     """The same export run with the task-generic ``encode.onnx`` only (FiLM inside the graph): the
     baseline that ``encode_task.onnx`` is measured against."""
-    from capfloor.bench import make_runtime
+    from capfloor.deploy.bench import make_runtime
     from minerva_models.onnx_policy import OnnxPolicy
 
     runner = make_runtime("onnx", policy, threads, onnx_dir)
@@ -89,7 +89,7 @@ def _onnx_generic_runtime(policy, threads: int, onnx_dir: Path | None):
 
 def _register_runtimes() -> bool:
     """Add the benchmark-only runtimes; returns whether OpenVINO is installed."""
-    from capfloor.bench import RUNTIMES
+    from capfloor.deploy.bench import RUNTIMES
 
     RUNTIMES.setdefault("onnx-generic", _onnx_generic_runtime)
     try:
@@ -102,7 +102,7 @@ def _register_runtimes() -> bool:
 
 def _row(spec: dict) -> dict:
     """One row, measured in this fresh process; ``spec``: preset, head, runtime, threads, steps, onnx_dir."""
-    from capfloor.bench import bench_policy, resolve_policy, torch_threads
+    from capfloor.deploy.bench import bench_policy, resolve_policy, torch_threads
 
     _register_runtimes()
     torch_threads(spec["runtime"], spec["threads"])
@@ -123,7 +123,7 @@ def _row(spec: dict) -> dict:
 
 
 def main(argv: list[str] | None = None) -> dict:
-    from capfloor.bench import tune_process
+    from capfloor.deploy.bench import tune_process
 
     tuned = tune_process()  # before torch is imported; the rows' processes inherit the setting
     import warnings
@@ -134,8 +134,8 @@ def main(argv: list[str] | None = None) -> dict:
         return {}
     import torch
 
-    from capfloor.bench import RUNTIMES, resolve_policy
-    from capfloor.export import export_onnx_policy
+    from capfloor.deploy.bench import RUNTIMES, resolve_policy
+    from capfloor.deploy.onnx import export_onnx_policy
 
     # this process only exports and waits: with OMP_WAIT_POLICY=ACTIVE a second OpenMP thread of its
     # own would spin through every row on a core the row needs

@@ -29,8 +29,8 @@ import numpy as np
 
 
 def _success_rates(ts, tasks, episodes: int, init: str, noise: float) -> dict:
-    from capfloor.errors import CapfloorError
-    from capfloor.tasksets.libero_expert import LiberoExpert
+    from capfloor.common.errors import CapfloorError
+    from capfloor.tasksets.libero.expert.expert import LiberoExpert
 
     out = {}
     for task in tasks:

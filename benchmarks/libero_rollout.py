@@ -55,8 +55,8 @@ def _one_worker(args: tuple[str, int, int, int, int, int]) -> dict:
 def _physics_step_s(taskset_name: str, task_index: int, steps: int) -> float:
     """The same step with the cameras off (``use_camera_obs=False``), through the raw LIBERO env."""
     from capfloor.tasksets import get_taskset
-    from capfloor.tasksets import libero as lib
-    from capfloor.tasksets.libero_sim import import_libero, quiet, suite_benchmark
+    from capfloor.tasksets.libero import taskset as lib
+    from capfloor.tasksets.libero.sim import import_libero, quiet, suite_benchmark
 
     ts = get_taskset(taskset_name)
     task = ts.tasks[task_index]

@@ -34,14 +34,14 @@ def _cpu_ms(fn, n: int, warmup: int = 5) -> float:
 
 
 def main(argv: list[str] | None = None) -> dict:
-    from capfloor.bench import tune_process
+    from capfloor.deploy.bench import tune_process
 
     tuned = tune_process()
     import numpy as np
     import torch
     from torch.profiler import ProfilerActivity, profile
 
-    from capfloor.bench import resolve_policy
+    from capfloor.deploy.bench import resolve_policy
     from minerva_models import make_executor
     from minerva_models.encoder import preprocess_images
 

@@ -33,8 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
+from capfloor.configs.study import DecisionConfig, EvalBudget, SpaceConfig, StudyConfig
 from capfloor.search import PAPER_CURVE, OracleBackend, Search, open_storage
-from capfloor.study import DecisionConfig, EvalBudget, SpaceConfig, StudyConfig
 
 TARGET = 0.95
 

@@ -25,7 +25,7 @@ import numpy as np
 
 from capfloor.demos import DEFAULT_EPISODES_PER_TASK, DEFAULT_NOISE, record_demos
 from capfloor.tasksets import get_taskset
-from capfloor.tasksets.tabletop_expert import run_expert_episode
+from capfloor.tasksets.tabletop.expert import run_expert_episode
 
 
 def _load() -> float:

@@ -17,9 +17,9 @@ import time
 
 import numpy as np
 
-from capfloor.errors import CapfloorError
+from capfloor.common.errors import CapfloorError
 from capfloor.tasksets.tabletop import make_tabletop
-from capfloor.tasksets.tabletop_expert import run_expert_episode
+from capfloor.tasksets.tabletop.expert import run_expert_episode
 
 
 def _success(taskset, task, dx: float, inits: int) -> int:

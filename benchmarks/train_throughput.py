@@ -8,7 +8,7 @@ resolution (images 144, crops 128):
 - ``before``: the step as capfloor trained before issue 17 (eager, AdamW's default for-loop, glibc's
   default malloc, which maps every buffer over 32 MiB afresh).
 - ``after``: the step ``capfloor train`` takes by default now (fused AdamW, freed memory kept in the
-  heap: :mod:`capfloor.cpu_memory`).
+  heap: :mod:`capfloor.common.cpu_memory`).
 - ``no_history_grad`` (with ``--with-no-history-grad``): the ``after`` step with the older
   observation frames encoded without autograd (``--no-history-grad``; not the default: it lowers
   closed-loop success, ``benchmarks/train_loss_band.py``).
@@ -118,9 +118,9 @@ def _step_fn(policy, fused_adamw: bool, bf16: bool = False, history_grad: bool =
 def _time_variants(spec: dict) -> dict:
     """In this process: time ``spec["variants"]`` interleaved for ``spec["rounds"]`` rounds; returns
     per variant the samples/s and main-thread CPU ms per step of each round (and compile seconds)."""
-    from capfloor.cpu_memory import retain_freed_memory
+    from capfloor.common.cpu_memory import retain_freed_memory
     from capfloor.data import WindowSampler, load_demos
-    from capfloor.train import _to_device
+    from capfloor.train.loop import _to_device
     from minerva_models import MinervaPolicy
 
     if spec["retain_memory"]:  # before anything large is allocated, as capfloor.train.train does

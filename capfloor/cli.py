@@ -1,6 +1,6 @@
 """The ``capfloor`` command line: one thin typer command per verb, each calling its pipeline stage.
 
-Errors a user can fix (:class:`capfloor.errors.CapfloorError`, and the ``ValueError`` subclasses that
+Errors a user can fix (:class:`capfloor.common.errors.CapfloorError`, and the ``ValueError`` subclasses that
 ``minerva_models`` raises for bad configs and checkpoints) print as one line, ``error: ...``, and exit
 with status 2; ``--debug`` shows the traceback instead. A SIGTERM (``kill``, ``timeout``, a cluster
 scheduler's preemption) stops a command as Ctrl-C does, so its clean-up runs (worker pools, temporary
@@ -16,7 +16,7 @@ import sys
 
 import typer
 
-from capfloor.errors import CapfloorError
+from capfloor.common.errors import CapfloorError
 
 app = typer.Typer(
     add_completion=False,
@@ -128,19 +128,19 @@ def demos(
     ),
 ):
     """Record scripted-expert demos as a LeRobot v3 dataset (video storage)."""
-    from capfloor.demos import DEFAULT_EPISODES_PER_TASK, DEFAULT_NOISE, record_demos
-    from capfloor.tasksets import get_taskset
+    from capfloor.demos.record import DEFAULT_EPISODES_PER_TASK, DEFAULT_NOISE, record_demos
+    from capfloor.tasksets.registry import get_taskset
 
     ts = get_taskset(taskset)
     if suites:
-        from capfloor.tasksets.tabletop import TabletopTaskSet
+        from capfloor.tasksets.tabletop.taskset import TabletopTaskSet
 
         if not isinstance(ts, TabletopTaskSet):
             raise CapfloorError(f"--suites applies to tabletop only (got task set {taskset!r})")
         ts = TabletopTaskSet(suites=suites, seed=ts.seed)
     if getattr(ts, "make_demo_source", None) is not None:
-        # hours of rendering: per-task parts that a rerun resumes (capfloor.demos_parts)
-        from capfloor.demos_parts import record_demos_in_parts
+        # hours of rendering: per-task parts that a rerun resumes (capfloor.demos.parts)
+        from capfloor.demos.parts import record_demos_in_parts
 
         summary = record_demos_in_parts(
             ts,
@@ -173,8 +173,8 @@ def tasks_command(
     """List the task sets, their tasks, and whether their simulator and data are available."""
     from rich.table import Table
 
-    from capfloor.tasksets import taskset_names
-    from capfloor.tasksets.catalog import catalog
+    from capfloor.catalog import catalog
+    from capfloor.tasksets.registry import taskset_names
 
     known = taskset_names()
     for name in names or []:
@@ -221,7 +221,7 @@ def _parse_view_map(text: str | None) -> dict[str, str] | None:
 def _run_training(cfg, out: str, quiet: bool) -> None:
     from pathlib import Path
 
-    from capfloor.train import train
+    from capfloor.train.loop import train
 
     checkpoint = train(cfg, Path(out), progress=not quiet)
     typer.echo(f"checkpoint: {checkpoint}")
@@ -260,8 +260,8 @@ def train_command(
     ),
 ):
     """Train a MINERVA policy on a task set's demos; resumes if --out holds an unfinished run."""
-    from capfloor.tasksets import get_taskset
-    from capfloor.train import TrainConfig, build_model_config
+    from capfloor.configs.train import TrainConfig, build_model_config
+    from capfloor.tasksets.registry import get_taskset
 
     ts = get_taskset(tasks)
     cfg = TrainConfig(
@@ -315,8 +315,8 @@ def distill_command(
     """Train a smaller student from a frozen teacher (flow: velocity distillation; l1: teacher chunks)."""
     from pathlib import Path
 
-    from capfloor.tasksets import get_taskset
-    from capfloor.train import TrainConfig, build_model_config
+    from capfloor.configs.train import TrainConfig, build_model_config
+    from capfloor.tasksets.registry import get_taskset
     from minerva_models import load_checkpoint
 
     if not (Path(teacher) / "config.json").is_file():
@@ -376,8 +376,10 @@ def eval_command(
 
     from rich.table import Table
 
-    from capfloor.evaluate import EXPERT, EvalOptions, evaluate
-    from capfloor.export_lerobot import capfloor_checkpoint
+    from capfloor.configs.eval import EvalOptions
+    from capfloor.deploy.lerobot import capfloor_checkpoint
+    from capfloor.evaluate.evaluator import evaluate
+    from capfloor.evaluate.worker import EXPERT
 
     options = EvalOptions(strategy, horizon, temperature, ensemble_decay, candidates, permute_tasks)
     # a lerobot pretrained_model dir is converted first, its task ids matched to the task set's
@@ -447,9 +449,9 @@ def search_command(
     """Find the smallest MINERVA policy meeting --target; rerun the same command to resume."""
     from pathlib import Path
 
-    from capfloor.report import report_run
-    from capfloor.search import run_search
-    from capfloor.study import apply_overrides, check_target, resolve_study
+    from capfloor.configs.study import apply_overrides, check_target, resolve_study
+    from capfloor.search.entry import run_search
+    from capfloor.search.report import report_run
 
     cfg = resolve_study(study, tasks)
     if overrides:
@@ -479,8 +481,8 @@ def worker_command(
     """Join a running search from another machine (needs the same storage and data)."""
     from pathlib import Path
 
-    from capfloor.search import run_worker
-    from capfloor.sweep import is_sweep_study, run_sweep_worker
+    from capfloor.search.entry import run_worker
+    from capfloor.sweep.runner import is_sweep_study, run_sweep_worker
 
     if is_sweep_study(storage, study):
         done = run_sweep_worker(storage, study, Path(run_dir) if run_dir else None)
@@ -500,10 +502,10 @@ def report_command(
     report/sweep.md, sweep.json and sweep.png)."""
     from pathlib import Path
 
-    from capfloor.report import report_run
+    from capfloor.search.report import report_run
 
     if (Path(run_dir) / "sweep.yaml").is_file():
-        from capfloor.sweep_report import report_sweep
+        from capfloor.sweep.report import report_sweep
 
         report_sweep(Path(run_dir), storage=storage, console=_console())
         return
@@ -528,9 +530,9 @@ def sweep_command(
     the same runs/ folder); rerun to resume."""
     from pathlib import Path
 
-    from capfloor.sweep import finished_jobs, run_sweep, trained_steps
-    from capfloor.sweep_config import apply_sweep_overrides, format_plan, load_sweep, select_variants
-    from capfloor.sweep_report import report_sweep
+    from capfloor.sweep.config import apply_sweep_overrides, format_plan, load_sweep, select_variants
+    from capfloor.sweep.report import report_sweep
+    from capfloor.sweep.runner import finished_jobs, run_sweep, trained_steps
 
     cfg = load_sweep(study)
     if overrides:
@@ -566,7 +568,7 @@ def bench_command(
     """Parameter counts, latency per control step and per chunk, and memory of one policy."""
     import json
 
-    from capfloor.bench import bench, format_result
+    from capfloor.deploy.bench import bench, format_result
 
     if head is not None and head not in ("l1", "flow"):
         raise CapfloorError(f"--head must be l1 or flow, got {head!r}")
@@ -599,7 +601,7 @@ def export_command(
     out: str = typer.Option(..., "--out", help="Directory to write (replaced if it exists)."),
 ):
     """Write a checkpoint as a deployable artefact: ONNX graphs, or a lerobot pretrained_model dir."""
-    from capfloor.export import export
+    from capfloor.deploy.onnx import export
 
     typer.echo(f"wrote {export(checkpoint, fmt, out)}")
 
@@ -613,8 +615,8 @@ def import_command(
     ),
 ):
     """Convert a lerobot-trained MINERVA (lerobot-train --policy.type=minerva) into a capfloor checkpoint."""
-    from capfloor.export_lerobot import import_lerobot
-    from capfloor.tasksets import get_taskset
+    from capfloor.deploy.lerobot import import_lerobot
+    from capfloor.tasksets.registry import get_taskset
 
     taskset = get_taskset(tasks) if tasks else None
     typer.echo(f"wrote {import_lerobot(pretrained, out, taskset=taskset)}")

@@ -59,7 +59,7 @@ MANIFEST_VERSION = 1
 def session_options(threads: int = 1, spinning: bool | None = None):
     """ONNX Runtime options for a control loop: ``threads`` intra-op threads, one inter-op thread,
     every graph optimisation. ``spinning`` (None: as ``OMP_WAIT_POLICY`` says, which
-    :func:`capfloor.bench.tune_process` sets by machine load) keeps idle workers busy-waiting between
+    :func:`capfloor.deploy.bench.tune_process` sets by machine load) keeps idle workers busy-waiting between
     the many small ops of a step; on a shared CPU they should sleep instead."""
     import onnxruntime as ort
 

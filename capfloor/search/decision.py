@@ -27,8 +27,8 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
-from capfloor.stats import wilson_interval
-from capfloor.study import StudyConfig
+from capfloor.common.stats import wilson_interval
+from capfloor.configs.study import StudyConfig
 
 __all__ = [
     "FloorState",

@@ -10,16 +10,18 @@ import time
 from pathlib import Path
 from typing import Any
 
-from capfloor.data import looks_like_repo_id, resolve_dataset_root
-from capfloor.demos import default_demos_study, ensure_demos
-from capfloor.errors import CapfloorError
-from capfloor.progress import search_bar
-from capfloor.search.backends import TrainEvalBackend, make_backend
+from capfloor.common.dataset_root import looks_like_repo_id, resolve_dataset_root
+from capfloor.common.errors import CapfloorError
+from capfloor.common.storage import open_storage, quiet_optuna
+from capfloor.configs.study import StudyConfig, study_from_dict
+from capfloor.demos.record import default_demos_study, ensure_demos
+from capfloor.search.backend import make_backend
+from capfloor.search.bar import search_bar
 from capfloor.search.decision import FloorState, TrialRecord, decide_floor
 from capfloor.search.multiknob import decoupled_knobs, multiknob_state
 from capfloor.search.runner import Search
-from capfloor.search.storage import ATTR_BACKEND, ATTR_CONFIG, check_task_list, open_storage, quiet_optuna
-from capfloor.study import StudyConfig, study_from_dict
+from capfloor.search.storage import ATTR_BACKEND, ATTR_CONFIG, check_task_list
+from capfloor.search.train_eval import TrainEvalBackend
 
 __all__ = ["floor_checkpoint", "floor_latency_of", "measure_floor_latency", "run_search", "run_worker"]
 
@@ -136,8 +138,8 @@ def run_search(
     taskset = task_names = None
     version = 1
     if backend_spec.get("kind") == "train_eval":
-        from capfloor.tasksets import get_taskset
         from capfloor.tasksets.base import taskset_version
+        from capfloor.tasksets.registry import get_taskset
 
         taskset = get_taskset(cfg.tasks)  # an unknown task set fails before anything is written
         _check_inputs(cfg, taskset)
@@ -218,7 +220,7 @@ def measure_floor_latency(
 ) -> Path | None:
     """The deployable floor: its ONNX export and its CPU latency (PyTorch and ONNX Runtime, 1 and 2
     threads) in ``run_dir/floor/``, ``latency.json`` beside the export, which the report shows."""
-    from capfloor.bench import floor_latency
+    from capfloor.deploy.bench import floor_latency
 
     ckpt = floor_checkpoint(records, cfg, run_dir)
     if ckpt is None:

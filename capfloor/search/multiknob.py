@@ -29,6 +29,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from capfloor.configs.study import SpaceConfig, StudyConfig
 from capfloor.search.decision import (
     PHASE2_ROLES,
     Group,
@@ -40,7 +41,6 @@ from capfloor.search.decision import (
     trainings_used,
 )
 from capfloor.search.statistics import stable_seed
-from capfloor.study import SpaceConfig, StudyConfig
 
 __all__ = [
     "DECOUPLED",
@@ -337,7 +337,7 @@ def gp_suggest(records: Sequence[TrialRecord], cfg: StudyConfig) -> dict[str, fl
     import optuna
     from optuna.distributions import FloatDistribution
 
-    from capfloor.search.storage import quiet_optuna
+    from capfloor.common.storage import quiet_optuna
 
     quiet_optuna()
     space = cfg.space

@@ -4,7 +4,7 @@
 allocation term), effective parameters to a success rate on the paper's scaling curve
 (:data:`PAPER_CURVE`), and scales that by how far a training of ``steps`` got (the budget term);
 a training-seed offset is added and each rollout succeeds with the result. It implements the same
-:class:`~capfloor.search.backends.Backend` protocol as the real pipeline, so the planner and the
+:class:`~capfloor.search.backend.Backend` protocol as the real pipeline, so the planner and the
 runner are tested and benchmarked on it.
 
 Calibration (the constants are the defaults of :class:`OracleBackend`):
@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from capfloor.search.backends import Candidate
+from capfloor.search.backend import Candidate, register_backend
 from capfloor.search.statistics import Counts, stable_seed
 
 __all__ = ["OracleBackend", "PAPER_CURVE"]
@@ -188,3 +188,15 @@ class OracleBackend:
             return Counts({s: [int(rng.binomial(n, model["success"])), n] for s in self.suites})
 
         yield run
+
+
+def _from_spec(cfg: Any, spec: dict[str, Any]) -> OracleBackend:
+    kwargs = dict(spec)
+    if "curve" in kwargs:
+        kwargs["curve"] = tuple(tuple(p) for p in kwargs["curve"])
+    if "suites" in kwargs:
+        kwargs["suites"] = tuple(kwargs["suites"])
+    return OracleBackend(**kwargs)
+
+
+register_backend("oracle", _from_spec)

@@ -33,8 +33,11 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from capfloor.errors import CapfloorError
-from capfloor.search.backends import Backend
+from capfloor.common.errors import CapfloorError
+from capfloor.common.stats import wilson_interval
+from capfloor.common.storage import MAX_RETRY, pid_alive, quiet_optuna
+from capfloor.configs.study import StudyConfig
+from capfloor.search.backend import Backend
 from capfloor.search.decision import (
     PHASE2_ROLES,
     FloorState,
@@ -55,15 +58,10 @@ from capfloor.search.storage import (
     ATTR_CONFIG,
     ATTR_TASKS,
     ATTR_TASKSET_VERSION,
-    MAX_RETRY,
     PlanLock,
     has_heartbeat,
-    pid_alive,
-    quiet_optuna,
     records_from_study,
 )
-from capfloor.stats import wilson_interval
-from capfloor.study import StudyConfig
 
 __all__ = ["INFEASIBLE_PENALTY", "Search"]
 

@@ -1,7 +1,7 @@
 """The search's statistics: per-suite rollout counts and the sequential test.
 
 :class:`SequentialTest` decides a candidate against the target from batches of rollouts. Its
-interval is :func:`capfloor.stats.wilson_interval`, the one interval capfloor reports (evaluation,
+interval is :func:`capfloor.common.stats.wilson_interval`, the one interval capfloor reports (evaluation,
 search, sweep and report alike).
 """
 
@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from capfloor.stats import wilson_interval
-from capfloor.study import StudyConfig
+from capfloor.common.stats import wilson_interval
+from capfloor.configs.study import StudyConfig
 
 __all__ = ["Counts", "SequentialTest", "stable_seed"]
 

@@ -11,8 +11,8 @@ import sys
 import time
 from pathlib import Path
 
+from capfloor.configs.study import DecisionConfig, EvalBudget, SpaceConfig, StudyConfig
 from capfloor.search import PAPER_CURVE, OracleBackend, Search, open_storage, records_from_study
-from capfloor.study import DecisionConfig, EvalBudget, SpaceConfig, StudyConfig
 
 TRAIN_SECONDS = 3
 

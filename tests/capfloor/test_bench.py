@@ -6,8 +6,8 @@ import sys
 
 import pytest
 
-from capfloor.bench import bench, resolve_policy
-from capfloor.errors import CapfloorError
+from capfloor.common.errors import CapfloorError
+from capfloor.deploy.bench import bench, resolve_policy
 from minerva_models import MinervaConfig, MinervaPolicy, count_parameters, save_checkpoint
 
 KEYS = (

@@ -1,4 +1,4 @@
-"""capfloor.cpu_memory: freed 64 MiB buffers are served again without touching fresh pages."""
+"""capfloor.common.cpu_memory: freed 64 MiB buffers are served again without touching fresh pages."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import sys
 _PROBE = """
 import resource, sys
 import torch
-from capfloor.cpu_memory import retain_freed_memory
+from capfloor.common.cpu_memory import retain_freed_memory
 
 if sys.argv[1] == "retain":
     assert retain_freed_memory()

@@ -15,8 +15,8 @@ from wsgiref.util import setup_testing_defaults
 
 import pytest
 
+from capfloor.configs.study import DecisionConfig, EvalBudget, SpaceConfig, StudyConfig
 from capfloor.search import OracleBackend, Search, open_storage
-from capfloor.study import DecisionConfig, EvalBudget, SpaceConfig, StudyConfig
 
 optuna_dashboard = pytest.importorskip("optuna_dashboard")
 

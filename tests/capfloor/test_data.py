@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from _tiny import INSTRUCTIONS, TinyTaskSet, frame_value, write_tiny_dataset
 
-from capfloor import data_frames
+from capfloor.common.errors import CapfloorError
 from capfloor.data import Prefetcher, WindowSampler, load_demos, resolve_views
-from capfloor.errors import CapfloorError
+from capfloor.data import frames as data_frames
 
 LENGTHS = (12, 7, 15)
 
@@ -151,7 +151,7 @@ import json, sys
 from capfloor.data import resolve_dataset_root
 out = {"root": str(resolve_dataset_root("lerobot/libero"))}
 if sys.argv[1:] == ["describe"]:  # what `capfloor tasks` shows for a task set with these demos
-    from capfloor.tasksets.catalog import describe
+    from capfloor.catalog import describe
     info = describe("_tasksets:tiny_from_hub")
     out.update(present=info.data_present, note=getattr(info, "data_note", None))
 print(json.dumps(out))

@@ -7,9 +7,9 @@ import json
 import numpy as np
 import pytest
 
+from capfloor.common.errors import CapfloorError
 from capfloor.demos import LeRobotWriter, demo_features, record_demos
-from capfloor.errors import CapfloorError
-from capfloor.tasksets import ACTION, OBS_STATE, image_key
+from capfloor.tasksets.base import ACTION, OBS_STATE, image_key
 from capfloor.tasksets.tabletop import TabletopTaskSet
 
 TASKS = ["red_to_blue", "red_on_green"]
@@ -80,7 +80,7 @@ def test_summary_is_saved_and_counts_only_successes(written):
 
 def _goal_study(root):
     """A study on ``tabletop_goal`` whose demos (one per task) are recorded into ``root``."""
-    from capfloor.study import study_from_dict
+    from capfloor.configs.study import study_from_dict
 
     return study_from_dict(
         {
@@ -94,7 +94,7 @@ def _goal_study(root):
 
 
 def test_a_cut_off_recording_is_refused_and_recorded_again(tmp_path):
-    from capfloor.data import resolve_dataset_root
+    from capfloor.common.dataset_root import resolve_dataset_root
     from capfloor.demos import ensure_demos
 
     root = tmp_path / "demos"
@@ -185,7 +185,7 @@ def test_writer_rejects_frames_too_small_for_the_av1_encoder(tmp_path):
 
 
 def test_dimension_names_come_from_the_task_set_only():
-    from capfloor.tasksets import ACTION, OBS_STATE
+    from capfloor.tasksets.base import ACTION, OBS_STATE
 
     plain = demo_features(("image",), 16, 8, 7)
     assert plain[OBS_STATE]["names"] is None and plain[ACTION]["names"] is None

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from capfloor import demos_parts
+from capfloor.demos import parts as demos_parts
 from capfloor.tasksets import get_taskset, taskset_names
 
 taskset_names()  # register the built-in task sets before importing libero directly

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from capfloor.errors import CapfloorError
+from capfloor.common.errors import CapfloorError
 from capfloor.evaluate import Episode, EvalResult, Evaluator, evaluate, wilson_interval
 
 SUITE = "tabletop_spatial"
@@ -128,7 +128,7 @@ def test_evaluation_errors_are_one_line(tmp_path):
 
 
 def test_a_worker_keeps_no_more_envs_alive_than_the_task_set_allows():
-    from capfloor import eval_worker as ew
+    from capfloor.evaluate import worker as ew
 
     ew.worker_init(ew.EXPERT, "_capped:tabletop_one_live_env", "temporal_ensembling", None)
     try:
@@ -172,7 +172,7 @@ def _checkpoint(path, task_map, head="l1", extra=None, n_tasks=None):
 def test_tasks_sharing_an_instruction_run_with_their_shared_id(tmp_path, monkeypatch):
     """LIBERO-90's case: 3 tasks, 2 ids. The evaluation must use ``task.task_id`` and a 2-row table."""
     import minerva_models
-    from capfloor import eval_worker as ew
+    from capfloor.evaluate import worker as ew
     from capfloor.tasksets import get_taskset
     from capfloor.train import model_config_for
     from minerva_models import get_preset

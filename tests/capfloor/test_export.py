@@ -1,4 +1,4 @@
-"""capfloor.export and minerva_models.onnx_policy: ONNX graphs that act as the PyTorch policy does.
+"""capfloor.deploy.onnx and minerva_models.onnx_policy: ONNX graphs that act as the PyTorch policy does.
 
 Each head is exported once per module (torch's dynamo exporter takes tens of seconds on 2 shared
 cores); the zero-initialised output layers get random weights first, so that the actions depend on
@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 import torch
 
-from capfloor.errors import CapfloorError
-from capfloor.export import EXPORT_FORMATS, ONNX_OPSET, export
+from capfloor.common.errors import CapfloorError
+from capfloor.deploy.onnx import EXPORT_FORMATS, ONNX_OPSET, export
 from minerva_models import MinervaConfig, MinervaError, MinervaPolicy, make_executor, save_checkpoint
 from minerva_models.onnx_policy import MANIFEST, OnnxPolicy
 
@@ -222,7 +222,7 @@ def test_an_export_prints_none_of_the_exporters_custom_op_warnings(tmp_path):
     )
     code = (
         "import sys, logging, torchvision\n"
-        "from capfloor.export import export\n"
+        "from capfloor.deploy.onnx import export\n"
         "level = logging.getLogger('torch.onnx').level\n"
         "export(sys.argv[1], 'onnx', sys.argv[2])\n"
         "assert logging.getLogger('torch.onnx').level == level, 'the logger was not put back'\n"
@@ -282,7 +282,7 @@ def test_cli_export_reports_a_missing_checkpoint_on_one_line(tmp_path, capsys, m
 
 
 def test_bench_times_the_onnx_runtime_under_the_same_keys(exported):
-    from capfloor.bench import bench_policy
+    from capfloor.deploy.bench import bench_policy
 
     policy, _, out = exported
     torch_result = bench_policy(policy, threads=1, steps=3, warmup=1)
@@ -300,7 +300,7 @@ def test_an_onnx_runtime_without_a_directory_removes_its_export_with_the_runner(
     runner (which opens per-task graphs lazily) and is gone after it, not left in /tmp per call."""
     import gc
 
-    from capfloor.bench import make_runtime
+    from capfloor.deploy.bench import make_runtime
 
     policy, _, _ = exported_l1
     runner = make_runtime("onnx", policy, threads=1)
@@ -316,8 +316,8 @@ def test_an_onnx_runtime_without_a_directory_removes_its_export_with_the_runner(
 def test_floor_latency_exports_and_times_both_runtimes(exported_l1, tmp_path):
     import shutil
 
-    from capfloor.bench import floor_latency
-    from capfloor.export import onnx_export_is_current
+    from capfloor.deploy.bench import floor_latency
+    from capfloor.deploy.onnx import onnx_export_is_current
 
     _, ckpt, out = exported_l1
     assert onnx_export_is_current(ckpt, out) and not onnx_export_is_current(ckpt, tmp_path)
@@ -366,7 +366,7 @@ def test_onnx_actions_on_rendered_tabletop_frames_match_pytorch(exported_l1):
 
 
 def test_evaluation_workers_give_the_same_episodes_under_both_runtimes(exported_l1):
-    from capfloor import eval_worker as ev
+    from capfloor.evaluate import worker as ev
 
     _, ckpt, out = exported_l1
     episodes = {}
@@ -386,8 +386,8 @@ def _oracle_study(name: str, target: float, seed: int = 0, **decision):
     """A search of the paper curve's simulated oracle over the curve's span of sizes."""
     import math
 
+    from capfloor.configs.study import DecisionConfig, EvalBudget, SpaceConfig, StudyConfig
     from capfloor.search import PAPER_CURVE, OracleBackend
-    from capfloor.study import DecisionConfig, EvalBudget, SpaceConfig, StudyConfig
 
     base = OracleBackend().base_params
     width = (math.sqrt(PAPER_CURVE[0][0] / base), math.sqrt(PAPER_CURVE[-1][0] / base))
@@ -405,16 +405,16 @@ def _oracle_study(name: str, target: float, seed: int = 0, **decision):
 def test_a_finished_search_reports_its_floors_latency_and_export(exported_l1, tmp_path):
     import shutil
 
-    from capfloor.report import report_run
     from capfloor.search import run_search
     from capfloor.search.entry import floor_checkpoint, measure_floor_latency
+    from capfloor.search.report import report_run
 
     _, ckpt, out = exported_l1
     cfg = _oracle_study("latency", 0.9)
     run = tmp_path / "run"
     state = run_search(cfg, run_dir=run, backend_spec={"kind": "oracle"}, progress=False)
     assert state.done and state.floor is not None
-    from capfloor.report import load_run
+    from capfloor.search.report import load_run
 
     _, records = load_run(run)
     assert floor_checkpoint(records, cfg, run) is None  # the oracle trains no checkpoint
@@ -440,8 +440,8 @@ def test_a_search_stopped_by_its_trial_budget_measures_its_best_floor_so_far(exp
     import os
     import shutil
 
-    from capfloor.report import report_run
     from capfloor.search import run_search
+    from capfloor.search.report import report_run
 
     _, ckpt, out = exported_l1
     cfg = _oracle_study("spent", 0.95, seed=5, max_trainings=8)

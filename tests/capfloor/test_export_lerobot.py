@@ -18,7 +18,7 @@ pytest.importorskip(
     "lerobot_policy_minerva", reason="install the plugin: pip install -e plugins/lerobot_policy_minerva"
 )
 
-from capfloor.export_lerobot import export_lerobot, import_lerobot, is_lerobot_pretrained  # noqa: E402
+from capfloor.deploy.lerobot import export_lerobot, import_lerobot, is_lerobot_pretrained  # noqa: E402
 from capfloor.tasksets.tabletop import TabletopTaskSet  # noqa: E402
 from minerva_models import (  # noqa: E402
     MinervaConfig,
@@ -181,7 +181,7 @@ def test_import_gives_back_the_checkpoint(tmp_path):
 def test_import_numbers_tasks_as_the_task_set_does(tmp_path):
     from types import SimpleNamespace
 
-    from capfloor.errors import CapfloorError
+    from capfloor.common.errors import CapfloorError
     from capfloor.tasksets.base import Task
 
     checkpoint = _checkpoint(tmp_path / "ckpt", "l1")

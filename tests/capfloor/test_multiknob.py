@@ -6,10 +6,10 @@ import math
 
 import pytest
 
-from capfloor.report import build_report, to_markdown
+from capfloor.configs.study import DecisionConfig, EvalBudget, SpaceConfig, StudyConfig
 from capfloor.search import OracleBackend, Search, TrialRecord, decide_floor, open_storage
 from capfloor.search.multiknob import gp_suggest, multiknob_state, next_multiknob, verdict_constraint
-from capfloor.study import DecisionConfig, EvalBudget, SpaceConfig, StudyConfig
+from capfloor.search.report import build_report, to_markdown
 
 
 def _cfg(head_width=(0.25, 2.0), **decision) -> StudyConfig:

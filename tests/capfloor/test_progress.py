@@ -4,7 +4,7 @@ import time
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, TextColumn
 
-from capfloor.progress import Progress
+from capfloor.common.progress import Progress
 
 
 def _progress(console: Console, **kwargs) -> Progress:
@@ -56,8 +56,8 @@ def test_a_rollout_step_updates_the_search_line_without_rereading_the_study():
     # database query on PostgreSQL) and decides the floor again, so rollout steps reuse what it read.
     import dataclasses
 
-    from capfloor.progress import SearchBar
-    from capfloor.study import resolve_study
+    from capfloor.configs.study import resolve_study
+    from capfloor.search.bar import SearchBar
 
     @dataclasses.dataclass
     class CountingSearch:

@@ -18,7 +18,7 @@ from pathlib import Path
 import yaml
 
 from capfloor.cli import main
-from capfloor.study import STUDIES_DIR
+from capfloor.configs.study import STUDIES_DIR
 
 README = Path(__file__).resolve().parents[2] / "README.md"
 TINY = "_tasksets:tiny_tabletop"

@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from capfloor.errors import CapfloorError
-from capfloor.report import fit_curve, report_run
+from capfloor.common.errors import CapfloorError
+from capfloor.configs.study import DecisionConfig, EvalBudget, SpaceConfig, StudyConfig
 from capfloor.search import PAPER_CURVE, OracleBackend, run_search
-from capfloor.study import DecisionConfig, EvalBudget, SpaceConfig, StudyConfig
+from capfloor.search.report import fit_curve, report_run
 
 
 def test_fit_recovers_a_known_logistic_crossing():

@@ -11,7 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from capfloor.errors import CapfloorError
+from capfloor.common.errors import CapfloorError
+from capfloor.configs.study import DecisionConfig, EvalBudget, SpaceConfig, StudyConfig
 from capfloor.search import (
     PAPER_CURVE,
     Counts,
@@ -21,7 +22,6 @@ from capfloor.search import (
     open_storage,
     run_search,
 )
-from capfloor.study import DecisionConfig, EvalBudget, SpaceConfig, StudyConfig
 
 
 def _paper_study(name: str, seed: int = 0, **decision) -> StudyConfig:
@@ -117,7 +117,7 @@ def test_sequential_test_keeps_h1_below_one_near_the_top(target):
 @pytest.mark.parametrize("oracle_seed", [0, 1, 2])
 def test_a_candidate_clearly_above_a_high_target_passes(tmp_path, target, oracle_seed):
     # `capfloor search --target 0.95` on the quick study: its zone (0.1 at 0.3) is carried to the target.
-    from capfloor.study import resolve_study
+    from capfloor.configs.study import resolve_study
 
     cfg = resolve_study(None, "tabletop").with_overrides(target=target, name=f"high-{oracle_seed}")
     above = 1 - (1 - target) / 3  # 0.983 for 0.95, 0.997 for 0.99: a third of the target's failures
@@ -128,7 +128,7 @@ def test_a_candidate_clearly_above_a_high_target_passes(tmp_path, target, oracle
 
 
 def test_target_one_is_refused_before_a_search_starts(tmp_path):
-    from capfloor.study import resolve_study
+    from capfloor.configs.study import resolve_study
 
     with pytest.raises(CapfloorError, match="cannot be shown by any finite number of rollouts"):
         resolve_study(None, "tabletop").with_overrides(target=1.0)
@@ -365,8 +365,8 @@ def test_ctrl_c_on_the_cli_exits_130_with_the_resume_hint_and_resumes(tmp_path):
 
 
 def test_real_backend_rounds_cnn_widths_to_the_spaces_channel_multiple():
+    from capfloor.configs.study import resolve_study
     from capfloor.search import TrainEvalBackend
-    from capfloor.study import resolve_study
 
     cfg = resolve_study(None, "tabletop")
     widths = TrainEvalBackend(cfg).describe({"width": 0.66}).config["cnn_widths"]
@@ -382,7 +382,7 @@ def test_a_search_without_its_demos_fails_before_anything_is_written(tmp_path, m
     import huggingface_hub.constants
     import lerobot.utils.constants
 
-    from capfloor.study import resolve_study
+    from capfloor.configs.study import resolve_study
 
     monkeypatch.setattr(huggingface_hub.constants, "HF_HUB_CACHE", str(tmp_path / "hub"))
     monkeypatch.setattr(lerobot.utils.constants, "HF_LEROBOT_HOME", tmp_path / "lerobot")

@@ -6,9 +6,9 @@ import math
 
 import pytest
 
-from capfloor.errors import CapfloorError
+from capfloor.common.errors import CapfloorError
+from capfloor.configs.study import DecisionConfig, EvalBudget, SpaceConfig, StudyConfig
 from capfloor.search import PAPER_CURVE, OracleBackend, Search, open_storage
-from capfloor.study import DecisionConfig, EvalBudget, SpaceConfig, StudyConfig
 
 
 def _study(name: str, target: float, seed: int = 0, **decision) -> StudyConfig:
@@ -170,7 +170,7 @@ def test_the_failures_own_seeds_count_towards_its_check():
     ],
 )
 def test_bad_budget_check_settings_are_one_line_errors(field, value, match):
-    from capfloor.study import study_from_dict
+    from capfloor.configs.study import study_from_dict
 
     data = {"name": "x", "tasks": "oracle", "target": 0.5, "decision": {field: value}}
     with pytest.raises(CapfloorError, match=match) as info:

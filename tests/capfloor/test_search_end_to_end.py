@@ -103,10 +103,10 @@ def test_end_to_end_search_is_killed_mid_training_and_resumes_to_the_same_result
 
 
 def test_teacher_auto_trains_the_widest_candidate_once_and_every_trial_distils_from_it(tmp_path, monkeypatch):
+    from capfloor.configs.study import study_from_dict
     from capfloor.demos import ensure_demos
     from capfloor.search import TrainEvalBackend
     from capfloor.search.entry import _train_teacher
-    from capfloor.study import study_from_dict
 
     monkeypatch.syspath_prepend(str(REPO / "tests" / "capfloor"))
     monkeypatch.setenv("CAPFLOOR_TORCH_THREADS", "1")

@@ -7,8 +7,8 @@ import sys
 
 import pytest
 
-from capfloor.errors import CapfloorError
-from capfloor.study import STUDIES_DIR, apply_overrides, load_study, resolve_study, study_from_dict
+from capfloor.common.errors import CapfloorError
+from capfloor.configs.study import STUDIES_DIR, apply_overrides, load_study, resolve_study, study_from_dict
 
 
 def _one_line_error(tmp_path, text: str) -> str:

@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from capfloor.errors import CapfloorError
-from capfloor.stats import paired_comparison, wilson_interval
-from capfloor.sweep_config import (
+from capfloor.common.errors import CapfloorError
+from capfloor.common.stats import paired_comparison, wilson_interval
+from capfloor.sweep.config import (
     apply_sweep_overrides,
     build_plan,
     format_plan,
@@ -19,7 +19,7 @@ from capfloor.sweep_config import (
     select_variants,
     sweep_from_dict,
 )
-from capfloor.sweep_report import build_sweep_report
+from capfloor.sweep.report import build_sweep_report
 
 TWO = "_shared_ids:tabletop_goal_two"
 
@@ -165,7 +165,7 @@ def test_a_part_of_a_sweep_keeps_its_baseline_and_teacher_and_set_rescales_it():
 
 
 def test_dry_run_marks_what_is_finished_here_or_in_another_sweep_and_estimates_the_rest(tmp_path):
-    from capfloor.sweep import finished_jobs, trained_steps
+    from capfloor.sweep.runner import finished_jobs, trained_steps
 
     plan = build_plan(sweep_from_dict(_sweep()))
     run, other = tmp_path / "t", tmp_path / "other"
@@ -213,8 +213,9 @@ def test_every_shipped_sweep_file_loads():
 @pytest.mark.slow
 def test_a_sweep_runs_end_to_end_resumes_and_reports(tmp_path, monkeypatch):
     """Real demos, trainings and rollouts on two tabletop tasks (about two minutes on two cores)."""
-    from capfloor.sweep import finished_jobs, load_sweep_results, run_sweep
-    from capfloor.sweep_report import report_sweep
+    from capfloor.sweep import load_sweep_results, run_sweep
+    from capfloor.sweep.report import report_sweep
+    from capfloor.sweep.runner import finished_jobs
 
     monkeypatch.setenv("CAPFLOOR_CACHE", str(tmp_path / "cache"))
     data = _sweep(
@@ -266,7 +267,8 @@ def test_capfloor_worker_recognises_a_sweep_study(tmp_path):
     import optuna
 
     from capfloor.search import open_storage
-    from capfloor.sweep import ATTR_SWEEP, is_sweep_study, run_sweep_worker
+    from capfloor.sweep import is_sweep_study, run_sweep_worker
+    from capfloor.sweep.runner import ATTR_SWEEP
 
     journal = str(tmp_path / "study.journal")
     sweep = optuna.create_study(study_name="s", storage=open_storage(journal, tmp_path))

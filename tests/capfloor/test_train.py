@@ -10,7 +10,7 @@ import sys
 import pytest
 from _tiny import TinyTaskSet, write_tiny_dataset
 
-from capfloor.errors import CapfloorError
+from capfloor.common.errors import CapfloorError
 from capfloor.train import TrainConfig, build_model_config, default_suite_weights, lr_at, train
 
 TASKS = "_tiny:TinyTaskSet"
@@ -106,7 +106,7 @@ def test_resume_after_a_failure_continues_bit_identically(tiny_root, tmp_path, m
 
 
 def test_history_grad_reaches_the_policy_and_older_runs_resume_with_it(tiny_root, tmp_path):
-    from capfloor.train_checkpoint import check_resume_config
+    from capfloor.train.checkpoint import check_resume_config
 
     train(_config(tiny_root, steps=3, history_grad=False), tmp_path / "newest", progress=False)
     train(_config(tiny_root, steps=3), tmp_path / "every", progress=False)
@@ -219,7 +219,7 @@ def test_cli_errors_are_one_line(tiny_root, tmp_path, monkeypatch, capsys):
 def test_tabletop_demos_are_recorded_on_first_use_where_the_search_records_them(tmp_path, monkeypatch):
     # `capfloor train --tasks tabletop` without --dataset: data/tabletop, with the quick study's demos
     # section (as `capfloor search` records it), then reused.
-    from capfloor.study import resolve_study
+    from capfloor.configs.study import resolve_study
     from capfloor.tasksets import get_taskset
 
     monkeypatch.chdir(tmp_path)

@@ -8,7 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from capfloor.tasksets.catalog import describe
+from capfloor.catalog import describe
 
 TINY = "_tasksets:tiny_tabletop"
 

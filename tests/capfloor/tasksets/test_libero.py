@@ -13,13 +13,14 @@ import importlib.util
 import numpy as np
 import pytest
 
-from capfloor.errors import CapfloorError
-from capfloor.tasksets import OBS_STATE, get_taskset, image_key, taskset_names
+from capfloor.common.errors import CapfloorError
+from capfloor.tasksets import get_taskset, taskset_names
+from capfloor.tasksets.base import OBS_STATE, image_key
 
 taskset_names()  # register the built-in task sets in their own order before importing libero directly
-lib = importlib.import_module("capfloor.tasksets.libero")
-sim = importlib.import_module("capfloor.tasksets.libero_sim")
-lib_env = importlib.import_module("capfloor.tasksets.libero_env")
+lib = importlib.import_module("capfloor.tasksets.libero.taskset")
+sim = importlib.import_module("capfloor.tasksets.libero.sim")
+lib_env = importlib.import_module("capfloor.tasksets.libero.env")
 libero = pytest.mark.libero
 IMAGE, WRIST = image_key("image"), image_key("wrist_image")
 

@@ -12,11 +12,12 @@ import importlib
 import numpy as np
 import pytest
 
-from capfloor.tasksets import OBS_STATE, get_taskset, image_key, taskset_names
-from capfloor.tasksets.libero_scene import Goal
+from capfloor.tasksets import get_taskset, taskset_names
+from capfloor.tasksets.base import OBS_STATE, image_key
+from capfloor.tasksets.libero.expert.scene import Goal
 
 taskset_names()  # register the built-in task sets in their own order before importing libero directly
-scene_module = importlib.import_module("capfloor.tasksets.libero_scene")
+scene_module = importlib.import_module("capfloor.tasksets.libero.expert.scene")
 libero = pytest.mark.libero
 
 
@@ -129,7 +130,7 @@ def test_expert_pushes_a_plate_too_wide_to_pick_into_its_region():
 
 @libero
 def test_a_goal_predicate_the_expert_cannot_do_is_a_one_line_error_naming_it():
-    from capfloor.errors import CapfloorError
+    from capfloor.common.errors import CapfloorError
 
     ts = get_taskset("libero_object")
     env = ts.make_env(ts.tasks[0], cameras=False)
@@ -355,7 +356,7 @@ def _expert_at_eval_init(suite: str, task_index: int, init: int = 0):
 
 @libero
 def test_a_grasped_object_under_an_overhang_slides_out_from_under_it_first():
-    clear = importlib.import_module("capfloor.tasksets.libero_clear")
+    clear = importlib.import_module("capfloor.tasksets.libero.expert.clear")
     # LIBERO-Goal, eval init 1: pushed clear, the bowl still sits partly under the opened top drawer's
     # front; grasped, it is slid out from under it before the lift
     with _expert_at_eval_init("libero_goal", 3, init=1) as (env, expert):

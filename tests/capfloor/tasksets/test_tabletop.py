@@ -10,9 +10,11 @@ import sys
 import numpy as np
 import pytest
 
-from capfloor.errors import CapfloorError
-from capfloor.tasksets import OBS_STATE, get_taskset, image_key, taskset_names
-from capfloor.tasksets.tabletop import (
+from capfloor.common.errors import CapfloorError
+from capfloor.tasksets import get_taskset, taskset_names
+from capfloor.tasksets.base import OBS_STATE, image_key
+from capfloor.tasksets.tabletop.expert import run_expert_episode
+from capfloor.tasksets.tabletop.taskset import (
     SUITES,
     Subgoal,
     TabletopEnv,
@@ -21,7 +23,6 @@ from capfloor.tasksets.tabletop import (
     init_state,
     nominal_layout,
 )
-from capfloor.tasksets.tabletop_expert import run_expert_episode
 
 IMAGE = image_key("image")
 WRIST = image_key("wrist_image")
@@ -272,7 +273,7 @@ def test_cli_tasks_lists_task_sets_and_tasks():
 def test_missing_gl_libraries_give_a_one_line_error(monkeypatch):
     import ctypes.util
 
-    from capfloor.tasksets import tabletop_scene
+    from capfloor.tasksets.tabletop import scene as tabletop_scene
 
     monkeypatch.delenv("MUJOCO_GL", raising=False)
     monkeypatch.setattr(ctypes.util, "find_library", lambda name: None)

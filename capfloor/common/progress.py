@@ -1,0 +1,77 @@
+"""rich progress bars that still report when the output is not a terminal.
+
+rich draws a live bar only on a terminal; under ``nohup``, a batch scheduler or a pipe it prints the
+bars once, when they stop, so a 30-minute demo recording or training looks hung in its log.
+:class:`Progress` is rich's, plus one plain line per unfinished task every ``log_every`` seconds
+(default 60, or ``$CAPFLOOR_LOG_EVERY``; 0 turns the lines off) when its console is not a terminal::
+
+    train 4100/12000 loss 0.142 98 samples/s 0:22:07 0:42:31
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+
+from rich.progress import BarColumn
+from rich.progress import Progress as _RichProgress
+from rich.text import Text
+
+__all__ = ["Progress", "DEFAULT_LOG_EVERY"]
+
+DEFAULT_LOG_EVERY = 60.0  # seconds between plain progress lines off a terminal
+
+
+def _log_every_from_env() -> float:
+    raw = os.environ.get("CAPFLOOR_LOG_EVERY")
+    if raw is None:
+        return DEFAULT_LOG_EVERY
+    try:
+        return max(float(raw), 0.0)
+    except ValueError:
+        return DEFAULT_LOG_EVERY
+
+
+class Progress(_RichProgress):
+    """:class:`rich.progress.Progress` that also prints plain lines when not on a terminal."""
+
+    def __init__(self, *columns, log_every: float | None = None, **kwargs):
+        super().__init__(*columns, **kwargs)
+        self.log_every = _log_every_from_env() if log_every is None else float(log_every)
+        self._log_stop = threading.Event()
+        self._log_thread: threading.Thread | None = None
+
+    def start(self) -> None:
+        super().start()
+        if self.disable or self.console.is_terminal or self.log_every <= 0 or self._log_thread:
+            return
+        self._log_stop.clear()
+        self._log_thread = threading.Thread(target=self._log_loop, name="capfloor-progress", daemon=True)
+        self._log_thread.start()
+
+    def stop(self) -> None:
+        if self._log_thread is not None:
+            self._log_stop.set()
+            self._log_thread.join()
+            self._log_thread = None
+        super().stop()
+
+    def plain_line(self, task) -> str:
+        """The task's columns as one line of plain text (bars left out)."""
+        parts = []
+        for column in self.columns:
+            if isinstance(column, BarColumn):
+                continue
+            rendered = column.format(task=task) if isinstance(column, str) else column(task)
+            text = Text.from_markup(rendered) if isinstance(rendered, str) else rendered
+            plain = text.plain if isinstance(text, Text) else str(text)
+            if plain.strip():
+                parts.append(plain.strip())
+        return " ".join(parts)
+
+    def _log_loop(self) -> None:
+        while not self._log_stop.wait(self.log_every):
+            with self._lock:
+                tasks = [t for t in self._tasks.values() if t.visible and not t.finished]
+            for task in tasks:
+                self.console.print(self.plain_line(task), markup=False, highlight=False, soft_wrap=True)
