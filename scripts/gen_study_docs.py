@@ -51,10 +51,10 @@ class Section:
 
 def _sections() -> list[tuple[str, str, str, list[Section]]]:
     """The reference's parts: (title, anchor prefix, intro, sections), in page order."""
-    from capfloor.eval_options import EvalOptions
-    from capfloor.study import DecisionConfig, EvalBudget, SpaceConfig, StudyConfig
-    from capfloor.sweep_config import EvalSpec, SweepConfig, Throughput, VariantConfig
-    from capfloor.train_config import TrainConfig
+    from capfloor.configs.eval import EvalOptions
+    from capfloor.configs.study import DecisionConfig, EvalBudget, SpaceConfig, StudyConfig
+    from capfloor.configs.train import TrainConfig
+    from capfloor.sweep.config import EvalSpec, SweepConfig, Throughput, VariantConfig
     from minerva_models import MinervaConfig
 
     train_note = (
@@ -247,7 +247,7 @@ def render_section(section: Section, prefix: str) -> str:
 
 
 def _demos_keys() -> str:
-    from capfloor.demos import record_demos
+    from capfloor.demos.record import record_demos
 
     fixed = {"taskset", "out", "overwrite", "progress", "on_episode"}
     params = [p for p in inspect.signature(record_demos).parameters.values() if p.name not in fixed]
