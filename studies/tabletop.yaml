@@ -3,7 +3,7 @@
 # steps. At this budget (1,500 steps of batch 32, 20 demos per task) the 0.54M preset scored 60% over
 # the 20 tasks and the 0.034M 0% (20 rollouts each, task-set version 2), so the quick target is 30%;
 # the paper's 95% needs a GPU-scale budget (studies/libero.yaml). make demo took 22-39 minutes on a
-# 2-core AMD EPYC (Zen 5), 9 trainings, floor 0.357M, budget-bound (README).
+# 2-core AMD EPYC (Zen 5), 9 trainings, floor 0.357M, budget-bound (docs/results.md).
 name: tabletop
 tasks: tabletop
 target: 0.3

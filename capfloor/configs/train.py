@@ -70,7 +70,7 @@ class TrainConfig:
         history_grad: backpropagate into the encoder through the older observation frames too
             (:attr:`MinervaPolicy.history_grad`; the default). False encodes them without autograd:
             measured on the tabletop recipe, 1.3-1.7x the samples/s at 64 px, but 65% against 73%
-            closed-loop success over three seeds at 2,000 steps (README, under "Commands").
+            closed-loop success over three seeds at 2,000 steps (docs/results.md, "Rejected and opt-in").
     """
 
     tasks: str

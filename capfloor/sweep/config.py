@@ -180,7 +180,7 @@ class Throughput:
 
 @dataclass(frozen=True)
 class SweepConfig:
-    """A sweep file (see the module docstring).
+    """A sweep file: a grid of variants x training seeds on one task set (see the module docstring).
 
     Attributes:
         name: the Optuna study's name and ``runs/<name>/``.
