@@ -366,7 +366,9 @@ def eval_command(
     permute_tasks: str = typer.Option(
         None, "--permute-tasks", help="Probe: rotate, first, or a seed (task-id mapping rewritten)."
     ),
-    runtime: str = typer.Option("torch", "--runtime", help="torch, or onnx (exported, ONNX Runtime)."),
+    runtime: str = typer.Option(
+        "torch", "--runtime", help="torch, onnx (exported, ONNX Runtime) or onnx-int8."
+    ),
     video: str = typer.Option(None, "--video", help="Write an mp4 of every rollout into this directory."),
     out: str = typer.Option(None, "--out", help="JSON result path (default: beside the checkpoint)."),
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
@@ -563,7 +565,9 @@ def bench_command(
     compile_model: bool = typer.Option(
         False, "--compile/--no-compile", help="torch.compile the encoder and head (compiled in warm-up)."
     ),
-    runtime: str = typer.Option("torch", "--runtime", help="torch, or onnx (exported, ONNX Runtime)."),
+    runtime: str = typer.Option(
+        "torch", "--runtime", help="torch, onnx (exported, ONNX Runtime) or onnx-int8."
+    ),
 ):
     """Parameter counts, latency per control step and per chunk, and memory of one policy."""
     import json
@@ -599,11 +603,23 @@ def export_command(
         help="onnx (two graphs + a manifest, for ONNX Runtime) or lerobot (a pretrained_model dir).",
     ),
     out: str = typer.Option(..., "--out", help="Directory to write (replaced if it exists)."),
+    quantize: str = typer.Option(None, "--quantize", help="int8: ONNX static quantization (QDQ)."),
+    calib_demos: str = typer.Option(
+        None, "--calib-demos", help="int8 calibration demos (default: the checkpoint's training dataset)."
+    ),
+    calib_frames: int = typer.Option(256, "--calib-frames", help="int8 calibration windows."),
 ):
     """Write a checkpoint as a deployable artefact: ONNX graphs, or a lerobot pretrained_model dir."""
     from capfloor.deploy.onnx import export
 
-    typer.echo(f"wrote {export(checkpoint, fmt, out)}")
+    if quantize is None:
+        typer.echo(f"wrote {export(checkpoint, fmt, out)}")
+        return
+    if quantize != "int8" or fmt != "onnx":
+        raise CapfloorError(f"--quantize {quantize} with --format {fmt} (int8 applies to --format onnx only)")
+    from capfloor.deploy.quantize import export_onnx_int8
+
+    typer.echo(f"wrote {export_onnx_int8(checkpoint, out, calib_demos, calib_frames)}")
 
 
 @app.command("import")

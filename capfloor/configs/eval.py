@@ -21,8 +21,9 @@ __all__ = ["PERMUTATIONS", "RUNTIMES", "EvalOptions", "policy_task_ids", "permut
 # every task its suite's first id (the paper's "task-0" probe: 16.2%).
 PERMUTATIONS = ("rotate", "first")
 
-# What rolls a checkpoint out: PyTorch, or its ONNX export on ONNX Runtime (``capfloor.deploy.onnx``).
-RUNTIMES = ("torch", "onnx")
+# What rolls a checkpoint out: PyTorch, or its ONNX export on ONNX Runtime (``capfloor.deploy.onnx``),
+# fp32 or int8-quantized on the checkpoint's demos (``capfloor.deploy.quantize``).
+RUNTIMES = ("torch", "onnx", "onnx-int8")
 
 
 @dataclass(frozen=True)

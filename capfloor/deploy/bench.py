@@ -134,8 +134,25 @@ def _onnx_runtime(policy, threads: int, onnx_dir: Path | None):
     return runner
 
 
+def _onnx_int8_runtime(policy, threads: int, onnx_dir: Path | None):
+    """The fp32 export (as ``onnx``) quantized to int8 into ``<onnx_dir>-int8`` (reused when there),
+    calibrated on random frames: a timing of the int8 graphs, whose cost does not depend on the
+    ranges. ``capfloor export --quantize int8`` calibrates a deployable export on demos."""
+    from capfloor.deploy.quantize import synthetic_calibration
+    from minerva_models.onnx_policy import OnnxPolicy
+    from minerva_models.onnx_quantize import quantize_export
+
+    fp32 = _onnx_runtime(policy, threads, onnx_dir)
+    int8 = fp32.path.parent / f"{fp32.path.name}-int8"
+    if not (int8 / "manifest.json").is_file():
+        quantize_export(fp32.path, int8, synthetic_calibration(policy.config, fp32.input_size))
+    runner = OnnxPolicy(int8, threads=threads)
+    runner.fp32_export = fp32  # a temporary export lives as long as its runner: keep both files
+    return runner
+
+
 # runtime name -> (torch policy, threads, ONNX export dir or None) -> what the executors drive
-RUNTIMES = {"torch": _torch_runtime, "onnx": _onnx_runtime}
+RUNTIMES = {"torch": _torch_runtime, "onnx": _onnx_runtime, "onnx-int8": _onnx_int8_runtime}
 
 
 def make_runtime(runtime: str, policy, threads: int = 1, onnx_dir: str | Path | None = None):

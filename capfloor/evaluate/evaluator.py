@@ -146,13 +146,15 @@ class Evaluator:
         if not ok:
             raise CapfloorError(f"task set {self.taskset.name!r} cannot run here: {why}")
         onnx_dir = None
-        if runtime == "onnx" and self.checkpoint != EXPERT:
+        if runtime != "torch" and self.checkpoint != EXPERT:
             import tempfile
 
             from capfloor.deploy.onnx import export_onnx
+            from capfloor.deploy.quantize import export_onnx_int8
 
             self._onnx_tmp = tempfile.mkdtemp(prefix="capfloor-eval-onnx-")
-            onnx_dir = str(export_onnx(Path(self.checkpoint), Path(self._onnx_tmp) / "onnx"))
+            to_onnx = export_onnx_int8 if runtime == "onnx-int8" else export_onnx
+            onnx_dir = str(to_onnx(Path(self.checkpoint), Path(self._onnx_tmp) / "onnx"))
         import multiprocessing
 
         self._pool = multiprocessing.get_context("spawn").Pool(

@@ -25,3 +25,12 @@ def tabletop_with_hub_demos() -> TabletopTaskSet:
 def tiny_from_hub() -> TinyTaskSet:
     """The data-only tiny task set whose default demos are the hub dataset ``lerobot/libero``."""
     return TinyTaskSet(dataset="lerobot/libero")
+
+
+# Two short tabletop tasks whose demos tests/capfloor/test_quantize.py records.
+QUANTIZE_TASKS = ("left_cube_to_plate", "red_to_blue")
+
+
+def two_tabletop_tasks() -> TabletopTaskSet:
+    """Tabletop cut to :data:`QUANTIZE_TASKS` (the int8 calibration tests' task set)."""
+    return make_tabletop(tasks=list(QUANTIZE_TASKS))
