@@ -75,6 +75,8 @@ class QuantizeSettings:
         activation_type: ``uint8`` (default; MLAS's x86 kernels take u8 activations) or ``int8``.
         weight_type: ``int8`` (default) or ``uint8``.
         head_output_fp32: keep the head's last layer fp32 (:func:`head_output_nodes`; default True).
+        sensitive_fp32: also keep fp32 the head layers whose int8 error is largest on the calibration
+            set (measured per layer; :func:`_sensitive_nodes`; default True).
         batch: calibration windows per run of a graph (memory only; ranges do not depend on it).
     """
 
@@ -82,6 +84,7 @@ class QuantizeSettings:
     activation_type: str = "uint8"
     weight_type: str = "int8"
     head_output_fp32: bool = True
+    sensitive_fp32: bool = True
     batch: int = 32
 
     def __post_init__(self) -> None:
@@ -188,6 +191,47 @@ def head_output_nodes(model) -> list[str]:
         for n in model.graph.node
         if n.op_type in ("MatMul", "Gemm") and any(i in weights for i in n.input[1:2])
     ]
+
+
+def _weight_groups(model, skip: list[str]) -> list[list[str]]:
+    """The quantizable MatMul/Gemm nodes outside ``skip``, grouped by the weight they use (a flow
+    head's unrolled Euler steps share theirs)."""
+    inits = {init.name for init in model.graph.initializer}
+    groups: dict[str, list[str]] = {}
+    for node in model.graph.node:
+        if node.op_type in ("MatMul", "Gemm") and node.name not in skip:
+            weight = next((i for i in node.input if i in inits), node.name)
+            groups.setdefault(weight, []).append(node.name)
+    return list(groups.values())
+
+
+def _sensitive_nodes(path: Path, feeds: list[dict], ranges, settings, exclude: list[str], work: Path):
+    """The head's layers whose int8 error is largest, measured: each weight group is kept fp32 alone,
+    and those that cut the mean |int8 - fp32| of ``action_normalized`` on the calibration feeds to
+    below :data:`_SENSITIVE_GAIN` of its all-int8 value are kept fp32 (at most :data:`_MAX_SENSITIVE`
+    groups, the largest cuts first). Returns (node names, {"error_int8", "error_kept", "kept"})."""
+    import onnx
+    import onnxruntime as ort
+
+    def error(kept: list[str]) -> float:
+        out = work / "sensitivity.onnx"
+        _quantize(path, out, ranges, settings, kept, work)
+        session = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
+        return float(
+            np.mean([np.abs(session.run(None, f)[1] - r).mean() for f, r in zip(feeds, ref, strict=True)])
+        )
+
+    fp32 = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    ref = [fp32.run(None, f)[1] for f in feeds]
+    base = error(exclude)
+    cuts = sorted((error(exclude + group), group) for group in _weight_groups(onnx.load(str(path)), exclude))
+    chosen = [g for e, g in cuts if e < _SENSITIVE_GAIN * base][:_MAX_SENSITIVE]
+    kept = [n for g in chosen for n in g]
+    return kept, {"error_int8": base, "error_kept": error(exclude + kept), "kept": kept}
+
+
+_SENSITIVE_GAIN = 0.8  # a layer is kept fp32 when that alone cuts the head's error by 20% or more
+_MAX_SENSITIVE = 3
 
 
 def _calibrate(model_path: Path, reader: _Feeds, work: Path):
@@ -337,7 +381,7 @@ def quantize_export(
     tmp = Path(tempfile.mkdtemp(prefix=".quantize-", dir=out.parent))
     work = Path(tempfile.mkdtemp(prefix="minerva-quantize-"))
     try:
-        for name, graph in graphs.items():  # the files a graph does not replace (none today) carry over
+        for graph in graphs.values():  # the files a graph does not replace (none today) carry over
             for key in ("file", "task_tables"):
                 if key in graph:
                     shutil.copy2(src / graph[key], tmp / graph[key])
@@ -364,8 +408,12 @@ def quantize_export(
             if name == "chunk" and settings.head_output_fp32:
                 exclude = head_output_nodes(onnx.load(str(path)))
             ranges = _calibrate(path, _Feeds(feeds), work)
+            records[name] = {"fp32_nodes": list(exclude)}
+            if name == "chunk" and settings.sensitive_fp32:
+                kept, measured = _sensitive_nodes(path, feeds, ranges, settings, exclude, work)
+                exclude = exclude + kept
+                records[name] = {"fp32_nodes": exclude, "sensitivity": measured}
             _quantize(path, tmp / graphs[name]["file"], ranges, settings, exclude, work)
-            records[name] = {"fp32_nodes": exclude}
         if "encode_task" in graphs:
             records["encode_task"] = _quantize_task_graph(
                 src, graphs["encode_task"], tmp, frames, frame_tasks, settings, work

@@ -63,7 +63,7 @@ def calibration_from_demos(checkpoint: str | Path, calib_demos: str | Path | Non
         )
     if not extra.get("tasks"):
         raise CapfloorError(
-            f"checkpoint {str(checkpoint)!r} names no task set, so its demos cannot be matched to its task ids "
+            f"checkpoint {str(checkpoint)!r} names no task set to match its demos to its task ids "
             "(export a checkpoint written by `capfloor train`)"
         )
     taskset = get_taskset(extra["tasks"])

@@ -13,7 +13,6 @@ import json
 import numpy as np
 import onnx
 import pytest
-import torch
 from _tasksets import QUANTIZE_TASKS
 from test_export import TINY, _policy
 
@@ -60,10 +59,12 @@ def test_manifest_records_the_calibration_and_what_stays_fp32(int8_export):
     assert quant["calibration"]["tasks"] == len(QUANTIZE_TASKS)
     assert quant["calibration"]["source"] == str(data.root)
     chunk_fp32 = quant["graphs"]["chunk"]["fp32_nodes"]
-    assert len(chunk_fp32) == 1  # the L1 head's output layer
+    measured = quant["graphs"]["chunk"]["sensitivity"]
+    assert 1 <= len(chunk_fp32) <= 4  # the L1 head's output layer and at most 3 sensitive ones
+    assert measured["error_kept"] < measured["error_int8"]
     chunk = onnx.load(str(int8 / "chunk.onnx"))
-    kept = next(n for n in chunk.graph.node if n.name == chunk_fp32[0])
-    assert kept.op_type in ("MatMul", "Gemm")
+    kept = [n for n in chunk.graph.node if n.name in chunk_fp32]
+    assert len(kept) == len(chunk_fp32) and all(n.op_type in ("MatMul", "Gemm") for n in kept)
     for graph in ("encode.onnx", "encode_task.onnx", "chunk.onnx"):  # really quantized
         ops = {n.op_type for n in onnx.load(str(int8 / graph)).graph.node}
         assert {"QuantizeLinear", "DequantizeLinear"} <= ops, graph
@@ -142,8 +143,8 @@ def test_cli_export_int8_refuses_a_checkpoint_without_demos(int8_export, tmp_pat
     done = subprocess.run(
         [
             sys.executable,
-            "-m",
-            "capfloor.cli",
+            "-c",
+            "from capfloor.cli import main; main()",
             "export",
             str(bare),
             "--quantize",
@@ -154,6 +155,6 @@ def test_cli_export_int8_refuses_a_checkpoint_without_demos(int8_export, tmp_pat
         capture_output=True,
         text=True,
     )
-    assert done.returncode != 0
+    assert done.returncode != 0, (done.stdout, done.stderr)
     lines = [line for line in done.stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and lines[0].startswith("error: ") and "--calib-demos DIR" in lines[0], done.stderr
