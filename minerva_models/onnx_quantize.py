@@ -27,17 +27,24 @@ What is int8 and what stays fp32 (chosen by measurement; ``benchmarks/latency.py
   Quantizing those elementwise ops only adds QuantizeLinear/DequantizeLinear pairs around them.
 - The head's last layer (the Linear that writes the actions; for flow, every unrolled step's velocity
   layer) stays fp32 (:func:`head_output_nodes`): it is the only layer whose error goes straight into
-  the action, and it is a 7-wide matmul, too small for int8 to save anything.
+  the action, and it is a 7-wide matmul (keeping it fp32 costs little; not timed apart).
+- Besides, the head layers whose int8 error on the calibration set is largest are kept fp32, at most
+  three weight groups, each only if keeping it alone cuts the head's mean error by 20%
+  (:func:`_sensitive_nodes`; the measurement goes into the manifest). On the tiny test policy one
+  AdaLN-modulated channel-MLP input carried most of the error: mean |int8 - fp32| of the normalised
+  actions over 200 demo steps 0.055 with only the output layer fp32, within the test's 0.03 after.
 - Activations uint8 (asymmetric), weights int8 (symmetric): MLAS's x86 int8 kernels are u8 x s8;
-  s8 activations ran the 0.54M encoder 1.6-2.4x slower here.
+  s8 activations ran the 0.54M encoder about 2x slower here.
 - Per-tensor weight scales by default. Per-channel is a setting (``per_channel=True``); measured on
-  the 0.54M encoder it ran 4-8% slower at 1 thread and did not change the parity test's margin much.
+  the 0.54M encoder it ran 2-8% slower and gave about the same error (0.053 vs 0.055 mean, above).
 - The depthwise convs are int8 too: kept fp32 (the simpler per-task table), the encoder ran slower
   still (4.4 vs 3.8 ms at 1 thread), from the extra layout transposes and Q/DQ pairs between them.
 
-On this CPU the int8 graphs are not faster than the fp32 ones (see the ``benchmarks/latency.py`` note
-in ``docs``): without VNNI, QLinearConv is as slow as the fp32 NCHWc conv, and the SiLU after every
-conv costs a DequantizeLinear and a QuantizeLinear each.
+On this CPU the int8 encoder is not faster than the fp32 one: ONNX Runtime's profile of the 0.54M
+``encode_task.onnx`` (one frame pair, 1 thread) gives 2.58 ms in 52 QLinearConv against 2.45 ms in
+the fp32 NCHWc Conv (AVX2 without VNNI has no fast int8 dot product), and the SiLU after each conv,
+fused into the fp32 conv's pass (QuickGelu, 0.79 ms), becomes DequantizeLinear + Sigmoid + Mul +
+QuantizeLinear (2.4 ms): 5.6 ms of kernels against 3.5.
 """
 
 from __future__ import annotations
