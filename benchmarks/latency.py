@@ -10,6 +10,8 @@ chunks of 16; one control step = temporal ensembling with incremental encoding).
 - ``torch``: the PyTorch policy (eval mode, inference mode: BatchNorm folded into the convs);
 - ``onnx``: the policy exported by ``capfloor export --format onnx``, run by ONNX Runtime (intra-op
   threads = the thread count, graph optimisation level ALL, fp32);
+- ``onnx-int8``: that export quantized to int8 (``minerva_models.onnx_quantize``; QDQ, u8 activations,
+  s8 weights), calibrated on random frames, which sets its ranges but not its cost;
 - ``onnx-generic``: the same export with the task-generic encoder only (``encode.onnx``, FiLM in the
   graph), the baseline of the per-task ``encode_task.onnx`` that ``onnx`` runs;
 - ``openvino``: the same ONNX graphs compiled by OpenVINO for the CPU (latency hint, one stream),
