@@ -75,7 +75,7 @@ def run_capfloor(seed: int, seed_sd: float, decision: DecisionConfig, tmp: Path)
     floor = state.floor.params if state.floor is not None else None
     within, ok = _score(backend, floor)
     return {
-        "trainings": len(recs),
+        "trainings": len({r.key for r in recs}),  # an ``extend`` trial evaluates a training again
         "rollouts": sum(r.rollouts for r in recs),
         "within": within,
         "ok": ok,

@@ -148,9 +148,21 @@ class DecisionConfig:
         beta: SPRT error rate of failing a candidate at ``target + indifference``.
         ucb_confidence: a candidate whose Wilson upper bound at this confidence is below
             ``target - indifference`` is hopeless and stops at once.
-        seeds: training seeds the finalist is confirmed with (including its first), ``--seeds``.
-        confirm_margin: the finalist is the floor when its mean success over ``seeds`` trainings is at
-            least ``target - confirm_margin``.
+        seeds: the fewest training seeds the floor is decided on (including its first), ``--seeds``.
+            Every other size is decided as soon as its seeds can (one seed, when it is clear).
+        max_seeds: the most training seeds any size gets: while the seed-level test
+            (``capfloor.search.statistics.SeedTest``) cannot decide a size of the bracket, another seed
+            is trained, up to this many; then the sign of its likelihood ratio decides. Default
+            ``seeds + 1``.
+        seed_sd: the between-seed SD of success the seed-level test assumes; its error rates
+            (``alpha``, ``beta``) hold at this SD. Default: the SD measured at the trial's training
+            steps (``capfloor.search.statistics.seed_sd_at``: 0.12 at 1,500 steps, 0.01 at 12,000).
+            The report shows the SD the study's seeds actually spread by beside it.
+        rule: ``seeds`` (the default): sizes are decided by the seed-level test above. ``pooled``: the
+            rule before it, kept to compare against (``benchmarks/search_efficiency.py``): a size's
+            first seed decides by its rollout test, the finalist gets ``seeds`` seeds and passes when
+            their pooled successes over pooled rollouts reach ``target - confirm_margin``.
+        confirm_margin: the ``pooled`` rule's margin below the target.
         resolution: stop when the floor and the largest failing candidate below it differ by at most
             this parameter ratio, ``--resolution``.
         max_trainings: the trial budget, ``--trials``: every training the study runs, confirmation
@@ -174,6 +186,9 @@ class DecisionConfig:
     beta: float = 0.05
     ucb_confidence: float = 0.99
     seeds: int = 3
+    max_seeds: int | None = None
+    seed_sd: float | None = None
+    rule: str = "seeds"
     confirm_margin: float = 0.005
     resolution: float = 1.25
     max_trainings: int = 16
@@ -191,6 +206,18 @@ class DecisionConfig:
             raise ValueError(f"decision.ucb_confidence={self.ucb_confidence!r} (must be in (0.5, 1))")
         if not isinstance(self.seeds, int) or self.seeds < 1:
             raise ValueError(f"decision.seeds={self.seeds!r} (--seeds must be an integer >= 1)")
+        if self.max_seeds is None:
+            self.max_seeds = self.seeds + 1
+        ms = self.max_seeds
+        if isinstance(ms, bool) or not isinstance(ms, int) or ms < self.seeds:
+            raise ValueError(f"decision.max_seeds={ms!r} (must be an integer >= decision.seeds={self.seeds})")
+        sd = self.seed_sd
+        if sd is not None and (isinstance(sd, bool) or not isinstance(sd, (int, float)) or not 0 <= sd < 0.5):
+            raise ValueError(
+                f"decision.seed_sd={sd!r} (must be in [0, 0.5), or null for the measured default)"
+            )
+        if self.rule not in ("seeds", "pooled"):
+            raise ValueError(f"decision.rule={self.rule!r} (choose seeds or pooled)")
         if not (0 <= self.confirm_margin < 0.5):
             raise ValueError(f"decision.confirm_margin={self.confirm_margin!r} (must be in [0, 0.5))")
         if not (self.resolution > 1):

@@ -27,8 +27,12 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from capfloor.common.stats import wilson_interval
 from capfloor.configs.study import StudyConfig
+from capfloor.configs.train import TrainConfig
+from capfloor.search.statistics import SeedRate, SeedTest, measured_seed_sd, seed_sd_at
 
 __all__ = [
     "FloorState",
@@ -91,7 +95,14 @@ def same_budget(a: float, b: float) -> bool:
 
 @dataclass
 class Group:
-    """All finished trainings of one candidate (same knobs, different seeds)."""
+    """All finished trainings of one candidate (same knobs and budget, different seeds), decided on seeds.
+
+    ``records`` holds one record per training seed (its fullest evaluation). ``status`` is the
+    seed-level test's verdict (:class:`~capfloor.search.statistics.SeedTest`) when ``decided``, else
+    its leaning (the sign of the likelihood ratio so far); ``confirmed`` when decided on at least
+    ``decision.seeds`` seeds, as the floor must be. ``mean``, ``low`` and ``high`` are the seed mean
+    and its seed-aware 95% interval, ``seed_sd`` the between-seed SD the test assumed.
+    """
 
     knobs: dict[str, float]
     params: int
@@ -99,6 +110,12 @@ class Group:
     status: str
     confirmed: bool
     budget: float = 1.0
+    decided: bool = False
+    mean: float = 0.0
+    low: float = 0.0
+    high: float = 1.0
+    seed_sd: float = 0.0
+    max_seeds: int = 1
 
     @property
     def width(self) -> float:
@@ -107,6 +124,28 @@ class Group:
     @property
     def seeds(self) -> list[int]:
         return sorted({r.seed for r in self.records})
+
+    @property
+    def rates(self) -> list[SeedRate]:
+        return [seed_rate(r) for r in self.records]
+
+    @property
+    def partial(self) -> list[TrialRecord]:
+        """Seeds whose evaluation stopped early (the rollout test or a hopeless bound)."""
+        return [r for r in self.records if r.rule in _EARLY]
+
+    @property
+    def seed_sd_measured(self) -> float | None:
+        """This size's own between-seed SD (two or more fully evaluated seeds), else None."""
+        return measured_seed_sd([self.rates])
+
+    @property
+    def pass_fraction(self) -> float:
+        """The share of its seeds that reach the target on their own."""
+        rates = [r.success or 0.0 for r in self.records]
+        return float(np.mean([x >= self._target for x in rates])) if rates else 0.0
+
+    _target: float = field(default=0.0, repr=False)
 
 
 @dataclass
@@ -155,13 +194,100 @@ class Proposal:
     seed: int
     role: str
     budget: float = 1.0
+    key: str | None = None  # ``extend``: the trial whose training is evaluated further
+
+
+def seed_rate(r: TrialRecord) -> SeedRate:
+    # A seed stopped early by the rollout test (sprt) or a hopeless bound (ucb) is partial; a record
+    # without a rule (written by hand, or before rules were stored) counts as a whole evaluation.
+    return SeedRate(r.seed, float(r.success or 0.0), int(r.successes), int(r.rollouts), r.rule not in _EARLY)
+
+
+_EARLY = ("sprt", "ucb")
+
+
+def seed_test(cfg: StudyConfig, steps: float | None) -> SeedTest:
+    """The seed-level test of a group trained ``steps`` (its assumed SD: ``decision.seed_sd``, else
+    the SD measured at that budget)."""
+    d = cfg.decision
+    if steps is None:  # a record without its steps: the study's
+        steps = cfg.train.get("steps", TrainConfig.__dataclass_fields__["steps"].default)
+    sd = d.seed_sd if d.seed_sd is not None else seed_sd_at(steps)
+    return SeedTest(cfg.target, d.indifference, float(sd), d.alpha, d.beta)
+
+
+def _decide_group(recs: list[TrialRecord], cfg: StudyConfig) -> Group:
+    """One candidate's seeds decided: the seed-level test on every seed, each evaluated in full
+    before seeds are combined; at ``max_seeds`` (``seeds`` for a budget check) the leaning decides."""
+    d = cfg.decision
+    first = recs[0]
+    if d.rule == "pooled":
+        return _pooled_group(recs, cfg)
+    cap = d.seeds if any(r.role == "budget_check" for r in recs) else d.max_seeds
+    test = seed_test(cfg, first.steps)
+    rates = [seed_rate(r) for r in recs]
+    llr = test.llr(rates)
+    verdict = None
+    if len(rates) == 1 or all(s.full for s in rates):
+        verdict = test.check(rates)
+        if verdict is None and len(rates) >= cap and all(s.full for s in rates):
+            verdict = test.final(rates)
+    mean, low, high = test.interval(rates)
+    status = verdict or ("pass" if llr >= 0 else "fail")
+    decided = verdict is not None
+    confirmed = decided and (len(rates) >= d.seeds or d.seeds <= 1)
+    return Group(
+        dict(first.knobs),
+        int(first.params),
+        recs,
+        status,
+        confirmed,
+        float(first.budget),
+        decided=decided,
+        mean=mean,
+        low=low,
+        high=high,
+        seed_sd=test.seed_sd,
+        max_seeds=cap,
+        _target=cfg.target,
+    )
+
+
+def _pooled_group(recs: list[TrialRecord], cfg: StudyConfig) -> Group:
+    """The ``pooled`` rule (before the seed-level test): the first seed's rollout verdict, a single-seed
+    failure inside the indifference zone undecided, and ``seeds`` seeds pooled into one rate."""
+    d = cfg.decision
+    first = recs[0]
+    k, n = sum(r.successes for r in recs), sum(r.rollouts for r in recs)
+    if len(recs) >= d.seeds and d.seeds > 1:
+        status, decided = ("pass" if k / max(1, n) >= cfg.target - d.confirm_margin else "fail"), True
+    else:
+        status = first.verdict or "fail"
+        borderline = status == "fail" and wilson_interval(k, n, 0.95)[1] >= cfg.target - d.indifference
+        decided = d.seeds <= 1 or not borderline
+    rate = k / max(1, n)
+    low, high = wilson_interval(k, n)
+    return Group(
+        dict(first.knobs),
+        int(first.params),
+        recs,
+        status,
+        decided and (len(recs) >= d.seeds or d.seeds <= 1),
+        float(first.budget),
+        decided=decided,
+        mean=rate,
+        low=low,
+        high=high,
+        max_seeds=d.seeds,
+        _target=cfg.target,
+    )
 
 
 def _group(
     records: Sequence[TrialRecord], cfg: StudyConfig, budget: float | None = 1.0, phase2: bool = False
 ) -> list[Group]:
     """Finished trainings grouped by candidate at ``budget`` (None: every budget, one group per pair),
-    of the uniform-scaling phase or (``phase2``) of the multi-knob phase."""
+    of the uniform-scaling phase or (``phase2``) of the multi-knob phase, each decided on its seeds."""
     by: dict[tuple, list[TrialRecord]] = {}
     for r in records:
         if budget is not None and not same_budget(r.budget, budget):
@@ -171,22 +297,41 @@ def _group(
         if r.state == "complete" and r.success is not None and r.params is not None:
             by.setdefault((knob_key(r.knobs), round(r.budget, 6)), []).append(r)
     groups = []
-    d = cfg.decision
     for recs in by.values():
+        # One record per seed: its fullest evaluation (an ``extend`` trial evaluates the same training on
+        # the rest of the init states), the later one on a tie.
         seen: dict[int, TrialRecord] = {}
         for r in sorted(recs, key=lambda r: r.number):
-            seen.setdefault(r.seed, r)
-        recs = sorted(seen.values(), key=lambda r: r.seed)
-        confirmed = len(recs) >= d.seeds and d.seeds > 1
-        if confirmed:
-            pooled = sum(r.successes for r in recs) / max(1, sum(r.rollouts for r in recs))
-            status = "pass" if pooled >= cfg.target - d.confirm_margin else "fail"
-        else:
-            status = recs[0].verdict or "fail"
-        groups.append(
-            Group(dict(recs[0].knobs), int(recs[0].params), recs, status, confirmed, float(recs[0].budget))
-        )
+            if r.seed not in seen or r.rollouts >= seen[r.seed].rollouts:
+                seen[r.seed] = r
+        groups.append(_decide_group(sorted(seen.values(), key=lambda r: r.seed), cfg))
     return sorted(groups, key=lambda g: (g.params, g.budget))
+
+
+def next_evidence(
+    group: Group, records: Sequence[TrialRecord], cfg: StudyConfig, floor: bool = False
+) -> tuple[str, Proposal | None]:
+    """What ``group`` needs before it is decided (``floor``: decided on at least ``seeds`` seeds):
+    ``("run", proposal)`` (extend a seed's evaluation, or train the next seed), ``("wait", None)`` (one
+    is running) or ``("ok", None)``."""
+    d = cfg.decision
+    key = knob_key(group.knobs)
+    mine = [r for r in records if knob_key(r.knobs) == key and same_budget(r.budget, group.budget)]
+    if any(r.state in ("running", "waiting") for r in mine):
+        return "wait", None
+    wanted = not group.decided or (floor and len(group.records) < d.seeds and d.seeds > 1)
+    if not wanted:
+        return "ok", None
+    partial = group.partial if d.rule == "seeds" else []
+    if partial and (len(group.records) > 1 or not group.decided):
+        r = partial[0]
+        return "run", Proposal(dict(group.knobs), r.seed, "extend", group.budget, key=r.key)
+    if len(group.records) >= group.max_seeds:
+        return "ok", None
+    used = {r.seed for r in mine}
+    seed = next(s for s in range(len(used) + 1) if s not in used)
+    role = "budget_check" if any(r.role == "budget_check" for r in group.records) else "confirm"
+    return "run", Proposal(dict(group.knobs), seed, role, group.budget)
 
 
 def phase2_groups(records: Sequence[TrialRecord], cfg: StudyConfig) -> list[Group]:
@@ -252,12 +397,12 @@ def _find(groups: Sequence[Group], knobs: dict[str, float]) -> Group | None:
 
 
 def _check_verdict(group: Group | None, cfg: StudyConfig) -> str | None:
-    """``pass``/``fail`` once the checked candidate is decided under the seeds protocol, else None."""
-    if group is None:
+    """``pass``/``fail`` once the checked candidate is decided on its seeds (at most ``seeds``), else None."""
+    if group is None or not group.decided:
         return None
     if group.status == "pass":
-        return "pass" if group.confirmed or cfg.decision.seeds <= 1 else None
-    return None if _needs_confirmation(group, cfg) else "fail"
+        return "pass" if group.confirmed else None
+    return "fail"
 
 
 def real_gain(before: Group, after: Group, cfg: StudyConfig, full: bool = True) -> bool:
@@ -300,9 +445,11 @@ def decide_bracket(
 ) -> FloorState:
     """The bracket at one budget: ``lo`` the largest failing size, ``hi`` the smallest pass above it.
 
-    A pass below a larger failing size is treated as a lucky evaluation and ignored. ``closed`` when
-    ``hi / lo <= resolution`` (or ``hi`` is the smallest width of the space); ``done`` when ``hi`` is
-    also confirmed by all its seeds, or when nothing in the space passes.
+    Sizes count by their seed-level status (decided, or leaning while undecided). A pass below a
+    larger failing size is treated as a lucky evaluation and ignored. ``closed`` when ``hi / lo <=
+    resolution`` (or ``hi`` is the smallest width of the space); ``done`` when ``hi`` is also decided
+    a pass on at least ``seeds`` seeds and ``lo`` decided a failure, or when the largest size of the
+    space is decided a failure.
     """
     groups = _group(records, cfg, budget) if groups is None else groups
     d = cfg.decision
@@ -315,22 +462,18 @@ def decide_bracket(
     if hi is not None:
         at_bottom = hi.width <= low_w * (1 + 1e-9)
         closed = at_bottom or (lo is not None and hi.params / lo.params <= d.resolution)
-    full = hi is not None and (hi.confirmed or d.seeds <= 1)
-    if closed and full and not _needs_confirmation(lo, cfg):
+    full = hi is not None and hi.confirmed
+    if closed and full and (lo is None or lo.decided):
         reason = "floor" if lo is not None else "floor at the smallest width"
         return FloorState(groups, lo, hi, True, True, reason, budget)
-    if hi is None and lo is not None and lo.width >= high_w * (1 - 1e-9):
+    if hi is None and lo is not None and lo.decided and lo.width >= high_w * (1 - 1e-9):
         return FloorState(groups, lo, hi, False, True, "no candidate in the space meets the target", budget)
     return FloorState(groups, lo, hi, closed, False, "searching", budget)
 
 
 def _needs_confirmation(group: Group | None, cfg: StudyConfig) -> bool:
-    """A single-seed failure inside the indifference zone: one training seed can move it across the target."""
-    if group is None or group.confirmed or cfg.decision.seeds <= 1:
-        return False
-    k = sum(r.successes for r in group.records)
-    n = sum(r.rollouts for r in group.records)
-    return group.status == "fail" and wilson_interval(k, n, 0.95)[1] >= cfg.target - cfg.decision.indifference
+    """A failure the seed-level test has not decided yet (its seeds so far lean below the target)."""
+    return group is not None and group.status == "fail" and not group.decided
 
 
 def within_budget(
@@ -349,6 +492,8 @@ def within_budget(
     what is left, and a check cut short leaves the floor unchecked.
     """
     d = cfg.decision
+    if proposal.role == "extend":
+        return True  # evaluates a finished training further: no training
     used = trainings_used(records)
     if state.reason == "budget check":
         return used < d.max_trainings
@@ -436,15 +581,28 @@ def _propose(
     if state.reason == "budget check":
         # The same seeds protocol as the floor: seed 0 with the sequential test, then confirmation
         # seeds; once it passes, the failure below the floor gets its missing seeds too.
-        budget = state.check_budget
-        if _check_verdict(state.check, cfg) == "pass":
+        if _check_verdict(state.check, cfg) != "pass":
+            if state.check is None:
+                busy = [r for r in records if same_budget(r.budget, state.check_budget)]
+                busy = [r for r in busy if knob_key(r.knobs) == knob_key(state.lo.knobs)]
+                if busy:
+                    return "wait", None
+                return "run", Proposal(dict(state.lo.knobs), 0, "budget_check", state.check_budget)
+            action, proposal = next_evidence(state.check, records, cfg, floor=True)
+        else:
+            # The pass is compared with the failure on equal terms: its seeds too, each in full.
             budget = state.budget
-        at = [r for r in records if same_budget(r.budget, budget)]
-        used = {r.seed for r in at if knob_key(r.knobs) == knob_key(state.lo.knobs)}
-        missing = [s for s in range(cfg.decision.seeds) if s not in used]
-        if missing:
-            role = "budget_check" if missing[0] == 0 else "confirm"
-            return "run", Proposal(dict(state.lo.knobs), missing[0], role, budget)
+            at = [r for r in records if same_budget(r.budget, budget)]
+            used = {r.seed for r in at if knob_key(r.knobs) == knob_key(state.lo.knobs)}
+            missing = [s for s in range(cfg.decision.seeds) if s not in used]
+            if missing:
+                return "run", Proposal(dict(state.lo.knobs), missing[0], "confirm", budget)
+            if not state.lo.partial:
+                return ("wait" if active_all else "done"), None
+            r = state.lo.partial[0]
+            action, proposal = "run", Proposal(dict(state.lo.knobs), r.seed, "extend", budget, key=r.key)
+        if action == "run":
+            return "run", proposal
         return ("wait" if active_all else "done"), None
     budget = state.budget
     records = [r for r in records if same_budget(r.budget, budget)]
@@ -462,15 +620,20 @@ def _propose(
             return "run", Proposal({"width": a}, 0, "anchor")
     lo, hi = state.lo, state.hi
     if state.closed:
-        # Confirm a borderline failure below the floor first: if it passes, it is the new floor.
-        for group in ([lo] if _needs_confirmation(lo, cfg) else []) + [hi]:
-            done_or_busy = {r.seed for r in records if knob_key(r.knobs) == knob_key(group.knobs)}
-            missing = [s for s in range(cfg.decision.seeds) if s not in done_or_busy]
-            if missing:
-                return "run", Proposal(dict(group.knobs), missing[0], "confirm", budget)
-            if len(done_or_busy) < cfg.decision.seeds or not group.confirmed:
-                return ("wait" if active_all else "done"), None
+        # Decide an undecided failure below the floor first: if it passes, it is the new floor.
+        for group, floor in ((lo, False), (hi, True)):
+            if group is None:
+                continue
+            action, proposal = next_evidence(group, records, cfg, floor=floor)
+            if action == "run":
+                return "run", proposal
+            if action == "wait":
+                return "wait", None
         return ("wait" if active_all else "done"), None
+    # The largest width failed: decide it before calling the target out of the space's reach.
+    if hi is None and lo is not None and lo.width >= high_w * (1 - 1e-9) and not lo.decided:
+        action, proposal = next_evidence(lo, records, cfg)
+        return (action, proposal) if action != "ok" else (("wait" if active_all else "done"), None)
     left = lo.width if lo is not None else low_w
     right = hi.width if hi is not None else high_w
     left_p = lo.params if lo is not None else params_of(low_w)

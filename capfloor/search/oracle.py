@@ -21,6 +21,10 @@ Calibration (the constants are the defaults of :class:`OracleBackend`):
   Fitted to the ratios success(1.5k) / success(12k): 0.54M 0.58, 0.24M 0.41, 0.09M 0 (delay 2.2k
   steps). The absolute levels stay the paper curve's (68.3% at 0.09M, not tabletop's 84%): the
   oracle is the paper's family trained at the paper's budget when ``steps == full_steps``.
+- **Seeds**: a training seed moves the true success by ``N(0, sd)``, ``sd`` the between-seed SD
+  measured at the training's steps (``seed_sd_at``: 0.12 at the tabletop quick budget of 1,500 steps,
+  where two seeds of one size differed by 26-28 points on two CPUs; 0.01 at 12,000, where three 0.54M
+  seeds agreed within 0.7 points and the paper's seeds within about a point); ``seed_sd`` overrides it.
 """
 
 from __future__ import annotations
@@ -37,7 +41,7 @@ from typing import Any
 import numpy as np
 
 from capfloor.search.backend import Candidate, register_backend
-from capfloor.search.statistics import Counts, stable_seed
+from capfloor.search.statistics import Counts, seed_sd_at, stable_seed
 
 __all__ = ["OracleBackend", "PAPER_CURVE"]
 
@@ -59,7 +63,7 @@ class OracleBackend:
     ``width`` scales both sides by ``width**2`` around ``base_params`` split ``vision_share`` /
     ``1 - vision_share``; ``keypoints`` multiplies the vision side, ``head_width`` the head's width (so
     its params by ``head_width**2``). A trained seed's true success is
-    ``curve(effective params) * budget factor + N(0, seed_sd)`` (see the module docstring), each
+    ``curve(effective params) * budget factor + N(0, sd)`` (``sd``: :meth:`seed_sd_at`) (see the module docstring), each
     rollout succeeds with that probability. Everything is a deterministic function of ``(oracle_seed,
     knobs, steps, seed, init range)``, so a retried trial sees the same model. A trial at budget ``b``
     trains ``round(b * steps)`` steps. ``train_seconds`` makes training take wall time, in resumable
@@ -68,7 +72,7 @@ class OracleBackend:
 
     curve: tuple[tuple[float, float], ...] = PAPER_CURVE
     base_params: float = 0.54e6
-    seed_sd: float = 0.005
+    seed_sd: float | None = None
     oracle_seed: int = 0
     suites: tuple[str, ...] = ("spatial", "object", "goal", "long")
     tasks_per_suite: int = 10
@@ -81,6 +85,11 @@ class OracleBackend:
     learn_delay: float = 340.0
     delay_exponent: float = 1.05
     learn_steps: float = 1340.0
+
+    def seed_sd_at(self, steps: float) -> float:
+        """The between-seed SD of a training of ``steps``: ``seed_sd``, else the measured one
+        (:func:`capfloor.search.statistics.seed_sd_at`)."""
+        return float(self.seed_sd) if self.seed_sd is not None else seed_sd_at(steps)
 
     def true_success(self, params: float) -> float:
         """The curve at ``params`` (a uniform split trained ``full_steps``; mean over training seeds)."""
@@ -177,7 +186,7 @@ class OracleBackend:
             key = (candidate.knobs["width"], seed)
         else:
             mean = self.success(candidate.vision_params, candidate.head_params, steps)
-        success = mean + rng.normal(0.0, self.seed_sd)
+        success = mean + rng.normal(0.0, self.seed_sd_at(steps))
         return {"success": float(np.clip(success, 0.0, 1.0)), "key": key}
 
     @contextlib.contextmanager

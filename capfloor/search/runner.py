@@ -179,6 +179,8 @@ class Search:
 
     def _enqueue(self, proposal: Proposal) -> None:
         attrs = {"seed": proposal.seed, "role": proposal.role, "budget": proposal.budget}
+        if proposal.key is not None:
+            attrs["resume_key"] = proposal.key  # ``extend``: the same training, its trial directory
         self.study.enqueue_trial(proposal.knobs, user_attrs=attrs, skip_if_exists=False)
 
     def step(self) -> str:
@@ -266,11 +268,17 @@ class Search:
         )
         model = self.backend.train(cand, self.cfg.seed + seed, trial_dir)
         self.on_event(f"evaluate {key}", None)
-        # Confirmation seeds feed a pooled estimate: stopping them early would bias it, so they run
-        # the whole evaluation budget (only a hopeless candidate stops).
+        # A size is decided on its seeds, each evaluated on the same init states: only a size's first
+        # seed may stop early (the rollout test), and an ``extend`` trial evaluates such a seed on the
+        # rest of the init states (the batches it ran replay from eval.jsonl) before seeds combine.
         role = attrs.get("role", "search")
+        first = seed == 0 and role not in ("extend",) and not role.endswith("confirm")
         counts, verdict, rule = self._evaluate(
-            model, trial_dir, sequential=not role.endswith("confirm"), label=f"evaluate {key}"
+            model,
+            trial_dir,
+            sequential=first,
+            label=f"evaluate {key}",
+            full=not first and self.cfg.decision.rule == "seeds",
         )
         low, high = wilson_interval(counts.successes, counts.rollouts)
         success = counts.overall
@@ -287,7 +295,12 @@ class Search:
         return math.log10(cand.params) + (INFEASIBLE_PENALTY if constraint > 0 else 0.0)
 
     def _evaluate(
-        self, model: Any, trial_dir: Path, sequential: bool = True, label: str = "evaluate"
+        self,
+        model: Any,
+        trial_dir: Path,
+        sequential: bool = True,
+        label: str = "evaluate",
+        full: bool = False,
     ) -> tuple[Counts, str, str]:
         """Sequential test over batches of init states; finished batches replay from ``eval.jsonl``.
         Each finished rollout updates the progress line: ``label: 17/40 rollouts of inits 0-1, ...``."""
@@ -329,7 +342,7 @@ class Search:
                 total = total.merge(counts)
                 if sequential:
                     verdict = self.test.check(total.successes, total.rollouts)
-                elif self.test.hopeless(total.successes, total.rollouts):
+                elif not full and self.test.hopeless(total.successes, total.rollouts):
                     verdict = ("fail", "ucb")
                 if verdict is not None:
                     break

@@ -1,8 +1,23 @@
-"""The search's statistics: per-suite rollout counts and the sequential test.
+"""The search's statistics: per-suite rollout counts, the rollout test and the seed-level test.
 
-:class:`SequentialTest` decides a candidate against the target from batches of rollouts. Its
-interval is :func:`capfloor.common.stats.wilson_interval`, the one interval capfloor reports (evaluation,
-search, sweep and report alike).
+A capacity floor is a claim about a size: "a model this small, trained on these demos, meets the
+target on average over training seeds". Two tests serve it:
+
+- :class:`SequentialTest` (rollouts) watches one training seed's evaluation in batches of init states
+  and stops it early once that seed's own rate is clearly above or below the target. It saves
+  rollouts; it decides nothing about the size.
+- :class:`SeedTest` (seeds) decides the size: a sequential probability ratio test over training
+  seeds, each seed's rate ``x_i ~ N(mu, seed_sd**2 + p(1 - p) / n_i)`` (a random-effects model with
+  the between-seed SD ``seed_sd`` taken as known, plus that seed's binomial rollout noise), of
+  ``mu = target - indifference`` against ``mu = target + indifference``. Seeds are added until it
+  decides or ``max_seeds`` is reached (then the sign of its likelihood ratio decides). At the assumed
+  ``seed_sd`` it passes a size whose seed mean is at most ``target - indifference`` with probability
+  at most ``alpha`` and fails one at ``target + indifference`` or above with at most ``beta`` (Wald's
+  bounds, before the ``max_seeds`` truncation); ``benchmarks/search_efficiency.py`` measures both.
+
+:func:`seed_sd_at` is the between-seed SD measured at a training budget, the default of
+``decision.seed_sd`` and of the oracle's. Rollout intervals are :func:`capfloor.common.stats.wilson_interval`;
+a size's seed-aware interval is :meth:`SeedTest.interval`.
 """
 
 from __future__ import annotations
@@ -17,7 +32,15 @@ import numpy as np
 from capfloor.common.stats import wilson_interval
 from capfloor.configs.study import StudyConfig
 
-__all__ = ["Counts", "SequentialTest", "stable_seed"]
+__all__ = [
+    "Counts",
+    "SeedRate",
+    "SeedTest",
+    "SequentialTest",
+    "measured_seed_sd",
+    "seed_sd_at",
+    "stable_seed",
+]
 
 
 @dataclass
@@ -110,6 +133,120 @@ class SequentialTest:
     def from_study(cls, cfg: StudyConfig) -> SequentialTest:
         d = cfg.decision
         return cls(cfg.target, d.indifference, d.alpha, d.beta, d.ucb_confidence)
+
+
+# Between-seed SD of closed-loop success against training steps, measured on tabletop (batch 32, 20
+# demos per task): at 1,500 steps 0.122M 10% vs 36%, 0.357M 29% vs 57% (AVX2) and 45% vs 61%
+# (AVX-512), an SD of about 0.10-0.15; at 12,000 steps three 0.54M seeds within 0.7 points, and the
+# paper's own seeds about 0.01. Log-linear between the two budgets, held constant outside them.
+SEED_SD_POINTS: tuple[tuple[float, float], ...] = ((1500.0, 0.12), (12000.0, 0.01))
+
+
+def seed_sd_at(steps: float) -> float:
+    """The between-seed SD of success expected after ``steps`` training steps (:data:`SEED_SD_POINTS`)."""
+    (s0, v0), (s1, v1) = SEED_SD_POINTS
+    t = (math.log(max(steps, 1.0)) - math.log(s0)) / (math.log(s1) - math.log(s0))
+    t = min(1.0, max(0.0, t))
+    return float(math.exp(math.log(v0) + t * (math.log(v1) - math.log(v0))))
+
+
+@dataclass(frozen=True)
+class SeedRate:
+    """One training seed's evaluation: its success rate (mean of suite means) over ``n`` rollouts,
+    ``k`` of them successes, and whether it ran the whole evaluation (``full``)."""
+
+    seed: int
+    rate: float
+    k: int
+    n: int
+    full: bool = True
+
+
+@dataclass(frozen=True)
+class SeedTest:
+    """The seed-level SPRT of a size's mean success over training seeds (see the module docstring).
+
+    ``check`` returns ``"pass"``, ``"fail"`` or None (add a seed); ``final`` decides on the sign of
+    the likelihood ratio once ``max_seeds`` seeds are in; ``interval`` is the seed mean's normal
+    interval under the same random-effects model.
+    """
+
+    target: float
+    indifference: float
+    seed_sd: float
+    alpha: float = 0.05
+    beta: float = 0.05
+
+    def __post_init__(self) -> None:
+        if not 0 < self.target < 1:
+            raise ValueError(f"SeedTest.target={self.target!r} (must be in (0, 1))")
+        if not self.seed_sd >= 0:
+            raise ValueError(f"SeedTest.seed_sd={self.seed_sd!r} (must be >= 0)")
+
+    @property
+    def p0(self) -> float:
+        return self.target - min(self.indifference, self.target / 2)
+
+    @property
+    def p1(self) -> float:
+        return self.target + min(self.indifference, (1 - self.target) / 2)
+
+    def variance(self, s: SeedRate) -> float:
+        """The seed's rate's variance about the size's mean: between seeds plus its rollouts'."""
+        p = (s.k + 0.5) / (s.n + 1.0)  # never 0: a 0/20 seed still carries rollout noise
+        return self.seed_sd**2 + p * (1 - p) / max(s.n, 1)
+
+    def llr(self, seeds: list[SeedRate]) -> float:
+        """Log-likelihood ratio of ``mu = p1`` over ``mu = p0`` given the seeds' rates."""
+        p0, p1 = self.p0, self.p1
+        return float(sum(((s.rate - p0) ** 2 - (s.rate - p1) ** 2) / (2 * self.variance(s)) for s in seeds))
+
+    def check(self, seeds: list[SeedRate]) -> str | None:
+        if not seeds:
+            return None
+        llr = self.llr(seeds)
+        if llr >= math.log((1 - self.beta) / self.alpha):
+            return "pass"
+        if llr <= math.log(self.beta / (1 - self.alpha)):
+            return "fail"
+        return None
+
+    def final(self, seeds: list[SeedRate]) -> str:
+        return "pass" if self.llr(seeds) >= 0 else "fail"
+
+    def interval(self, seeds: list[SeedRate], confidence: float = 0.95) -> tuple[float, float, float]:
+        """``(mean, low, high)`` of the seed mean: each seed weighs the same, its variance
+        :meth:`variance` (so one seed's interval is as wide as the seeds are known to spread)."""
+        from scipy.stats import norm
+
+        if not seeds:
+            return 0.0, 0.0, 1.0
+        mean = float(np.mean([s.rate for s in seeds]))
+        se = math.sqrt(sum(self.variance(s) for s in seeds)) / len(seeds)
+        z = float(norm.ppf(0.5 + confidence / 2))
+        return mean, max(0.0, mean - z * se), min(1.0, mean + z * se)
+
+    @classmethod
+    def from_study(cls, cfg: StudyConfig) -> SeedTest:
+        d = cfg.decision
+        return cls(cfg.target, d.indifference, d.seed_sd_for(cfg), d.alpha, d.beta)
+
+
+def measured_seed_sd(groups: list[list[SeedRate]]) -> float | None:
+    """The between-seed SD pooled over sizes with two or more fully evaluated seeds (method of
+    moments: each size's sample variance of seed rates less its mean rollout variance), or None."""
+    num = den = 0.0
+    for seeds in groups:
+        full = [s for s in seeds if s.full]
+        if len(full) < 2:
+            continue
+        rates = np.array([s.rate for s in full])
+        rollout = np.mean(
+            [(s.k + 0.5) / (s.n + 1) * (1 - (s.k + 0.5) / (s.n + 1)) / max(s.n, 1) for s in full]
+        )
+        num += (len(full) - 1) * max(0.0, float(rates.var(ddof=1)) - float(rollout))
+        den += len(full) - 1
+    return math.sqrt(num / den) if den else None
 
 
 def stable_seed(*parts: Any) -> int:
