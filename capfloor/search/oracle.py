@@ -63,11 +63,11 @@ class OracleBackend:
     ``width`` scales both sides by ``width**2`` around ``base_params`` split ``vision_share`` /
     ``1 - vision_share``; ``keypoints`` multiplies the vision side, ``head_width`` the head's width (so
     its params by ``head_width**2``). A trained seed's true success is
-    ``curve(effective params) * budget factor + N(0, sd)`` (``sd``: :meth:`seed_sd_at`) (see the module docstring), each
-    rollout succeeds with that probability. Everything is a deterministic function of ``(oracle_seed,
-    knobs, steps, seed, init range)``, so a retried trial sees the same model. A trial at budget ``b``
-    trains ``round(b * steps)`` steps. ``train_seconds`` makes training take wall time, in resumable
-    one-second steps recorded in ``trial_dir/oracle_train.json`` (for kill/resume tests).
+    ``curve(effective params) * budget factor + N(0, sd)`` (``sd``: :meth:`seed_sd_at`; see the module
+    docstring), each rollout succeeds with that probability. Everything is a deterministic function of
+    ``(oracle_seed, knobs, steps, seed, init range)``, so a retried trial sees the same model. A trial at
+    budget ``b`` trains ``round(b * steps)`` steps. ``train_seconds`` makes training take wall time, in
+    resumable one-second steps recorded in ``trial_dir/oracle_train.json`` (for kill/resume tests).
     """
 
     curve: tuple[tuple[float, float], ...] = PAPER_CURVE
