@@ -74,8 +74,10 @@ def test_dashboard_shows_failed_candidates_infeasible_and_the_floor_as_best_tria
         t["number"] for t in trials if _attrs(t)["verdict"] == "fail"
     }
     assert infeasible, "the bracket needs a failing candidate below the floor"
-    # the best trial the dashboard shows is a training of the floor, not the smaller failures
-    floor_numbers = {r.number for r in state.floor.records}
+    # the best trial the dashboard shows is a training of the floor, not the smaller failures: any of
+    # its trials, the first evaluation of a seed stopped early too (an ``extend`` trial took it further)
+    keys = {r.key for r in state.floor.records}
+    floor_numbers = {r.number for r in search.records() if r.key in keys}
     assert [t["number"] for t in detail["best_trials"]][:1] and detail["best_trials"][0][
         "number"
     ] in floor_numbers
