@@ -1,9 +1,7 @@
 # The embedded quick study: `capfloor search` with no arguments. Sized for a 2-core CPU: small
-# trainings, small evaluation batches, a coarse bracket, one extra seed, a budget check at 2x the
-# steps. At this budget (1,500 steps of batch 32, 20 demos per task) the 0.54M preset scored 60% over
+# trainings, small evaluation batches, a coarse bracket, sizes decided on training seeds. At this budget (1,500 steps of batch 32, 20 demos per task) the 0.54M preset scored 60% over
 # the 20 tasks and the 0.034M 0% (20 rollouts each, task-set version 2), so the quick target is 30%;
-# the paper's 95% needs a GPU-scale budget (studies/libero.yaml). make demo took 22-39 minutes on a
-# 2-core AMD EPYC (Zen 5), 9 trainings, floor 0.357M, budget-bound (README).
+# the paper's 95% needs a GPU-scale budget (studies/libero.yaml). Measured runs: docs/results.md.
 name: tabletop
 tasks: tabletop
 target: 0.3
@@ -30,19 +28,23 @@ eval:
   max_inits: 5
   workers: 2
 decision:
-  indifference: 0.1         # SPRT tells 20% from 40%: a few batches of 20 rollouts decide
+  indifference: 0.1         # the seed test tells a seed mean of 20% from 40%
+  # A size is decided on its training seeds (capfloor.search.statistics.SeedTest): at this budget two
+  # seeds of one size differ by up to 28 points (between-seed SD ~0.12, the default seed_sd at 1,500
+  # steps), so a clear size is decided on one seed, the floor on at least 2, and a size the seeds
+  # cannot decide gets up to 4. Its error rates: a size whose seed mean is 20% or less passes with
+  # probability <= alpha, one at 40% or more fails with <= beta (a failed good size costs one step up
+  # the bracket; a passed bad one is a wrong floor). On the oracle with that noise
+  # (benchmarks/search_efficiency.py, capfloor_seeds.*) this names a right floor in ~92% of searches.
+  alpha: 0.02
+  beta: 0.1
   seeds: 2
+  max_seeds: 4
   resolution: 2.0
-  # Every training of the study, the budget check's included. The bracket (it closes in 6: 2 anchors,
-  # 2 cuts, 2 seeds) leaves what the check may still need, at most 3 (2 seeds at 3,000 steps, then the
-  # failure's second seed at 1,500 when it passes): it starts a new candidate only up to its 7th
-  # training, as with the earlier max_trainings: 7, which counted the bracket alone.
-  max_trainings: 10
-  # Is the floor a property of the size or of these 1,500 steps? The largest failure below it is
-  # retrained at 3,000 steps (same seeds protocol). Cost on an idle 2-core AMD EPYC (Zen 5): the
-  # 0.236M's two 3,000-step retrainings with their 20 and 100 rollouts took 5.1 and 5.3 min (its
-  # 1,500-step trainings 2.7 and 2.9 min); it passed both (80%, 65%), so the floor was budget-bound.
-  # On the slower 2-core Xeon of earlier runs each took ~2.5x that.
-  budget_check: 2.0
-  budget_doublings: 0       # 1: search the bracket again at 3,000 steps when budget-bound (~+30 min)
+  max_trainings: 12         # every training of the study; the median search uses 9
+  # The budget check (retrain the largest failure at 2x the steps: is the floor the size's or the
+  # budget's?) is off here: its two 3,000-step trainings would push make demo past 40 minutes on two
+  # cores. budget_check: 2.0 turns it on (the floor's kind is then capacity- or budget-bound).
+  budget_check: 0
+  budget_doublings: 0
 seed: 0

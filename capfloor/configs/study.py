@@ -152,12 +152,13 @@ class DecisionConfig:
             Every other size is decided as soon as its seeds can (one seed, when it is clear).
         max_seeds: the most training seeds any size gets: while the seed-level test
             (``capfloor.search.statistics.SeedTest``) cannot decide a size of the bracket, another seed
-            is trained, up to this many; then the sign of its likelihood ratio decides. Default
-            ``seeds + 1``.
+            is trained, up to this many; then its likelihood ratio decides against the midpoint of
+            its bounds. Default ``seeds + 1``.
         seed_sd: the between-seed SD of success the seed-level test assumes; its error rates
             (``alpha``, ``beta``) hold at this SD. Default: the SD measured at the trial's training
             steps (``capfloor.search.statistics.seed_sd_at``: 0.12 at 1,500 steps, 0.01 at 12,000).
-            The report shows the SD the study's seeds actually spread by beside it.
+            The test updates it with the spread of the study's own seeds (4 seeds' worth of weight
+            for the assumed value); the report shows both.
         rule: ``seeds`` (the default): sizes are decided by the seed-level test above. ``pooled``: the
             rule before it, kept to compare against (``benchmarks/search_efficiency.py``): a size's
             first seed decides by its rollout test, the finalist gets ``seeds`` seeds and passes when

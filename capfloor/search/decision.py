@@ -32,7 +32,7 @@ import numpy as np
 from capfloor.common.stats import wilson_interval
 from capfloor.configs.study import StudyConfig
 from capfloor.configs.train import TrainConfig
-from capfloor.search.statistics import SeedRate, SeedTest, measured_seed_sd, seed_sd_at
+from capfloor.search.statistics import SeedRate, SeedTest, measured_seed_sd, seed_sd_at, updated_seed_sd
 
 __all__ = [
     "FloorState",
@@ -42,12 +42,15 @@ __all__ = [
     "Group",
     "Proposal",
     "TrialRecord",
+    "EXTEND_ROLES",
     "PHASE2_ROLES",
+    "next_evidence",
     "decide_bracket",
     "decide_floor",
     "knob_key",
     "phase2_groups",
     "plan",
+    "assumed_seed_sd",
     "same_budget",
     "trainings_used",
     "within_budget",
@@ -82,7 +85,10 @@ class TrialRecord:
 
 # Roles of the multi-knob phase (``capfloor.search.multiknob``): its candidates leave the uniform-scaling
 # axis, so they never enter the bracket decided here.
-PHASE2_ROLES = ("multiknob-probe", "multiknob", "multiknob-confirm")
+PHASE2_ROLES = ("multiknob-probe", "multiknob", "multiknob-confirm", "multiknob-extend")
+
+# Roles of trials that evaluate a finished training further instead of training (see ``next_evidence``).
+EXTEND_ROLES = ("extend", "multiknob-extend")
 
 
 def knob_key(knobs: dict[str, float]) -> tuple[tuple[str, float], ...]:
@@ -206,25 +212,36 @@ def seed_rate(r: TrialRecord) -> SeedRate:
 _EARLY = ("sprt", "ucb")
 
 
-def seed_test(cfg: StudyConfig, steps: float | None) -> SeedTest:
-    """The seed-level test of a group trained ``steps`` (its assumed SD: ``decision.seed_sd``, else
-    the SD measured at that budget)."""
+def assumed_seed_sd(cfg: StudyConfig, steps: float | None) -> float:
+    """The between-seed SD a study assumes for a training of ``steps``: ``decision.seed_sd``, else
+    the SD measured at that budget (:func:`~capfloor.search.statistics.seed_sd_at`)."""
     d = cfg.decision
     if steps is None:  # a record without its steps: the study's
         steps = cfg.train.get("steps", TrainConfig.__dataclass_fields__["steps"].default)
-    sd = d.seed_sd if d.seed_sd is not None else seed_sd_at(steps)
-    return SeedTest(cfg.target, d.indifference, float(sd), d.alpha, d.beta)
+    return float(d.seed_sd if d.seed_sd is not None else seed_sd_at(steps))
 
 
-def _decide_group(recs: list[TrialRecord], cfg: StudyConfig) -> Group:
+def seed_test(cfg: StudyConfig, steps: float | None, seeds: list[list[SeedRate]] | None = None) -> SeedTest:
+    """The seed-level test of a group trained ``steps``. Its SD is the assumed one updated with the
+    spread of the study's seeds at that budget (``seeds``, one list per size;
+    :func:`~capfloor.search.statistics.updated_seed_sd`)."""
+    d = cfg.decision
+    sd = updated_seed_sd(assumed_seed_sd(cfg, steps), seeds or [])
+    return SeedTest(cfg.target, d.indifference, sd, d.alpha, d.beta)
+
+
+def _decide_group(
+    recs: list[TrialRecord], cfg: StudyConfig, seeds: list[list[SeedRate]] | None = None, check: bool = False
+) -> Group:
     """One candidate's seeds decided: the seed-level test on every seed, each evaluated in full
-    before seeds are combined; at ``max_seeds`` (``seeds`` for a budget check) the leaning decides."""
+    before seeds are combined; at ``max_seeds`` (``seeds`` for a budget check) the leaning decides.
+    ``seeds``: every size's seed rates at this budget (see :func:`seed_test`)."""
     d = cfg.decision
     first = recs[0]
     if d.rule == "pooled":
         return _pooled_group(recs, cfg)
-    cap = d.seeds if any(r.role == "budget_check" for r in recs) else d.max_seeds
-    test = seed_test(cfg, first.steps)
+    cap = d.seeds if check else d.max_seeds
+    test = seed_test(cfg, first.steps, seeds)
     rates = [seed_rate(r) for r in recs]
     llr = test.llr(rates)
     verdict = None
@@ -296,15 +313,26 @@ def _group(
             continue
         if r.state == "complete" and r.success is not None and r.params is not None:
             by.setdefault((knob_key(r.knobs), round(r.budget, 6)), []).append(r)
-    groups = []
-    for recs in by.values():
+    per_seed: dict[tuple, list[TrialRecord]] = {}
+    for pair, recs in by.items():
         # One record per seed: its fullest evaluation (an ``extend`` trial evaluates the same training on
         # the rest of the init states), the later one on a tie.
         seen: dict[int, TrialRecord] = {}
         for r in sorted(recs, key=lambda r: r.number):
             if r.seed not in seen or r.rollouts >= seen[r.seed].rollouts:
                 seen[r.seed] = r
-        groups.append(_decide_group(sorted(seen.values(), key=lambda r: r.seed), cfg))
+        per_seed[pair] = sorted(seen.values(), key=lambda r: r.seed)
+    # The seeds' own spread enters every size's test at the same budget.
+    rates = {pair: [seed_rate(r) for r in recs] for pair, recs in per_seed.items()}
+    groups = [
+        _decide_group(
+            recs,
+            cfg,
+            [v for q, v in rates.items() if q[1] == pair[1]],
+            check=any(r.role == "budget_check" for r in by[pair]),  # (an extended seed's first trial too)
+        )
+        for pair, recs in per_seed.items()
+    ]
     return sorted(groups, key=lambda g: (g.params, g.budget))
 
 
@@ -323,15 +351,17 @@ def next_evidence(
     if not wanted:
         return "ok", None
     partial = group.partial if d.rule == "seeds" else []
+    phase2 = any(r.role in PHASE2_ROLES for r in group.records)
     if partial and (len(group.records) > 1 or not group.decided):
         r = partial[0]
-        return "run", Proposal(dict(group.knobs), r.seed, "extend", group.budget, key=r.key)
+        role = "multiknob-extend" if phase2 else "extend"
+        return "run", Proposal(dict(group.knobs), r.seed, role, group.budget, key=r.key)
     if len(group.records) >= group.max_seeds:
         return "ok", None
     used = {r.seed for r in mine}
     seed = next(s for s in range(len(used) + 1) if s not in used)
-    role = "budget_check" if any(r.role == "budget_check" for r in group.records) else "confirm"
-    return "run", Proposal(dict(group.knobs), seed, role, group.budget)
+    role = "budget_check" if any(r.role == "budget_check" for r in mine) else "confirm"
+    return "run", Proposal(dict(group.knobs), seed, "multiknob-confirm" if phase2 else role, group.budget)
 
 
 def phase2_groups(records: Sequence[TrialRecord], cfg: StudyConfig) -> list[Group]:
@@ -492,7 +522,7 @@ def within_budget(
     what is left, and a check cut short leaves the floor unchecked.
     """
     d = cfg.decision
-    if proposal.role == "extend":
+    if proposal.role in EXTEND_ROLES:
         return True  # evaluates a finished training further: no training
     used = trainings_used(records)
     if state.reason == "budget check":

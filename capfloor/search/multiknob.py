@@ -37,6 +37,7 @@ from capfloor.search.decision import (
     TrialRecord,
     decide_floor,
     knob_key,
+    next_evidence,
     phase2_groups,
     trainings_used,
 )
@@ -93,7 +94,12 @@ def _uniform(space: SpaceConfig) -> dict[str, float]:
 
 
 def _accepted(group: Group, cfg: StudyConfig) -> bool:
-    return group.status == "pass" and (group.confirmed or cfg.decision.seeds <= 1)
+    return group.status == "pass" and group.confirmed
+
+
+def _open(group: Group, cfg: StudyConfig) -> bool:
+    """A leaning pass its seeds can still decide (fewer than ``max_seeds``, or a seed to extend)."""
+    return len(group.records) < group.max_seeds or bool(group.partial) or not group.decided
 
 
 @dataclass
@@ -203,7 +209,7 @@ def multiknob_state(records: Sequence[TrialRecord], cfg: StudyConfig) -> MultiKn
     best, pending, since = None, None, 0
     current = uniform.params
     for g in groups:
-        if g.status == "pass" and not _accepted(g, cfg) and g.params < current:
+        if g.status == "pass" and not _accepted(g, cfg) and g.params < current and _open(g, cfg):
             pending = g
             continue
         if _accepted(g, cfg) and g.params < current:
@@ -269,11 +275,10 @@ def next_multiknob(
     phase2 = _phase2(records)
     active = [r for r in phase2 if r.state in ("running", "waiting")]
     if state.pending is not None:
-        key = knob_key(state.pending.knobs)
-        busy = {r.seed for r in phase2 if knob_key(r.knobs) == key}
-        missing = [s for s in range(d.seeds) if s not in busy]
-        if missing:
-            return "run", Proposal(dict(state.pending.knobs), missing[0], "multiknob-confirm", budget), state
+        # Decided on its seeds as the uniform floor is: extend a seed stopped early, add seeds.
+        action, proposal = next_evidence(state.pending, records, cfg, floor=True)
+        if action == "run":
+            return "run", proposal, state
         return ("wait" if active else "done"), None, state
     if active:
         # One phase-2 candidate at a time: the next proposal depends on this one's verdict.

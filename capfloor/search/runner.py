@@ -39,6 +39,7 @@ from capfloor.common.storage import MAX_RETRY, pid_alive, quiet_optuna
 from capfloor.configs.study import StudyConfig
 from capfloor.search.backend import Backend
 from capfloor.search.decision import (
+    EXTEND_ROLES,
     PHASE2_ROLES,
     FloorState,
     Proposal,
@@ -272,7 +273,7 @@ class Search:
         # seed may stop early (the rollout test), and an ``extend`` trial evaluates such a seed on the
         # rest of the init states (the batches it ran replay from eval.jsonl) before seeds combine.
         role = attrs.get("role", "search")
-        first = seed == 0 and role not in ("extend",) and not role.endswith("confirm")
+        first = seed == 0 and role not in EXTEND_ROLES and not role.endswith("confirm")
         counts, verdict, rule = self._evaluate(
             model,
             trial_dir,

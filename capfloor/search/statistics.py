@@ -10,10 +10,12 @@ target on average over training seeds". Two tests serve it:
   seeds, each seed's rate ``x_i ~ N(mu, seed_sd**2 + p(1 - p) / n_i)`` (a random-effects model with
   the between-seed SD ``seed_sd`` taken as known, plus that seed's binomial rollout noise), of
   ``mu = target - indifference`` against ``mu = target + indifference``. Seeds are added until it
-  decides or ``max_seeds`` is reached (then the sign of its likelihood ratio decides). At the assumed
-  ``seed_sd`` it passes a size whose seed mean is at most ``target - indifference`` with probability
-  at most ``alpha`` and fails one at ``target + indifference`` or above with at most ``beta`` (Wald's
-  bounds, before the ``max_seeds`` truncation); ``benchmarks/search_efficiency.py`` measures both.
+  decides or ``max_seeds`` is reached (then the likelihood ratio decides against the midpoint of its
+  bounds). The SD it uses is the assumed one updated with the study's own seeds
+  (:func:`updated_seed_sd`). At that ``seed_sd`` it passes a size whose seed mean is at most
+  ``target - indifference`` with probability at most ``alpha`` and fails one at ``target +
+  indifference`` or above with at most ``beta`` (Wald's bounds; the truncation adds a little);
+  ``benchmarks/search_efficiency.py`` measures both.
 
 :func:`seed_sd_at` is the between-seed SD measured at a training budget, the default of
 ``decision.seed_sd`` and of the oracle's. Rollout intervals are :func:`capfloor.common.stats.wilson_interval`;
@@ -38,6 +40,7 @@ __all__ = [
     "SeedTest",
     "SequentialTest",
     "measured_seed_sd",
+    "updated_seed_sd",
     "seed_sd_at",
     "stable_seed",
 ]
@@ -166,9 +169,9 @@ class SeedRate:
 class SeedTest:
     """The seed-level SPRT of a size's mean success over training seeds (see the module docstring).
 
-    ``check`` returns ``"pass"``, ``"fail"`` or None (add a seed); ``final`` decides on the sign of
-    the likelihood ratio once ``max_seeds`` seeds are in; ``interval`` is the seed mean's normal
-    interval under the same random-effects model.
+    ``check`` returns ``"pass"``, ``"fail"`` or None (add a seed); ``final`` decides once
+    ``max_seeds`` seeds are in (the likelihood ratio against the midpoint of its two bounds);
+    ``interval`` is the seed mean's normal interval under the same random-effects model.
     """
 
     target: float
@@ -212,7 +215,11 @@ class SeedTest:
         return None
 
     def final(self, seeds: list[SeedRate]) -> str:
-        return "pass" if self.llr(seeds) >= 0 else "fail"
+        """The verdict at ``max_seeds``: the likelihood ratio against the midpoint of the two bounds
+        (0 when ``alpha == beta``), so a truncated test keeps the asymmetry of its error rates."""
+        upper = math.log((1 - self.beta) / self.alpha)
+        lower = math.log(self.beta / (1 - self.alpha))
+        return "pass" if self.llr(seeds) >= (upper + lower) / 2 else "fail"
 
     def interval(self, seeds: list[SeedRate], confidence: float = 0.95) -> tuple[float, float, float]:
         """``(mean, low, high)`` of the seed mean: each seed weighs the same, its variance
@@ -232,9 +239,30 @@ class SeedTest:
         return cls(cfg.target, d.indifference, d.seed_sd_for(cfg), d.alpha, d.beta)
 
 
+# How many seeds' worth of spread the assumed between-seed SD counts for when it is updated with the
+# study's own seeds (:func:`updated_seed_sd`): a scaled inverse-chi-squared prior with 4 degrees of freedom.
+PRIOR_DF = 4.0
+
+
+def updated_seed_sd(assumed: float, groups: list[list[SeedRate]]) -> float:
+    """The assumed between-seed SD updated with the spread of the study's seeds: the conjugate
+    (scaled inverse-chi-squared) update ``(PRIOR_DF * assumed**2 + sum df_i s_i**2) / (PRIOR_DF + sum
+    df_i)`` over sizes with two or more fully evaluated seeds (``s_i``: their between-seed spread, see
+    :func:`measured_seed_sd`). Seeds that agree as assumed leave it near ``assumed``; seeds far apart
+    widen it, so the test does not trust seeds to agree more than they were seen to."""
+    num, den = _spread(groups)
+    return math.sqrt((PRIOR_DF * assumed**2 + num) / (PRIOR_DF + den))
+
+
 def measured_seed_sd(groups: list[list[SeedRate]]) -> float | None:
     """The between-seed SD pooled over sizes with two or more fully evaluated seeds (method of
     moments: each size's sample variance of seed rates less its mean rollout variance), or None."""
+    num, den = _spread(groups)
+    return math.sqrt(num / den) if den else None
+
+
+def _spread(groups: list[list[SeedRate]]) -> tuple[float, float]:
+    """``(sum df_i s_i**2, sum df_i)`` over sizes with two or more fully evaluated seeds."""
     num = den = 0.0
     for seeds in groups:
         full = [s for s in seeds if s.full]
@@ -246,7 +274,7 @@ def measured_seed_sd(groups: list[list[SeedRate]]) -> float | None:
         )
         num += (len(full) - 1) * max(0.0, float(rates.var(ddof=1)) - float(rollout))
         den += len(full) - 1
-    return math.sqrt(num / den) if den else None
+    return num, den
 
 
 def stable_seed(*parts: Any) -> int:

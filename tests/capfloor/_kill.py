@@ -80,7 +80,9 @@ def kill_scenario(
         assert retry.system_attrs.get("failed_trial") is not None
     starts = json.loads((run_dir / "trials" / killed_key / "oracle_train.json").read_text())["starts"]
     assert starts[0] == 0 and starts[-1] >= 1, f"the retry did not resume its checkpoint: {starts}"
-    # Nothing lost or duplicated: one finished trial per key, nothing left running or waiting.
-    assert all([r.state for r in rs].count("complete") == 1 for rs in by_key.values()), by_key
+    # Nothing lost or duplicated: one finished training per key (an ``extend`` trial evaluates a
+    # finished one further under its key), nothing left running or waiting.
+    trained = {k: [r for r in rs if r.role != "extend"] for k, rs in by_key.items()}
+    assert all([r.state for r in rs].count("complete") == 1 for rs in trained.values()), by_key
     assert not [r for r in records if r.state in ("running", "waiting")]
     assert search.state().done

@@ -19,6 +19,8 @@ def _cfg(head_width=(0.25, 2.0), **decision) -> StudyConfig:
         "max_trainings": 16,
         "multiknob_patience": 2,
         "budget_check": 0,
+        # The hand-made seeds below agree within a point: the protocol is the subject, not seed noise.
+        "seed_sd": 0.005,
         **decision,
     }
     return StudyConfig(
@@ -103,12 +105,13 @@ def test_a_passing_proposal_is_confirmed_then_is_the_floor_beside_the_uniform_on
     cfg = _cfg()
     records = _phase1()
     _, probe, _ = next_multiknob(records, cfg, _params, _no_sampler)
-    records.append(_rec(5, probe.knobs, 0.93, "pass", "multiknob-probe"))
+    # 2,000 rollouts a seed: two seeds at 93% and 92% decide a pass over target 90% (200 would not).
+    records.append(_rec(5, probe.knobs, 0.93, "pass", "multiknob-probe", rollouts=2000))
     action, confirm, state = next_multiknob(records, cfg, _params, _no_sampler)
     assert state.pending is not None and state.best is None
     assert action == "run" and confirm.role == "multiknob-confirm" and confirm.seed == 1
     assert confirm.knobs == probe.knobs
-    records.append(_rec(6, probe.knobs, 0.92, "pass", "multiknob-confirm", seed=1))
+    records.append(_rec(6, probe.knobs, 0.92, "pass", "multiknob-confirm", seed=1, rollouts=2000))
     state = multiknob_state(records, cfg)
     assert state.best is not None and state.floor is state.best
     assert state.floor.params <= state.uniform.params / 1.25
@@ -127,7 +130,8 @@ def test_a_failed_confirmation_is_no_floor_and_counts_against_patience():
     cfg = _cfg(multiknob_patience=1)
     records = _phase1()
     _, probe, _ = next_multiknob(records, cfg, _params, _no_sampler)
-    records.append(_rec(5, probe.knobs, 0.93, "pass", "multiknob-probe"))
+    # 2,000 rollouts a seed: two seeds at 93% and 92% decide a pass over target 90% (200 would not).
+    records.append(_rec(5, probe.knobs, 0.93, "pass", "multiknob-probe", rollouts=2000))
     records.append(_rec(6, probe.knobs, 0.70, "fail", "multiknob-confirm", seed=1))
     state = multiknob_state(records, cfg)
     assert state.best is None and state.floor is state.uniform
@@ -219,15 +223,18 @@ def test_search_finds_a_head_light_floor_below_the_uniform_one(tmp_path):
 
 
 def test_bracket_check_and_phase_2_share_one_trial_budget(tmp_path):
-    # Oracle 4: the checked failure passes at 2x and, given its missing seeds, at 1x too; the bracket
-    # reopens below it. Counted per budget, the study trained 19 models on a budget of 16.
-    _, cfg, search = _oracle_search(tmp_path, 4)
-    search.work()
-    records = sorted(search.records(), key=lambda r: r.number)
-    assert len({r.key for r in records}) <= cfg.decision.max_trainings
-    first_check = next(r.number for r in records if r.role == "budget_check")
-    bracket = [r for r in records if r.number < first_check]
-    assert len(bracket) <= cfg.decision.max_trainings - cfg.decision.check_reserve
-    # The reopened bracket had no trainings left: the search says so (no phase 2 was started).
-    assert search.state().reason == "trial budget spent"
-    assert not any(r.role.startswith("multiknob") for r in records)
+    # Whatever the seeds do (oracle 2 spends the budget on the bracket and its check), the study trains
+    # at most max_trainings models in all, the bracket leaves the check its reserve, and a search out
+    # of trainings starts no phase 2.
+    for oracle_seed in (2, 4):
+        _, cfg, search = _oracle_search(tmp_path / str(oracle_seed), oracle_seed)
+        search.work()
+        records = sorted(search.records(), key=lambda r: r.number)
+        assert len({r.key for r in records}) <= cfg.decision.max_trainings
+        first_check = next(r.number for r in records if r.role == "budget_check")
+        bracket = {r.key for r in records if r.number < first_check}  # trainings, not ``extend`` trials
+        assert len(bracket) <= cfg.decision.max_trainings - cfg.decision.check_reserve
+        spent = search.state().reason == "trial budget spent"
+        assert spent or oracle_seed != 2  # oracle 2 exercises the out-of-trainings branch
+        if spent:
+            assert not any(r.role.startswith("multiknob") for r in records)

@@ -119,9 +119,17 @@ def test_a_candidate_clearly_above_a_high_target_passes(tmp_path, target, oracle
     # `capfloor search --target 0.95` on the quick study: its zone (0.1 at 0.3) is carried to the target.
     from capfloor.configs.study import resolve_study
 
-    cfg = resolve_study(None, "tabletop").with_overrides(target=target, name=f"high-{oracle_seed}")
+    # Seeds that agree (SD 0.002, assumed and drawn): the zone is the subject here, not seed noise.
+    cfg = resolve_study(None, "tabletop").with_overrides(
+        target=target, name=f"high-{oracle_seed}", seed_sd=0.002
+    )
     above = 1 - (1 - target) / 3  # 0.983 for 0.95, 0.997 for 0.99: a third of the target's failures
-    spec = {"kind": "oracle", "curve": [[1e3, above], [1e8, above]], "oracle_seed": oracle_seed}
+    spec = {
+        "kind": "oracle",
+        "curve": [[1e3, above], [1e8, above]],
+        "oracle_seed": oracle_seed,
+        "seed_sd": 0.002,
+    }
     state = run_search(cfg, run_dir=tmp_path / "run", backend_spec=spec, progress=False)
     assert state.done and state.floor is not None, state.reason
     assert state.floor.status == "pass" and all(r.verdict == "pass" for r in state.floor.records)
@@ -160,7 +168,8 @@ def test_floor_on_a_step_objective_is_bracketed_within_resolution(tmp_path):
     assert state.floor.confirmed and state.floor.seeds == [0, 1]
     records = [r for r in search.records() if r.state == "complete"]
     # clear failures (30%) stop after one batch of 10 rollouts (UCB), clear passes after a few
-    assert all(r.rollouts <= 40 for r in records if r.role != "confirm")
+    # (seeds after the first, and a first seed extended before seeds combine, run every batch)
+    assert all(r.rollouts <= 40 for r in records if r.role not in ("confirm", "extend"))
     assert len(records) <= cfg.decision.max_trainings
     # constraints and the dashboard attrs are on every finished trial
     for t in search.study.get_trials():
@@ -177,7 +186,8 @@ def test_floor_on_the_papers_curve_meets_the_target(tmp_path):
     assert state.done
     assert crossing / 1.25 <= state.floor.params <= crossing * 1.25
     assert backend.true_success(state.floor.params) >= 0.94
-    assert len(state.floor.records) == 3
+    d = _paper_study("paper").decision
+    assert d.seeds <= len(state.floor.records) <= d.max_seeds
 
 
 def test_trial_budget_stops_the_search_with_a_best_candidate(tmp_path):
@@ -211,9 +221,15 @@ def test_resume_after_ctrl_c_redoes_no_finished_trial(tmp_path):
     state = search.work()
     assert state.done
     finished_before = set(first.calls) - set(interrupted)
-    assert not finished_before & set(second.calls), "a finished trial was trained again"
-    assert second.calls[interrupted[0]] == 1, "the interrupted trial resumes in its own trial dir"
-    keys = [r.key for r in search.records() if r.state == "complete"]
+    # An ``extend`` trial evaluates a finished training further: it loads that training (a finished
+    # run returns at once), under the same key, so only those keys may be seen again.
+    records = [r for r in search.records() if r.state == "complete"]
+    extended = {r.key for r in records if r.role == "extend"}
+    assert not (finished_before & set(second.calls)) - extended, "a finished trial was trained again"
+    assert second.calls[interrupted[0]] == 1 + (interrupted[0] in extended), (
+        "the interrupted trial resumes in its own trial dir"
+    )
+    keys = [r.key for r in records if r.role != "extend"]
     assert len(keys) == len(set(keys))
     # the whole search equals an uninterrupted one with the same seeds
     fresh = Search(
@@ -256,8 +272,14 @@ def test_killed_worker_trial_is_retried_on_the_journal_storage(tmp_path):
 
 
 def test_two_local_workers_share_one_journal_study(tmp_path):
-    cfg = _paper_study("two-workers", seed=6)
-    spec = {"kind": "oracle", "oracle_seed": 6, "train_seconds": 0.5}  # trials outlast a worker start-up
+    # Seeds that agree (SD 0.002, assumed and drawn): the sharing is the subject, not seed noise.
+    cfg = _paper_study("two-workers", seed=6, seed_sd=0.002)
+    spec = {
+        "kind": "oracle",
+        "oracle_seed": 6,
+        "train_seconds": 0.5,
+        "seed_sd": 0.002,
+    }  # trials outlast start-up
     state = run_search(cfg, run_dir=tmp_path, workers=2, backend_spec=spec, progress=False)
     assert state.done
     import optuna
@@ -265,9 +287,9 @@ def test_two_local_workers_share_one_journal_study(tmp_path):
     study = optuna.load_study(study_name="two-workers", storage=open_storage(None, tmp_path))
     workers = {t.user_attrs["worker"] for t in study.get_trials()}
     assert len(workers) == 2, "both processes ran trials"
-    trials = study.get_trials()
+    trials = [t for t in study.get_trials() if t.user_attrs.get("role") != "extend"]
     keys = [(tuple(sorted(t.params.items())), t.user_attrs["seed"], t.user_attrs["budget"]) for t in trials]
-    assert len(keys) == len(set(keys)), "no candidate/seed/budget ran twice"
+    assert len(keys) == len(set(keys)), "no candidate/seed/budget was trained twice"
 
 
 def test_cpu_training_threads_split_the_cores_among_local_workers(monkeypatch):

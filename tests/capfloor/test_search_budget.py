@@ -9,9 +9,15 @@ import pytest
 from capfloor.common.errors import CapfloorError
 from capfloor.configs.study import DecisionConfig, EvalBudget, SpaceConfig, StudyConfig
 from capfloor.search import PAPER_CURVE, OracleBackend, Search, open_storage
+from capfloor.search.decision import check_need, trainings_used
+
+# These tests are about the budget check's protocol and accounting, not seed noise: seeds agree (SD
+# 0.005, drawn by the oracle and assumed by the seed test), so trial counts are the protocol's own.
+AGREEING = 0.005
 
 
 def _study(name: str, target: float, seed: int = 0, **decision) -> StudyConfig:
+    decision.setdefault("seed_sd", AGREEING)
     base = OracleBackend().base_params
     width = (math.sqrt(PAPER_CURVE[0][0] / base), math.sqrt(PAPER_CURVE[-1][0] / base))
     return StudyConfig(
@@ -31,7 +37,7 @@ def _search(tmp_path, cfg: StudyConfig, backend: OracleBackend) -> Search:
 
 def test_a_floor_of_a_short_budget_is_budget_bound(tmp_path):
     # 1,500 steps: the oracle's floor for 50% moves 3x when the steps double.
-    backend = OracleBackend(steps=1500, oracle_seed=1)
+    backend = OracleBackend(seed_sd=AGREEING, steps=1500, oracle_seed=1)
     search = _search(tmp_path, _study("short", 0.5, seed=1), backend)
     state = search.work()
     assert state.done and state.kind == "budget_bound" and state.budget == 1.0
@@ -46,7 +52,9 @@ def test_a_floor_of_a_short_budget_is_budget_bound(tmp_path):
 
 def test_a_trained_out_floor_is_capacity_bound(tmp_path):
     # 12,000 steps: the paper curve, where doubling the steps changes nothing.
-    search = _search(tmp_path, _study("trained-out", 0.95, seed=1), OracleBackend(oracle_seed=1))
+    search = _search(
+        tmp_path, _study("trained-out", 0.95, seed=1), OracleBackend(seed_sd=AGREEING, oracle_seed=1)
+    )
     state = search.work()
     assert state.done and state.kind == "capacity_bound"
     assert state.check is not None and state.check.budget == 2.0 and state.check.records
@@ -55,7 +63,9 @@ def test_a_trained_out_floor_is_capacity_bound(tmp_path):
 
 def test_budget_check_off_leaves_the_floor_unchecked(tmp_path):
     search = _search(
-        tmp_path, _study("off", 0.5, seed=1, budget_check=0), OracleBackend(steps=1500, oracle_seed=1)
+        tmp_path,
+        _study("off", 0.5, seed=1, budget_check=0),
+        OracleBackend(seed_sd=AGREEING, steps=1500, oracle_seed=1),
     )
     state = search.work()
     assert state.done and state.kind == "unchecked" and state.check is None
@@ -63,7 +73,7 @@ def test_budget_check_off_leaves_the_floor_unchecked(tmp_path):
 
 
 def test_budget_doublings_search_again_at_the_doubled_budget(tmp_path):
-    backend = OracleBackend(steps=1500, oracle_seed=2)
+    backend = OracleBackend(seed_sd=AGREEING, steps=1500, oracle_seed=2)
     once = _search(tmp_path / "a", _study("once", 0.5, seed=2), backend).work()
     # Both brackets and both checks draw from one trial budget: 23 trainings here.
     cfg = _study("doubling", 0.5, seed=2, budget_doublings=1, max_trainings=24)
@@ -80,7 +90,7 @@ def test_budget_doublings_search_again_at_the_doubled_budget(tmp_path):
 
 def test_the_trial_budget_counts_every_budget_and_keeps_the_checks_reserve(tmp_path):
     # The same study as above on 20 trainings for the whole study (it needs 23).
-    backend = OracleBackend(steps=1500, oracle_seed=2)
+    backend = OracleBackend(seed_sd=AGREEING, steps=1500, oracle_seed=2)
     cfg = _study("doubling-capped", 0.5, seed=2, budget_doublings=1, max_trainings=20)
     search = _search(tmp_path, cfg, backend)
     state = search.work()
@@ -96,17 +106,24 @@ def test_the_trial_budget_counts_every_budget_and_keeps_the_checks_reserve(tmp_p
 
 def test_the_bracket_leaves_the_budget_check_its_trainings(tmp_path):
     # A budget-bound floor whose bracket closes in 7 trainings and whose check takes all 5 of its
-    # reserve (3 seeds at 2x, then the failure's 2 missing seeds at 1x): 12 fit exactly.
-    backend = OracleBackend(steps=1500, oracle_seed=2)
+    # reserve (3 seeds at 2x, then the failure's 2 missing seeds at 1x): 12 fit exactly. (Trainings,
+    # not trials: an ``extend`` trial evaluates a finished training further.)
+    backend = OracleBackend(seed_sd=AGREEING, steps=1500, oracle_seed=2)
     search = _search(tmp_path, _study("exact", 0.5, seed=2, max_trainings=12), backend)
     state = search.work()
     assert state.done and state.kind == "budget_bound"
-    assert len(search.study.get_trials()) == 12
+    assert trainings_used(search.records()) == 12
     # One fewer, and the bracket stops before it closes: no check starts that could not finish.
     search = _search(tmp_path / "b", _study("short", 0.5, seed=2, max_trainings=11), backend)
     state = search.work()
     assert not state.done and state.reason == "trial budget spent" and state.kind == "unchecked"
-    assert len(search.study.get_trials()) == 11 - 5
+    # It stopped where the next training would have left the check of the failure below the floor
+    # fewer trainings than it may need (the failure's own seeds count towards its check).
+    used, need = (
+        trainings_used(search.records()),
+        check_need(search.records(), search.cfg, 1.0, state.lo.knobs),
+    )
+    assert used + need <= 11 < used + 1 + need
     assert {t.user_attrs["budget"] for t in search.study.get_trials()} == {1.0}
 
 
@@ -181,12 +198,16 @@ def test_bad_budget_check_settings_are_one_line_errors(field, value, match):
 def test_with_no_floor_the_largest_candidate_is_checked(tmp_path):
     # 1,500 steps: nothing reaches 70% (9.66M: 65%); at 3,000 steps the largest candidate does.
     short = _search(
-        tmp_path / "a", _study("out-of-budget", 0.7, seed=3), OracleBackend(steps=1500, oracle_seed=3)
+        tmp_path / "a",
+        _study("out-of-budget", 0.7, seed=3),
+        OracleBackend(seed_sd=AGREEING, steps=1500, oracle_seed=3),
     )
     state = short.work()
     assert state.done and state.floor is None and "no candidate" in state.reason
     assert state.kind == "budget_bound" and state.check.knobs == state.lo.knobs
     assert state.lo.params == max(g.params for g in state.groups)
     # Trained out, 99.9% is beyond every size: capacity-bound.
-    out = _search(tmp_path / "b", _study("out-of-reach", 0.999, seed=3), OracleBackend(oracle_seed=3)).work()
+    out = _search(
+        tmp_path / "b", _study("out-of-reach", 0.999, seed=3), OracleBackend(seed_sd=AGREEING, oracle_seed=3)
+    ).work()
     assert out.done and out.floor is None and out.kind == "capacity_bound"
