@@ -16,6 +16,16 @@ plain-Optuna peers ``optuna_gp.*`` / ``optuna_tpe.*``, which minimise log10(para
 constraint with the same trial budget, each evaluation a fixed 200 rollouts (not our sequential
 test). ``--parts`` picks what runs (the whole set takes ~30 min on a shared 2-core machine).
 
+The seed rules, on the same repeats (``quick.*`` and ``paper.*``): ``capfloor_seeds`` decides each
+size on its training seeds (``decision.rule: seeds``), ``pooled_rule`` pools them (the rule before).
+``quick`` is the quick study's protocol (studies/tabletop.yaml's decision: target 0.30, zone 0.1) on
+the oracle trained 1,500 steps (20 tasks, 5 inits: 100 rollouts a seed), ``paper`` the paper's
+(target 0.95, the paper curve at 12,000 steps). The oracle's between-seed SD is the measured one at
+its steps (0.12 at 1,500, 0.01 at 12,000; ``--seed-sd`` overrides it). A search is *right* when its
+floor's mean over seeds is at least ``target - indifference / 2`` and it lies within one resolution
+step of the true floor; *undecided* when it ends without a floor decision.
+
+    .venv/bin/python benchmarks/search_efficiency.py --repeats 200 --parts quick,paper
     .venv/bin/python benchmarks/search_efficiency.py --repeats 200
     .venv/bin/python benchmarks/search_efficiency.py --repeats 100 --parts multiknob,multiknob_check_off
 """
@@ -33,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-from capfloor.configs.study import DecisionConfig, EvalBudget, SpaceConfig, StudyConfig
+from capfloor.configs.study import DecisionConfig, EvalBudget, SpaceConfig, StudyConfig, resolve_study
 from capfloor.search import PAPER_CURVE, OracleBackend, Search, open_storage
 
 TARGET = 0.95
@@ -82,6 +92,99 @@ def run_capfloor(seed: int, seed_sd: float, decision: DecisionConfig, tmp: Path)
         "floor": floor,
         "reason": state.reason,
     }
+
+
+QUICK_STEPS = 1500  # the quick study's training budget (studies/tabletop.yaml)
+
+
+def _right(backend: OracleBackend, cfg: StudyConfig, state, steps: int) -> bool:
+    """The floor's mean over seeds reaches ``target - indifference / 2`` and it lies within one
+    resolution step of the true floor at ``steps``."""
+    if not state.done or state.floor is None:
+        return False
+    params = state.floor.params
+    mean = backend.true_success(params) * backend.budget_factor(params, steps)
+    true = backend.floor_at(cfg.target, steps)
+    r = cfg.decision.resolution
+    return mean >= cfg.target - cfg.decision.indifference / 2 and 1 / r <= params / true <= r
+
+
+def _protocol(
+    part: str, seed: int, seed_sd: float | None, rule: str
+) -> tuple[OracleBackend, StudyConfig, int]:
+    if part == "quick":
+        quick = resolve_study(None, "tabletop")
+        backend = OracleBackend(
+            oracle_seed=seed,
+            seed_sd=seed_sd,
+            steps=QUICK_STEPS,
+            suites=("a", "b", "c", "d"),
+            tasks_per_suite=5,
+            n_init_states=quick.eval.max_inits,
+        )
+        cfg = StudyConfig(
+            name=f"quick-{rule}-{seed}",
+            tasks="oracle",
+            target=quick.target,
+            space=SpaceConfig(base="oracle", width=quick.space.width, anchors=quick.space.anchors),
+            eval=quick.eval,
+            decision=dataclasses.replace(quick.decision, rule=rule),
+            seed=seed,
+        )
+        return backend, cfg, QUICK_STEPS
+    backend = OracleBackend(oracle_seed=seed, seed_sd=seed_sd)
+    decision = DecisionConfig(max_trainings=12, budget_check=0.0, rule=rule)
+    return backend, _paper_study(f"paper-{rule}-{seed}", TARGET, backend, decision, seed), backend.steps
+
+
+def run_rule(part: str, seed: int, seed_sd: float | None, rule: str, tmp: Path) -> dict:
+    """One search of protocol ``part`` (``quick`` or ``paper``) under ``rule``."""
+    backend, cfg, steps = _protocol(part, seed, seed_sd, rule)
+    search = Search(cfg, backend, tmp / cfg.name, open_storage(":memory:", tmp))
+    state = search.work()
+    recs = [r for r in search.records() if r.state == "complete"]
+    return {
+        "right": _right(backend, cfg, state, steps),
+        "undecided": not state.done,
+        "trainings": len({r.key for r in recs}),
+        "rollouts": sum(r.rollouts for r in recs),
+        "floor": state.floor.params if state.floor is not None else None,
+        "seeds_at_floor": len(state.floor.records) if state.floor is not None else 0,
+    }
+
+
+def rules_summary(part: str, repeats: int, seed_sd: float | None) -> dict:
+    """``capfloor_seeds`` and ``pooled_rule`` on the same repeats (oracle seeds) of one protocol."""
+    out: dict = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for key, rule in (("capfloor_seeds", "seeds"), ("pooled_rule", "pooled")):
+            rows = [run_rule(part, i, seed_sd, rule, Path(tmp)) for i in range(repeats)]
+            out[key] = {
+                "right_rate": float(np.mean([r["right"] for r in rows])),
+                "undecided_rate": float(np.mean([r["undecided"] for r in rows])),
+                "trainings_median": float(np.median([r["trainings"] for r in rows])),
+                "trainings_max": int(max(r["trainings"] for r in rows)),
+                "rollouts_median": float(np.median([r["rollouts"] for r in rows])),
+                "seeds_at_floor_median": float(np.median([r["seeds_at_floor"] for r in rows])),
+                "floors": dict(Counter(f"{(r['floor'] or 0) / 1e6:.3g}M" for r in rows).most_common(5)),
+            }
+    backend, cfg, steps = _protocol(part, 0, seed_sd, "seeds")
+    d = cfg.decision
+    out["protocol"] = {
+        "target": cfg.target,
+        "indifference": d.indifference,
+        "alpha": d.alpha,
+        "beta": d.beta,
+        "seeds": d.seeds,
+        "max_seeds": d.max_seeds,
+        "resolution": d.resolution,
+        "max_trainings": d.max_trainings,
+        "budget_check": d.budget_check,
+        "oracle_steps": steps,
+        "oracle_seed_sd": backend.seed_sd_at(steps),
+        "true_floor_params": backend.floor_at(cfg.target, steps),
+    }
+    return out
 
 
 def run_grid(seed: int, seed_sd: float) -> dict:
@@ -343,33 +446,37 @@ def main() -> None:
     ap.add_argument(
         "--seed-sd",
         type=float,
-        default=0.005,
-        help="training-seed sd of success (0.005: a +-1 point band is +-2 sd)",
+        default=None,
+        help="training-seed SD of success (default: the measured one at the oracle's steps)",
     )
     ap.add_argument("--seeds", type=int, default=3, help="confirmation seeds (--seeds of capfloor search)")
     ap.add_argument("--resolution", type=float, default=1.25)
     ap.add_argument("--decision", default="{}", help="extra DecisionConfig fields as JSON")
     ap.add_argument(
         "--parts",
-        default="grid,budget,multiknob,multiknob_check_off,peers",
-        help="parts to run beside capfloor.* (grid, budget, multiknob, multiknob_check_off, peers)",
+        default="quick,paper,grid,budget,multiknob,multiknob_check_off,peers",
+        help="parts to run beside capfloor.* (quick, paper, grid, budget, multiknob, multiknob_check_off, "
+        "peers)",
     )
     args = ap.parse_args()
     parts = set(args.parts.split(","))
+    start = time.time()
+    rules = {
+        part: rules_summary(part, args.repeats, args.seed_sd) for part in ("quick", "paper") if part in parts
+    }
     decision = DecisionConfig(
         seeds=args.seeds, resolution=args.resolution, max_trainings=12, **json.loads(args.decision)
     )
     # The grid never retrains at another budget: capfloor.* compares the bracket search alone (the
     # budget check off), capfloor_budget.* measures the check on its own oracles.
     flat = dataclasses.replace(decision, budget_check=0.0)
-    start = time.time()
     with tempfile.TemporaryDirectory() as tmp:
         ours = [run_capfloor(i, args.seed_sd, flat, Path(tmp)) for i in range(args.repeats)]
     grid = [run_grid(i, args.seed_sd) for i in range(args.repeats)] if "grid" in parts else []
     out = {
         "oracle": {
             "curve": PAPER_CURVE,
-            "seed_sd": args.seed_sd,
+            "seed_sd": args.seed_sd if args.seed_sd is not None else "measured at the steps (seed_sd_at)",
             "target": TARGET,
             "true_crossing_params": OracleBackend().crossing(TARGET),
         },
@@ -382,6 +489,7 @@ def main() -> None:
             "max_trainings": decision.max_trainings,
             "budget_check": decision.budget_check,
         },
+        **rules,
         "capfloor": _summary(ours),
         **({"grid": _summary(grid)} if grid else {}),
         "capfloor_reasons": {k: sum(r["reason"] == k for r in ours) for k in {r["reason"] for r in ours}},
