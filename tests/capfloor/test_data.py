@@ -148,7 +148,7 @@ def _place_in_hub_cache(root, cache, repo_id: str, commit: str, ref: str) -> Non
 
 _RESOLVE = """
 import json, sys
-from capfloor.data import resolve_dataset_root
+from capfloor.common.dataset_root import resolve_dataset_root
 out = {"root": str(resolve_dataset_root("lerobot/libero"))}
 if sys.argv[1:] == ["describe"]:  # what `capfloor tasks` shows for a task set with these demos
     from capfloor.catalog import describe
