@@ -133,7 +133,8 @@ def _protocol(
         )
         return backend, cfg, QUICK_STEPS
     backend = OracleBackend(oracle_seed=seed, seed_sd=seed_sd)
-    decision = DecisionConfig(max_trainings=12, budget_check=0.0, rule=rule)
+    # The default decision (3 seeds, resolution 1.25, 16 trainings), its budget check off.
+    decision = DecisionConfig(budget_check=0.0, rule=rule)
     return backend, _paper_study(f"paper-{rule}-{seed}", TARGET, backend, decision, seed), backend.steps
 
 
