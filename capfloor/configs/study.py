@@ -142,8 +142,8 @@ class DecisionConfig:
     Attributes:
         indifference: half-width of the sequential test's indifference zone around the target: the
             SPRT tells ``success <= target - indifference`` from ``success >= target + indifference``
-            (success rates inside the zone may go either way; a training seed moves success by about
-            one point, so finer zones buy nothing).
+            (success rates inside the zone may go either way). The seed-level test uses the same zone
+            for a size's mean over training seeds.
         alpha: SPRT error rate of passing a candidate at ``target - indifference``.
         beta: SPRT error rate of failing a candidate at ``target + indifference``.
         ucb_confidence: a candidate whose Wilson upper bound at this confidence is below

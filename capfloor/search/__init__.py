@@ -18,10 +18,12 @@ constraint ``target - success`` (feasible when <= 0). Where each job lives:
 from capfloor.common.stats import wilson_interval
 from capfloor.common.storage import open_storage
 from capfloor.search.backend import Backend, Candidate, backend_kinds, make_backend, register_backend
-from capfloor.search.decision import FloorState, Group, Proposal, TrialRecord, decide_floor, plan
+from capfloor.search.decision import FloorState, decide_floor, plan
 from capfloor.search.entry import run_search, run_worker
 from capfloor.search.oracle import PAPER_CURVE, OracleBackend
+from capfloor.search.records import Proposal, TrialRecord
 from capfloor.search.runner import Search
+from capfloor.search.seeds import Group
 from capfloor.search.statistics import Counts, SequentialTest
 from capfloor.search.storage import check_task_list, records_from_study
 from capfloor.search.train_eval import TrainEvalBackend, train_threads

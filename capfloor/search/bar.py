@@ -14,7 +14,7 @@ from capfloor.search.decision import decide_floor
 
 if TYPE_CHECKING:
     from capfloor.configs.study import StudyConfig
-    from capfloor.search.decision import TrialRecord
+    from capfloor.search.records import TrialRecord
     from capfloor.search.runner import Search
 
 __all__ = ["SearchBar", "search_bar"]

@@ -17,8 +17,9 @@ from capfloor.configs.study import StudyConfig, study_from_dict
 from capfloor.demos.record import default_demos_study, ensure_demos
 from capfloor.search.backend import make_backend
 from capfloor.search.bar import search_bar
-from capfloor.search.decision import FloorState, TrialRecord, decide_floor
+from capfloor.search.decision import FloorState, decide_floor
 from capfloor.search.multiknob import decoupled_knobs, multiknob_state
+from capfloor.search.records import TrialRecord
 from capfloor.search.runner import Search
 from capfloor.search.storage import ATTR_BACKEND, ATTR_CONFIG, check_task_list
 from capfloor.search.train_eval import TrainEvalBackend

@@ -30,17 +30,9 @@ from dataclasses import dataclass
 from typing import Any
 
 from capfloor.configs.study import SpaceConfig, StudyConfig
-from capfloor.search.decision import (
-    PHASE2_ROLES,
-    Group,
-    Proposal,
-    TrialRecord,
-    decide_floor,
-    knob_key,
-    next_evidence,
-    phase2_groups,
-    trainings_used,
-)
+from capfloor.search.decision import decide_floor
+from capfloor.search.records import PHASE2_ROLES, Proposal, TrialRecord, knob_key, trainings_used
+from capfloor.search.seeds import Group, next_evidence, phase2_groups
 from capfloor.search.statistics import stable_seed
 
 __all__ = [

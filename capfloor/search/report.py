@@ -26,6 +26,7 @@ than the indifference zone (``2 x decision.indifference``).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -38,18 +39,12 @@ from capfloor.common.errors import CapfloorError
 from capfloor.common.stats import wilson_interval
 from capfloor.configs.study import StudyConfig, study_from_dict
 from capfloor.search.backend import make_backend
-from capfloor.search.decision import (
-    FloorState,
-    Group,
-    TrialRecord,
-    decide_floor,
-    plan,
-    same_budget,
-    seed_test,
-)
+from capfloor.search.decision import FloorState, decide_floor, plan
 from capfloor.search.multiknob import decoupled_knobs, multiknob_state
+from capfloor.search.records import TrialRecord, same_budget
 from capfloor.search.report_plot import CurveFit, fit_curve, plot_scaling
 from capfloor.search.report_text import print_report, to_markdown
+from capfloor.search.seeds import Group, assumed_seed_sd, seed_test
 from capfloor.search.statistics import measured_seed_sd
 from capfloor.search.storage import ATTR_BACKEND, records_from_study
 
@@ -116,10 +111,14 @@ def _group_row(
     interval). Whatever the rule: ``seed_rates`` (each seed's fullest evaluation, and
     ``stopped_early_at``, the rollouts of its first evaluation where an ``extend`` trial ran the rest),
     ``seed_mean``, ``seed_interval``, ``seed_sd_measured`` (None under two fully evaluated seeds),
-    ``seed_sd_assumed``, ``pass_fraction``, ``decided``; ``pooled_success`` and ``pooled_interval``
-    for comparison only. ``per_suite`` is each suite's mean over seeds.
+    ``seed_sd_assumed`` and ``seed_sd_used`` (the assumed one updated with the study's seeds, which
+    ``seed_interval`` and the decision use), ``pass_fraction``, ``decided``; ``pooled_success`` and
+    ``pooled_interval`` for comparison only. ``per_suite`` is each suite's mean over seeds.
     """
-    test = seed_test(cfg, g.records[0].steps)
+    # The interval at the SD the decision used: the assumed one updated with the study's seeds.
+    assumed = assumed_seed_sd(cfg, g.records[0].steps)
+    used = g.seed_sd if cfg.decision.rule == "seeds" else assumed
+    test = dataclasses.replace(seed_test(cfg, g.records[0].steps), seed_sd=used)
     rates = g.rates
     seed_mean, seed_low, seed_high = test.interval(rates)
     k = sum(r.successes for r in g.records)
@@ -142,7 +141,8 @@ def _group_row(
         "seed_mean": seed_mean,
         "seed_interval": [seed_low, seed_high],
         "seed_sd_measured": g.seed_sd_measured,
-        "seed_sd_assumed": test.seed_sd,
+        "seed_sd_assumed": assumed,
+        "seed_sd_used": used,
         "pass_fraction": g.pass_fraction,
         "decided": g.decided,
         "pooled_success": k / n if n else None,

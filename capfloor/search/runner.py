@@ -38,14 +38,7 @@ from capfloor.common.stats import wilson_interval
 from capfloor.common.storage import MAX_RETRY, pid_alive, quiet_optuna
 from capfloor.configs.study import StudyConfig
 from capfloor.search.backend import Backend
-from capfloor.search.decision import (
-    EXTEND_ROLES,
-    PHASE2_ROLES,
-    FloorState,
-    Proposal,
-    TrialRecord,
-    plan,
-)
+from capfloor.search.decision import FloorState, plan
 from capfloor.search.multiknob import (
     MultiKnobState,
     decoupled_knobs,
@@ -53,6 +46,7 @@ from capfloor.search.multiknob import (
     next_multiknob,
     verdict_constraint,
 )
+from capfloor.search.records import EXTEND_ROLES, PHASE2_ROLES, Proposal, TrialRecord
 from capfloor.search.statistics import Counts, SequentialTest
 from capfloor.search.storage import (
     ATTR_BACKEND,

@@ -233,11 +233,6 @@ class SeedTest:
         z = float(norm.ppf(0.5 + confidence / 2))
         return mean, max(0.0, mean - z * se), min(1.0, mean + z * se)
 
-    @classmethod
-    def from_study(cls, cfg: StudyConfig) -> SeedTest:
-        d = cfg.decision
-        return cls(cfg.target, d.indifference, d.seed_sd_for(cfg), d.alpha, d.beta)
-
 
 # How many seeds' worth of spread the assumed between-seed SD counts for when it is updated with the
 # study's own seeds (:func:`updated_seed_sd`): a scaled inverse-chi-squared prior with 4 degrees of freedom.

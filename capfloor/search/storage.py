@@ -2,7 +2,7 @@
 
 The storage itself is :func:`capfloor.common.storage.open_storage`. :class:`PlanLock` serialises planning
 across workers. :func:`records_from_study` reads a study's trials into
-:class:`~capfloor.search.decision.TrialRecord` rows, and :func:`check_task_list` refuses to resume a
+:class:`~capfloor.search.records.TrialRecord` rows, and :func:`check_task_list` refuses to resume a
 study on a task set that changed.
 """
 
@@ -15,7 +15,7 @@ from typing import Any
 
 from capfloor.common.errors import CapfloorError
 from capfloor.configs.study import StudyConfig
-from capfloor.search.decision import TrialRecord
+from capfloor.search.records import TrialRecord
 from capfloor.search.statistics import stable_seed
 from capfloor.tasksets.base import task_list_change
 

@@ -9,7 +9,8 @@ import pytest
 from capfloor.common.errors import CapfloorError
 from capfloor.configs.study import DecisionConfig, EvalBudget, SpaceConfig, StudyConfig
 from capfloor.search import PAPER_CURVE, OracleBackend, Search, open_storage
-from capfloor.search.decision import check_need, trainings_used
+from capfloor.search.decision import check_need
+from capfloor.search.records import trainings_used
 
 # These tests are about the budget check's protocol and accounting, not seed noise: seeds agree (SD
 # 0.005, drawn by the oracle and assumed by the seed test), so trial counts are the protocol's own.

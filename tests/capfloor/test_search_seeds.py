@@ -9,7 +9,9 @@ import pytest
 
 from capfloor.configs.study import DecisionConfig, EvalBudget, SpaceConfig, StudyConfig, resolve_study
 from capfloor.search import OracleBackend, Search, TrialRecord, open_storage
-from capfloor.search.decision import _group, decide_floor, next_evidence, trainings_used
+from capfloor.search.decision import decide_floor
+from capfloor.search.records import trainings_used
+from capfloor.search.seeds import groups_of, next_evidence
 from capfloor.search.statistics import SeedRate, SeedTest, seed_sd_at, updated_seed_sd
 
 
@@ -36,7 +38,7 @@ def test_a_seed_stopped_early_is_not_pooled_into_a_pass():
     # at 36/100. Pooled, 38/120 = 31.7% passed a 30% target; the seeds' mean is 23%.
     cfg = resolve_study(None, "tabletop")
     records = [_rec(0, 0, 2, 20, "sprt"), _rec(1, 1, 36, 100, "budget", "confirm")]
-    (group,) = _group(records, cfg)
+    (group,) = groups_of(records, cfg)
     assert not (group.decided and group.status == "pass")
     assert group.mean == pytest.approx((0.1 + 0.36) / 2)
     # Before the seeds combine, the stopped seed is evaluated on the same init states as its sibling:
@@ -45,7 +47,7 @@ def test_a_seed_stopped_early_is_not_pooled_into_a_pass():
     assert action == "run" and proposal.role == "extend" and proposal.seed == 0 and proposal.key == "0000"
     # The rule before it passed these counts.
     pooled = resolve_study(None, "tabletop").with_overrides(rule="pooled")
-    (old,) = _group(records, pooled)
+    (old,) = groups_of(records, pooled)
     assert old.decided and old.status == "pass"
 
 
@@ -56,7 +58,7 @@ def test_the_extended_seed_counts_once_and_decides_with_its_sibling():
         _rec(1, 1, 36, 100, "budget", "confirm"),
         _rec(2, 0, 12, 100, "budget", "extend", key="0000"),
     ]
-    (group,) = _group(records, cfg)
+    (group,) = groups_of(records, cfg)
     assert [r.number for r in group.records] == [2, 1]  # one record per seed (by seed): the fullest
     assert trainings_used(records) == 2
     assert group.mean == pytest.approx(0.24) and not group.partial
