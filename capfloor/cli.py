@@ -430,7 +430,9 @@ def search_command(
     target: float = typer.Option(
         None, "--target", help="Success rate the floor must reach, in (0, 1) (1 cannot be shown by rollouts)."
     ),
-    seeds: int = typer.Option(None, "--seeds", help="Training seeds that confirm the finalist (default 3)."),
+    seeds: int = typer.Option(
+        None, "--seeds", help="Fewest training seeds the floor is decided on (the study's decision.seeds)."
+    ),
     resolution: float = typer.Option(None, "--resolution", help="Stop at floor/largest fail <= this (1.25)."),
     trials: int = typer.Option(None, "--trials", help="Trainings of the whole study, budget check included."),
     workers: int = typer.Option(1, "--workers", help="Local worker processes (one per GPU if any)."),
@@ -448,7 +450,10 @@ def search_command(
         None, "--set", help="Override a study field, KEY=VALUE (repeatable): --set train.steps=300."
     ),
 ):
-    """Find the smallest MINERVA policy meeting --target; rerun the same command to resume."""
+    """Find the smallest MINERVA policy meeting --target; rerun the same command to resume.
+
+    The floor is the smallest size whose success averaged over training seeds meets --target.
+    """
     from pathlib import Path
 
     from capfloor.configs.study import apply_overrides, check_target, resolve_study
