@@ -444,6 +444,12 @@ def search_command(
     bench: bool = typer.Option(
         True, "--bench/--no-bench", help="Export the floor to ONNX and measure its CPU latency at the end."
     ),
+    quantize: str = typer.Option(
+        None,
+        "--quantize",
+        help="int8: also quantize the floor's ONNX export (calibrated on the study's demos) and report "
+        "its size and latency; kept when the search resumes (none: off). Default off.",
+    ),
     overrides: list[str] = typer.Option(
         None, "--set", help="Override a study field, KEY=VALUE (repeatable): --set train.steps=300."
     ),
@@ -452,9 +458,13 @@ def search_command(
     from pathlib import Path
 
     from capfloor.configs.study import apply_overrides, check_target, resolve_study
-    from capfloor.search.entry import run_search
+    from capfloor.search.entry import QUANTIZE, run_search
     from capfloor.search.report import report_run
 
+    if quantize is not None and quantize not in QUANTIZE:
+        raise CapfloorError(f"--quantize {quantize} (choose one of {', '.join(QUANTIZE)})")
+    if quantize == "int8" and not bench:
+        raise CapfloorError("--quantize int8 quantizes the floor that --bench measures (drop --no-bench)")
     cfg = resolve_study(study, tasks)
     if overrides:
         cfg = apply_overrides(cfg, overrides)
@@ -470,7 +480,15 @@ def search_command(
     )
     out = Path(run_dir) if run_dir else Path("runs") / cfg.name
     spec = json.loads(backend) if backend.startswith("{") else {"kind": backend}
-    run_search(cfg, run_dir=out, storage=storage, workers=workers, backend_spec=spec, bench_floor=bench)
+    run_search(
+        cfg,
+        run_dir=out,
+        storage=storage,
+        workers=workers,
+        backend_spec=spec,
+        bench_floor=bench,
+        quantize=quantize,
+    )
     report_run(out, storage=storage, console=_console())
 
 

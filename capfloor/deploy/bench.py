@@ -40,6 +40,7 @@ __all__ = [
     "RUNTIMES",
     "bench",
     "bench_policy",
+    "export_bytes",
     "floor_latency",
     "format_result",
     "make_runtime",
@@ -384,25 +385,60 @@ def bench(
     return out
 
 
+def export_bytes(path: str | Path) -> int | None:
+    """The bytes of the files under ``path`` (an export directory, or one file); None if it is gone."""
+    path = Path(path)
+    if path.is_file():
+        return path.stat().st_size
+    if not path.is_dir():
+        return None
+    return sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
+
+
+def _int8_export_is_current(checkpoint_dir: Path, int8_dir: Path, source: Path, windows: int) -> bool:
+    """Whether ``int8_dir`` is an int8 export of these weights, calibrated on ``windows`` windows of
+    the demos at ``source``."""
+    from capfloor.deploy.onnx import onnx_export_is_current
+
+    if not onnx_export_is_current(checkpoint_dir, int8_dir):
+        return False
+    try:
+        calib = json.loads((int8_dir / "manifest.json").read_text())["quantization"]["calibration"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return False
+    return calib.get("source") == str(source) and calib.get("windows") == windows
+
+
 def floor_latency(
     checkpoint_dir: str | Path,
     out_dir: str | Path,
     threads: tuple[int, ...] = (1, 2),
     steps: int = 100,
     warmup: int = 10,
+    quantize: str | None = None,
+    calib_demos: str | Path | None = None,
+    calib_frames: int = 256,
 ) -> dict[str, Any]:
     """What a search's floor checkpoint costs to run: export it to ONNX into ``out_dir/onnx`` (unless
     an export of the same weights is there already) and time
     one control step (temporal ensembling, incremental encoding) with PyTorch and ONNX Runtime at each
-    thread count, side by side in this process.
+    thread count, side by side in this process. ``quantize="int8"``: also quantize that export into
+    ``out_dir/onnx-int8``, calibrated on ``calib_frames`` windows of ``calib_demos`` (default: the
+    demos the checkpoint was trained on; :func:`capfloor.deploy.quantize.calibration_from_demos`), and
+    time it as runtime ``onnx-int8``.
 
     Returns ``{"checkpoint", "onnx_export", "threads", "steps", "params_total", "head",
     "ms_per_control_step": {runtime: {str(threads): ms}}, "cpu_ms_per_control_step": (same shape),
-    "onnx_speedup": {str(threads): torch ms / onnx ms}, "load_avg_before", "load_avg_after",
-    "omp_wait_policy"}``. A process that imported torch before keeps its OpenMP wait policy.
+    "onnx_speedup": {str(threads): torch ms / onnx ms}, "bytes": {"checkpoint": model.safetensors,
+    "onnx": the fp32 export's files}, "load_avg_before", "load_avg_after", "omp_wait_policy"}``; with
+    int8 also ``"onnx_int8_export"``, ``"int8_calibration"`` (the manifest's), ``bytes["onnx-int8"]``
+    and ``"int8_vs_fp32"`` ({str(threads): int8 ms / onnx ms}). A process that imported torch before
+    keeps its OpenMP wait policy.
     """
     from capfloor.deploy.onnx import export_onnx, onnx_export_is_current
 
+    if quantize not in (None, "int8"):
+        raise CapfloorError(f"quantize={quantize!r} (int8, or None for fp32 only)")
     tuned = tune_process()
     from minerva_models import load_checkpoint
 
@@ -410,8 +446,21 @@ def floor_latency(
     if not checkpoint_dir.is_dir():
         raise CapfloorError(f"floor checkpoint {str(checkpoint_dir)!r} is not a directory (train it first)")
     onnx_dir = out_dir / "onnx"
+    int8_dir = out_dir / f"{onnx_dir.name}-int8"  # where the onnx-int8 runtime looks for it
+    calibration = None
+    if quantize == "int8":  # the demos are read (or refused) before the slow export
+        from capfloor.deploy.quantize import calibration_from_demos
+
+        calibration = calibration_from_demos(checkpoint_dir, calib_demos, calib_frames)
     if not onnx_export_is_current(checkpoint_dir, onnx_dir):  # a report run again does not re-export
         export_onnx(checkpoint_dir, onnx_dir)
+    if calibration is not None and not _int8_export_is_current(
+        checkpoint_dir, int8_dir, Path(calibration.source), len(calibration)
+    ):
+        from minerva_models.onnx_quantize import quantize_export
+
+        quantize_export(onnx_dir, int8_dir, calibration)
+    runtimes = ("torch", "onnx") + (("onnx-int8",) if calibration is not None else ())
     policy, _ = load_checkpoint(checkpoint_dir)
     # both runtimes see frames at the camera's resolution (the export's input size)
     frame_size = json.loads((onnx_dir / "manifest.json").read_text())["input_size"]
@@ -420,13 +469,13 @@ def floor_latency(
     cpu_ms: dict[str, dict[str, float]] = {}
     result: dict[str, Any] = {}
     for n in threads:
-        for runtime in ("torch", "onnx"):  # interleaved, so a change of machine load hits both
+        for runtime in runtimes:  # interleaved, so a change of machine load hits every one
             result = bench_policy(
                 policy, n, "cpu", steps, warmup, runtime=runtime, onnx_dir=onnx_dir, frame_size=frame_size
             )
             ms.setdefault(runtime, {})[str(n)] = result["ms_per_control_step"]
             cpu_ms.setdefault(runtime, {})[str(n)] = result["cpu_ms_per_control_step"]
-    return {
+    out: dict[str, Any] = {
         "checkpoint": str(checkpoint_dir),
         "onnx_export": str(onnx_dir),
         "threads": list(threads),
@@ -437,10 +486,22 @@ def floor_latency(
         "ms_per_control_step": ms,
         "cpu_ms_per_control_step": cpu_ms,
         "onnx_speedup": {k: round(ms["torch"][k] / ms["onnx"][k], 3) for k in ms["torch"]},
+        "bytes": {
+            "checkpoint": export_bytes(checkpoint_dir / "model.safetensors"),
+            "onnx": export_bytes(onnx_dir),
+        },
         "load_avg_before": round(load_before, 2),
         "load_avg_after": round(os.getloadavg()[0], 2),
         "omp_wait_policy": tuned["omp_wait_policy"],
     }
+    if calibration is not None:
+        out["onnx_int8_export"] = str(int8_dir)
+        out["int8_calibration"] = json.loads((int8_dir / "manifest.json").read_text())["quantization"][
+            "calibration"
+        ]
+        out["bytes"]["onnx-int8"] = export_bytes(int8_dir)
+        out["int8_vs_fp32"] = {k: round(ms["onnx-int8"][k] / ms["onnx"][k], 3) for k in ms["onnx"]}
+    return out
 
 
 def format_result(result: dict[str, Any]) -> str:

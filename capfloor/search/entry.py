@@ -23,7 +23,18 @@ from capfloor.search.runner import Search
 from capfloor.search.storage import ATTR_BACKEND, ATTR_CONFIG, check_task_list
 from capfloor.search.train_eval import TrainEvalBackend
 
-__all__ = ["floor_checkpoint", "floor_latency_of", "measure_floor_latency", "run_search", "run_worker"]
+__all__ = [
+    "QUANTIZE",
+    "floor_checkpoint",
+    "floor_latency_of",
+    "measure_floor_latency",
+    "run_search",
+    "run_worker",
+]
+
+# ``capfloor search --quantize``: what the floor is also exported as and timed at the end ("none": off)
+QUANTIZE = ("int8", "none")
+ATTR_QUANTIZE = "capfloor_quantize"
 
 
 def _worker_entry(
@@ -130,9 +141,16 @@ def run_search(
     backend_spec: dict[str, Any] | None = None,
     progress: bool = True,
     bench_floor: bool = True,
+    quantize: str | None = None,
 ) -> FloorState:
-    """``capfloor search``: create or resume the study, run ``workers`` local workers, return the floor."""
+    """``capfloor search``: create or resume the study, run ``workers`` local workers, return the floor.
+
+    ``quantize="int8"``: the floor's measurement (``bench_floor``) also quantizes its ONNX export to
+    int8, calibrated on the study's demos, and times it; stored in the study, so a resumed search
+    without it keeps it (``"none"`` turns it off); None: as stored, else off."""
     quiet_optuna()
+    if quantize is not None and quantize not in QUANTIZE:
+        raise CapfloorError(f"--quantize {quantize} (choose one of {', '.join(QUANTIZE)})")
     run_dir = Path(run_dir) if run_dir is not None else Path("runs") / cfg.name
     backend_spec = backend_spec or {"kind": "train_eval"}
     taskset = task_names = None
@@ -164,6 +182,7 @@ def run_search(
     with search_bar(cfg, progress) as bar:
         search = Search(cfg, backend, run_dir, store, on_event=bar.event)
         search.save_config(backend_spec, task_names, version)
+        quantize = _stored_quantize(search.study, quantize)
         bar.attach(search)
         if workers <= 1:
             state = search.work()
@@ -197,8 +216,18 @@ def run_search(
         # done or stopped with a best-so-far floor (trial budget spent): either way the run hands back
         # a checkpoint, so its deployment cost goes with it; a resumed search re-measures a new floor
         # (a backend that trains no checkpoints, the oracle's, has none to measure)
-        measure_floor_latency(search.records(), cfg, run_dir)
+        measure_floor_latency(search.records(), cfg, run_dir, quantize=quantize)
     return state
+
+
+def _stored_quantize(study: Any, quantize: str | None) -> str | None:
+    """The search's ``--quantize``: as given (and stored in the study), else as a run before stored it."""
+    if quantize is None:
+        stored = study.user_attrs.get(ATTR_QUANTIZE)
+        return stored if stored in QUANTIZE and stored != "none" else None
+    if study.user_attrs.get(ATTR_QUANTIZE) != quantize:
+        study.set_user_attr(ATTR_QUANTIZE, quantize)
+    return None if quantize == "none" else quantize
 
 
 def floor_checkpoint(records: list[TrialRecord], cfg: StudyConfig, run_dir: Path) -> Path | None:
@@ -216,21 +245,45 @@ def floor_checkpoint(records: list[TrialRecord], cfg: StudyConfig, run_dir: Path
 
 
 def measure_floor_latency(
-    records: list[TrialRecord], cfg: StudyConfig, run_dir: Path, steps: int = 100, warmup: int = 10
+    records: list[TrialRecord],
+    cfg: StudyConfig,
+    run_dir: Path,
+    steps: int = 100,
+    warmup: int = 10,
+    quantize: str | None = None,
+    calib_frames: int | None = None,
 ) -> Path | None:
     """The deployable floor: its ONNX export and its CPU latency (PyTorch and ONNX Runtime, 1 and 2
-    threads) in ``run_dir/floor/``, ``latency.json`` beside the export, which the report shows."""
+    threads) in ``run_dir/floor/``, ``latency.json`` beside the export, which the report shows.
+
+    ``quantize="int8"``: also its int8 export (``run_dir/floor/onnx-int8``, calibrated on
+    ``calib_frames`` windows of the study's ``train.dataset``, else the demos the checkpoint trained
+    on) timed the same way; a floor measured before without it is measured again with it."""
     from capfloor.deploy.bench import floor_latency
+    from capfloor.deploy.quantize import DEFAULT_CALIB_FRAMES
 
     ckpt = floor_checkpoint(records, cfg, run_dir)
     if ckpt is None:
         return None
     out = Path(run_dir) / "floor"
     path = out / "latency.json"
-    if floor_latency_of(run_dir, ckpt) is not None:  # measured when this floor's search ended before
-        return path
-    print(f"measuring the floor's CPU latency ({ckpt}): ONNX export, then PyTorch and ONNX Runtime")
-    result = floor_latency(ckpt, out, steps=steps, warmup=warmup)
+    measured = floor_latency_of(run_dir, ckpt)
+    if measured is not None and (quantize is None or "onnx-int8" in measured["ms_per_control_step"]):
+        return path  # measured when this floor's search ended before
+    calib = None
+    if quantize is not None and cfg.train.get("dataset") is not None:
+        calib = resolve_dataset_root(cfg.train["dataset"])  # the study's own demos
+    what = "PyTorch, ONNX Runtime and its int8 export" if quantize else "PyTorch and ONNX Runtime"
+    print(f"measuring the floor's CPU latency ({ckpt}): ONNX export, then {what}")
+    result = floor_latency(
+        ckpt,
+        out,
+        steps=steps,
+        warmup=warmup,
+        quantize=quantize,
+        calib_demos=calib,
+        calib_frames=calib_frames or DEFAULT_CALIB_FRAMES,
+    )
     path.write_text(json.dumps(result, indent=1))
     return path
 

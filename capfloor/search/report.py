@@ -57,6 +57,7 @@ __all__ = [
     "CurveFit",
     "FloorReport",
     "fit_curve",
+    "floor_size",
     "build_report",
     "write_report",
     "print_report",
@@ -85,6 +86,7 @@ class FloorReport:
     budgets: list[dict[str, Any]] = field(default_factory=list)
     multiknob: dict[str, Any] | None = None  # MultiKnobState.summary(), where the space has decoupled knobs
     latency: dict[str, Any] | None = None  # capfloor.deploy.bench.floor_latency of the floor, once measured
+    size: dict[str, Any] | None = None  # the floor's parameters and file sizes (:func:`floor_size`)
     rule: str = "seeds"  # decision.rule: how a size was decided
     seed_sd: dict[str, Any] | None = None
 
@@ -306,6 +308,32 @@ def _seed_spread(cfg: StudyConfig, floor_row: dict | None, lo_row: dict | None) 
     return out
 
 
+def floor_size(rep: FloorReport, checkpoint: Path | None) -> dict[str, Any] | None:
+    """The floor in bytes: its parameters, its checkpoint's ``model.safetensors``, and the total files
+    of its fp32 ONNX export and (with ``capfloor search --quantize int8``) its int8 export, where
+    ``floor/latency.json`` measured them; None without a floor checkpoint. Sizes are read from the
+    files as they are now (a latency.json from before the sizes were recorded gets them too)."""
+    from capfloor.deploy.bench import export_bytes
+
+    if rep.floor is None or checkpoint is None:
+        return None
+    lat = rep.latency or {}
+    onnx = lat.get("onnx_export")
+    int8 = lat.get("onnx_int8_export")
+    size: dict[str, Any] = {
+        "params": rep.floor["params"],
+        "checkpoint": str(checkpoint),
+        "checkpoint_bytes": export_bytes(Path(checkpoint) / "model.safetensors"),
+        "onnx_export": onnx,
+        "onnx_bytes": export_bytes(onnx) if onnx else None,
+        "onnx_int8_export": int8,
+        "onnx_int8_bytes": export_bytes(int8) if int8 else None,
+    }
+    if size["onnx_bytes"] and size["onnx_int8_bytes"]:
+        size["int8_vs_fp32_onnx"] = round(size["onnx_int8_bytes"] / size["onnx_bytes"], 3)
+    return size
+
+
 def write_report(rep: FloorReport, run_dir: Path) -> Path:
     """Write ``report/floor.md``, ``floor.json`` and ``scaling.png``; returns the report dir."""
     out = Path(run_dir) / "report"
@@ -359,7 +387,9 @@ def report_run(run_dir: Path, storage: str | None = None, console: Any = None) -
     from capfloor.search.entry import floor_checkpoint, floor_latency_of
 
     # shown only for the floor named now: a resumed search may have moved it since the measurement
-    rep.latency = floor_latency_of(run_dir, floor_checkpoint(records, cfg, run_dir))
+    ckpt = floor_checkpoint(records, cfg, run_dir)
+    rep.latency = floor_latency_of(run_dir, ckpt)
+    rep.size = floor_size(rep, ckpt)
     out = write_report(rep, run_dir)
     print_report(rep, console)
     if console is not None:

@@ -212,6 +212,7 @@ def to_markdown(rep: Any) -> str:
         "",
         *[f"- {line}" for line in _seed_lines(rep)],
         *[f"- {line}" for line in (rep.multiknob or {}).get("lines", [])],
+        *[f"- {line}" for line in _size_lines(rep)],
         *[f"- {line}" for line in _latency_lines(rep)],
         "",
         f"Status: {rep.status}. {rep.trainings} trainings, {rep.rollouts} rollouts. Each size is decided "
@@ -283,8 +284,35 @@ def print_report(rep: Any, console: Any = None) -> None:
         console.print(line, style="yellow" if ("WIDER" in line or "ABOVE" in line) else None)
     for line in (rep.multiknob or {}).get("lines", []):
         console.print(line, style="bold")
-    for line in _latency_lines(rep):
+    for line in _size_lines(rep) + _latency_lines(rep):
         console.print(line)
+
+
+def _bytes(n: int | None) -> str:
+    if n is None:
+        return "-"
+    for unit, scale in (("MB", 1e6), ("kB", 1e3)):
+        if n >= scale:
+            return f"{n / scale:.2f} {unit} ({n:,} bytes)"
+    return f"{n} bytes"
+
+
+def _size_lines(rep: Any) -> list[str]:
+    """The floor in bytes: parameters, fp32 checkpoint and ONNX export, and the int8 export if any."""
+    size = getattr(rep, "size", None)
+    if not size:
+        return []
+    line = (
+        f"floor size: {_m(size['params'])} params; fp32: model.safetensors {_bytes(size['checkpoint_bytes'])}"
+    )
+    if size.get("onnx_bytes") is not None:
+        line += f", ONNX export {_bytes(size['onnx_bytes'])}"
+    if size.get("onnx_int8_bytes") is not None:
+        line += f"; int8 ONNX export {_bytes(size['onnx_int8_bytes'])}"
+        if size.get("int8_vs_fp32_onnx") is not None:
+            line += f" ({size['int8_vs_fp32_onnx']:.2f}x the fp32 export)"
+        line += f": {size['onnx_int8_export']}"
+    return [line]
 
 
 def _latency_lines(rep: Any) -> list[str]:
@@ -298,7 +326,15 @@ def _latency_lines(rep: Any) -> list[str]:
         for runtime in sorted(ms)
     )
     threads = "/".join(sorted(next(iter(ms.values()))))
-    return [
+    lines = [
         f"latency per control step at {threads} threads: {cells} (load {lat['load_avg_before']:.1f}); "
         f"ONNX export: {lat['onnx_export']}"
     ]
+    if lat.get("int8_vs_fp32"):
+        ratio = " / ".join(f"{lat['int8_vs_fp32'][n]:.2f}" for n in sorted(lat["int8_vs_fp32"]))
+        calib = lat.get("int8_calibration") or {}
+        lines.append(
+            f"int8 (ONNX Runtime, QDQ) step at {threads} threads: {ratio}x the fp32 ONNX step; calibrated on "
+            f"{calib.get('windows', '?')} windows of {calib.get('source', '?')}"
+        )
+    return lines

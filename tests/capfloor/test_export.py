@@ -462,7 +462,18 @@ def test_a_search_stopped_by_its_trial_budget_measures_its_best_floor_so_far(exp
     assert set(measured["ms_per_control_step"]) == {"torch", "onnx"}
     rep = report_run(run)
     assert rep.status.startswith("stopped: trial budget spent") and rep.latency == measured
-    assert "latency per control step at 1/2 threads" in (run / "report" / "floor.md").read_text()
+    md = (run / "report" / "floor.md").read_text()
+    assert "latency per control step at 1/2 threads" in md
+    # the floor in bytes, fp32 only (the search ran without --quantize): read from the files
+    safetensors = (floor_ckpt / "model.safetensors").stat().st_size
+    onnx_bytes = sum(p.stat().st_size for p in (run / "floor" / "onnx").rglob("*") if p.is_file())
+    assert rep.size["params"] == rep.floor["params"] == state.floor.params
+    assert (rep.size["checkpoint_bytes"], rep.size["onnx_bytes"]) == (safetensors, onnx_bytes)
+    assert measured["bytes"] == {"checkpoint": safetensors, "onnx": onnx_bytes}
+    assert rep.size["onnx_int8_bytes"] is None and "onnx-int8" not in measured["ms_per_control_step"]
+    assert f"model.safetensors {safetensors / 1e3:.2f} kB ({safetensors:,} bytes)" in md
+    assert f"ONNX export {onnx_bytes / 1e3:.2f} kB ({onnx_bytes:,} bytes)" in md and "int8" not in md
+    assert json.loads((run / "report" / "floor.json").read_text())["size"] == rep.size
 
     stamp = os.stat(latency).st_mtime_ns
     run_search(cfg, run_dir=run, backend_spec=spec, progress=False)
@@ -473,6 +484,7 @@ def test_a_search_stopped_by_its_trial_budget_measures_its_best_floor_so_far(exp
     latency.write_text(json.dumps({**measured, "checkpoint": str(other)}))
     rep = report_run(run)
     assert rep.latency is None and "latency per control step" not in (run / "report" / "floor.md").read_text()
+    assert rep.size["checkpoint_bytes"] == safetensors and rep.size["onnx_bytes"] is None  # not its export
 
 
 def test_an_untrained_policy_exports_its_task_graph(tmp_path):
