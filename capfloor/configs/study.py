@@ -118,17 +118,26 @@ class EvalBudget:
             sequential test looks at the counts after each batch.
         max_inits: init states at most (the paper: 50 per task); capped by the task set's count.
         workers: parallel rollout processes.
+        runtime: what rolls each trial's checkpoint out (``capfloor.configs.eval.RUNTIMES``):
+            ``torch`` (default), ``onnx`` (its fp32 ONNX export on ONNX Runtime) or ``onnx-int8``
+            (that export quantized to int8, calibrated on the checkpoint's training demos): the floor
+            is then decided on the policy as deployed. Each evaluation exports (and quantizes) once.
     """
 
     batch_inits: int = 5
     max_inits: int = 50
     workers: int = 1
+    runtime: str = "torch"
 
     def __post_init__(self) -> None:
+        from capfloor.configs.eval import RUNTIMES
+
         for name in ("batch_inits", "max_inits", "workers"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"eval.{name}={value!r} (must be an integer >= 1)")
+        if self.runtime not in RUNTIMES:
+            raise ValueError(f"eval.runtime={self.runtime!r} (choose one of {', '.join(RUNTIMES)})")
         if self.batch_inits > self.max_inits:
             raise ValueError(
                 f"eval.batch_inits={self.batch_inits} (must be <= eval.max_inits={self.max_inits})"

@@ -97,7 +97,10 @@ class TrainEvalBackend:
     def evaluator(self, model: Path) -> Iterator[Callable[..., Counts]]:
         from capfloor.evaluate.evaluator import Evaluator
 
-        with Evaluator(model, self.cfg.tasks, workers=self.cfg.eval.workers, progress=False) as ev:
+        budget = self.cfg.eval
+        with Evaluator(
+            model, self.cfg.tasks, workers=budget.workers, progress=False, runtime=budget.runtime
+        ) as ev:
 
             def run(inits: range, on_rollout: Callable[[int, int, int], None] | None = None) -> Counts:
                 res = ev.run(init_indices=list(inits), on_rollout=on_rollout)
