@@ -331,10 +331,10 @@ def _latency_lines(rep: Any) -> list[str]:
         f"ONNX export: {lat['onnx_export']}"
     ]
     if lat.get("int8_vs_fp32"):
-        ratio = " / ".join(f"{lat['int8_vs_fp32'][n]:.2f}" for n in sorted(lat["int8_vs_fp32"]))
+        ratio = " / ".join(f"{lat['int8_vs_fp32'][n]:.2f}x" for n in sorted(lat["int8_vs_fp32"]))
         calib = lat.get("int8_calibration") or {}
         lines.append(
-            f"int8 (ONNX Runtime, QDQ) step at {threads} threads: {ratio}x the fp32 ONNX step; calibrated on "
+            f"int8 (ONNX Runtime, QDQ) step at {threads} threads: {ratio} the fp32 ONNX step; calibrated on "
             f"{calib.get('windows', '?')} windows of {calib.get('source', '?')}"
         )
     return lines

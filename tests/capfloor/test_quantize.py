@@ -353,3 +353,22 @@ def test_a_search_evaluates_its_trials_with_the_runtime_eval_runtime_names(flow_
         counts = run(range(1))
     assert asked == [ckpt]
     assert sum(n for _, n in counts.per_suite.values()) == 2  # one rollout of each task, by ONNX Runtime int8
+
+
+def test_cli_search_refuses_a_bad_quantize_on_one_line(tmp_path):
+    import subprocess
+    import sys
+
+    for args, says in (
+        (["--quantize", "int4"], "--quantize int4 (choose one of int8, none)"),
+        (["--quantize", "int8", "--no-bench"], "drop --no-bench"),
+    ):
+        done = subprocess.run(
+            [sys.executable, "-c", "from capfloor.cli import main; main()", "search", *args],
+            capture_output=True,
+            text=True,
+            cwd=tmp_path,
+        )
+        lines = [line for line in done.stderr.splitlines() if line.strip()]
+        assert done.returncode != 0 and len(lines) == 1 and says in lines[0], done.stderr
+        assert not (tmp_path / "runs").exists()  # refused before anything is written
