@@ -26,6 +26,7 @@ import json
 import math
 import os
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -142,6 +143,36 @@ def _progress_bar(enabled: bool):
     )
 
 
+@dataclass
+class _Run:
+    """What the loop reads and updates, built by :func:`_prepare`."""
+
+    cfg: TrainConfig
+    out_dir: Path
+    device: Any
+    policy: Any
+    optimizer: Any
+    teacher: Any
+    sampler: Any
+    task_map: dict[int, str]
+    extra: dict[str, Any]  # written into each checkpoint's info
+    log: JsonlLog
+    n_params: int
+    start_step: int
+    elapsed: float  # seconds trained before this process, from the resumed state
+    samples_done: int
+
+
+@dataclass
+class _Clock:
+    """Seconds spent waiting for batches and computing, and the losses of the current log window."""
+
+    window_start: float
+    wait_s: float = 0.0
+    compute_s: float = 0.0
+    window_loss: list[float] = field(default_factory=list)
+
+
 def train(cfg: TrainConfig, out_dir: Path, progress: bool = True) -> Path:
     """Train (or resume) ``cfg`` in ``out_dir``; return the final checkpoint dir.
 
@@ -153,13 +184,7 @@ def train(cfg: TrainConfig, out_dir: Path, progress: bool = True) -> Path:
         CapfloorError: bad inputs (dataset, task set, teacher, config mismatch) and a NaN/inf loss;
             on a non-finite loss the last periodic checkpoint is left in place.
     """
-    import torch
-
     from capfloor.common.cpu_memory import retain_freed_memory
-    from capfloor.data.batches import Prefetcher, WindowSampler
-    from capfloor.data.load import load_demos
-    from capfloor.tasksets.registry import get_taskset
-    from minerva_models import MinervaPolicy, count_parameters
 
     retain_freed_memory()  # large feature maps stay in the heap between steps (1.78-2.34x at 128 px)
     out_dir = Path(out_dir)
@@ -170,40 +195,32 @@ def train(cfg: TrainConfig, out_dir: Path, progress: bool = True) -> Path:
     done_marker = out_dir / "done.json"
     if done_marker.is_file() and (final / "config.json").is_file():
         return final
+    run = _prepare(cfg, out_dir, resuming, progress)
+    clock = _loop(run, progress)
+    summary = _summary(run, clock)
+    run.log.write(summary)
+    done_marker.write_text(json.dumps(summary, indent=1) + "\n")
+    return final
+
+
+def _prepare(cfg: TrainConfig, out_dir: Path, resuming: bool, progress: bool) -> _Run:
+    """Load the demos, build the policy, teacher and optimiser, restore a saved state or record the
+    config, and open the log: everything before the first step, in an order the RNG depends on."""
+    import torch
+
+    from capfloor.data.batches import WindowSampler
+    from capfloor.tasksets.registry import get_taskset
 
     taskset = get_taskset(cfg.tasks)
     check_model_matches(cfg.model, taskset)
-    dataset = cfg.dataset or _default_dataset(cfg.tasks, taskset)
-    data = load_demos(
-        dataset,
-        taskset,
-        cfg.model.image_size,
-        view_map=cfg.view_map,
-        progress=progress,
-        crop_size=cfg.model.crop_size,
-    )
+    data = _load_data(cfg, taskset, progress)
     out_dir.mkdir(parents=True, exist_ok=True)  # only now: a refused run leaves no empty directory
     task_map = {t.task_id: t.instruction for t in taskset.tasks}
     suite_of = np.array([t.suite for t in taskset.tasks])
 
     device = _resolve_device(cfg.device)
-    torch.manual_seed(cfg.seed)
-    model_cfg = cfg.model.replace(progress_weight=cfg.progress_weight)
-    policy = MinervaPolicy(model_cfg)
-    policy.set_normalization(data.stats)
-    policy.to(device).train()
-    policy.history_grad = cfg.history_grad
-    n_params = count_parameters(policy)["total"]
-    if cfg.compile:
-        policy.compile_hot_paths()  # compiles at the first step; state-dict keys stay those of policy
-
-    weights = cfg.suite_weights
-    if weights is None:
-        weights = default_suite_weights(sorted(set(suite_of.tolist())), n_params)
-    frame_weight = None
-    if any(w != 1.0 for w in weights.values()):
-        per_task = np.array([float(weights.get(s, 1.0)) for s in suite_of])
-        frame_weight = per_task[data.task_id]
+    policy, model_cfg, n_params = _build_policy(cfg, data, device)
+    weights, frame_weight = _suite_weights(cfg, suite_of, data.task_id, n_params)
     teacher = _load_teacher(cfg.teacher, model_cfg, task_map, device) if cfg.teacher else None
 
     # fused: one kernel for all parameters instead of ~10 small ops per tensor; the same AdamW update up
@@ -239,93 +256,185 @@ def train(cfg: TrainConfig, out_dir: Path, progress: bool = True) -> Path:
                 "compile": cfg.compile,
             }
         )
-
     sampler = WindowSampler(
         data, model_cfg.n_obs_steps, model_cfg.chunk_size, cfg.batch_size, cfg.seed, frame_weight=frame_weight
     )
+    return _Run(
+        cfg=cfg,
+        out_dir=out_dir,
+        device=device,
+        policy=policy,
+        optimizer=optimizer,
+        teacher=teacher,
+        sampler=sampler,
+        task_map=task_map,
+        extra=extra,
+        log=log,
+        n_params=n_params,
+        start_step=start_step,
+        elapsed=elapsed,
+        samples_done=samples_done,
+    )
+
+
+def _load_data(cfg: TrainConfig, taskset, progress: bool):
+    """The run's demos (``cfg.dataset``, else the task set's default, recorded on first use)."""
+    from capfloor.data.load import load_demos
+
+    dataset = cfg.dataset or _default_dataset(cfg.tasks, taskset)
+    return load_demos(
+        dataset,
+        taskset,
+        cfg.model.image_size,
+        view_map=cfg.view_map,
+        progress=progress,
+        crop_size=cfg.model.crop_size,
+    )
+
+
+def _build_policy(cfg: TrainConfig, data, device) -> tuple[Any, MinervaConfig, int]:
+    """The seeded student on ``device`` in train mode, its model config and parameter count."""
+    import torch
+
+    from minerva_models import MinervaPolicy, count_parameters
+
+    torch.manual_seed(cfg.seed)
+    model_cfg = cfg.model.replace(progress_weight=cfg.progress_weight)
+    policy = MinervaPolicy(model_cfg)
+    policy.set_normalization(data.stats)
+    policy.to(device).train()
+    policy.history_grad = cfg.history_grad
+    n_params = count_parameters(policy)["total"]
+    if cfg.compile:
+        policy.compile_hot_paths()  # compiles at the first step; state-dict keys stay those of policy
+    return policy, model_cfg, n_params
+
+
+def _suite_weights(
+    cfg: TrainConfig, suite_of: np.ndarray, frame_task: np.ndarray, n_params: int
+) -> tuple[dict[str, float], np.ndarray | None]:
+    """The per-suite loss weights and, where any differs from 1, the sampling weight of each frame."""
+    weights = cfg.suite_weights
+    if weights is None:
+        weights = default_suite_weights(sorted(set(suite_of.tolist())), n_params)
+    frame_weight = None
+    if any(w != 1.0 for w in weights.values()):
+        per_task = np.array([float(weights.get(s, 1.0)) for s in suite_of])
+        frame_weight = per_task[frame_task]
+    return weights, frame_weight
+
+
+def _loop(run: _Run, progress: bool) -> _Clock:
+    """Step from ``run.start_step`` to ``cfg.steps``, logging and checkpointing on schedule."""
+    import torch
+
+    from capfloor.data.batches import Prefetcher
+
+    cfg = run.cfg
     warmup = cfg.resolved_warmup
     autocast = (
         torch.autocast("cuda", dtype=torch.bfloat16)
-        if device.type == "cuda"
+        if run.device.type == "cuda"
         else torch.autocast("cpu", enabled=False)
     )
-    wait_s = compute_s = 0.0
-    window_loss: list[float] = []
-    window_start = time.perf_counter()
-    step = start_step
-    with _progress_bar(progress) as bar, Prefetcher(sampler, start_step, cfg.steps) as batches:
-        job = bar.add_task("train", total=cfg.steps, completed=start_step, loss="-", sps="-")
+    clock = _Clock(window_start=time.perf_counter())
+    step = run.start_step
+    with _progress_bar(progress) as bar, Prefetcher(run.sampler, run.start_step, cfg.steps) as batches:
+        job = bar.add_task("train", total=cfg.steps, completed=run.start_step, loss="-", sps="-")
         it = iter(batches)
         while step < cfg.steps:
             t0 = time.perf_counter()
             got_step, batch = next(it)
             t1 = time.perf_counter()
             assert got_step == step
-            batch = _to_device(batch, device)
+            batch = _to_device(batch, run.device)
             lr = lr_at(step, cfg.lr, cfg.steps, warmup)
-            for group in optimizer.param_groups:
-                group["lr"] = lr
-            with autocast:
-                out = policy.compute_loss(batch, teacher=teacher, distill_weight=cfg.distill_weight)
-            loss = out["loss"]
-            value = float(loss.detach())
-            if not math.isfinite(value):
-                kept = (step // cfg.checkpoint_every) * cfg.checkpoint_every
-                where = (
-                    f"the last good checkpoint (step {kept}) is kept in {out_dir}"
-                    if kept
-                    else "no checkpoint yet"
-                )
-                raise CapfloorError(
-                    f"loss became {value} at step {step + 1} ({where}; lower --lr or check the data's stats)"
-                )
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            grad_norm = (
-                float(torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.grad_clip))
-                if cfg.grad_clip > 0
-                else float("nan")
-            )
-            optimizer.step()
+            value, grad_norm, out = _optimise(run, batch, step, lr, autocast)
             t2 = time.perf_counter()
-            wait_s += t1 - t0
-            compute_s += t2 - t1
-            window_loss.append(value)
+            clock.wait_s += t1 - t0
+            clock.compute_s += t2 - t1
+            clock.window_loss.append(value)
             step += 1
-            samples_done += cfg.batch_size
+            run.samples_done += cfg.batch_size
             if step % cfg.log_every == 0 or step == cfg.steps:
-                now = time.perf_counter()
-                sps = len(window_loss) * cfg.batch_size / max(now - window_start, 1e-9)
-                record = {
-                    "step": step,
-                    "loss": float(np.mean(window_loss)),
-                    "lr": lr,
-                    "grad_norm": grad_norm,
-                    "samples_per_s": sps,
-                    "data_wait_share": wait_s / max(wait_s + compute_s, 1e-9),
-                }
-                record.update(
-                    {k: float(v) for k, v in out.items() if k != "loss" and isinstance(v, (int, float))}
-                )
-                log.write(record)
+                record = _log_window(run, clock, step, lr, grad_norm, out)
+                sps = record["samples_per_s"]
                 bar.update(job, completed=step, loss=f"{record['loss']:.4f}", sps=f"{sps:.0f}")
-                window_loss, window_start = [], now
             if step % cfg.checkpoint_every == 0 or step == cfg.steps:
-                run_s = elapsed + wait_s + compute_s
-                save_state(out_dir, policy, optimizer, step, run_s, samples_done)
-                save_model(out_dir, policy, task_map, {**extra, "step": step})
-    total = wait_s + compute_s
-    summary = {
+                run_s = run.elapsed + clock.wait_s + clock.compute_s
+                save_state(run.out_dir, run.policy, run.optimizer, step, run_s, run.samples_done)
+                save_model(run.out_dir, run.policy, run.task_map, {**run.extra, "step": step})
+    return clock
+
+
+def _optimise(run: _Run, batch: dict[str, Any], step: int, lr: float, autocast) -> tuple[float, float, dict]:
+    """One AdamW step at ``lr``; return the loss, the gradient norm before clipping and the loss terms.
+
+    Raises:
+        CapfloorError: the loss is NaN or infinite (before the update, so the model stays finite).
+    """
+    import torch
+
+    cfg, policy, optimizer = run.cfg, run.policy, run.optimizer
+    for group in optimizer.param_groups:
+        group["lr"] = lr
+    with autocast:
+        out = policy.compute_loss(batch, teacher=run.teacher, distill_weight=cfg.distill_weight)
+    loss = out["loss"]
+    value = float(loss.detach())
+    if not math.isfinite(value):
+        kept = (step // cfg.checkpoint_every) * cfg.checkpoint_every
+        where = (
+            f"the last good checkpoint (step {kept}) is kept in {run.out_dir}"
+            if kept
+            else "no checkpoint yet"
+        )
+        raise CapfloorError(
+            f"loss became {value} at step {step + 1} ({where}; lower --lr or check the data's stats)"
+        )
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    grad_norm = (
+        float(torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.grad_clip))
+        if cfg.grad_clip > 0
+        else float("nan")
+    )
+    optimizer.step()
+    return value, grad_norm, out
+
+
+def _log_window(run: _Run, clock: _Clock, step: int, lr: float, grad_norm: float, out: dict) -> dict:
+    """Write the log line of the window ending at ``step``, start the next window, return the line."""
+    now = time.perf_counter()
+    sps = len(clock.window_loss) * run.cfg.batch_size / max(now - clock.window_start, 1e-9)
+    record = {
+        "step": step,
+        "loss": float(np.mean(clock.window_loss)),
+        "lr": lr,
+        "grad_norm": grad_norm,
+        "samples_per_s": sps,
+        "data_wait_share": clock.wait_s / max(clock.wait_s + clock.compute_s, 1e-9),
+    }
+    record.update({k: float(v) for k, v in out.items() if k != "loss" and isinstance(v, (int, float))})
+    run.log.write(record)
+    clock.window_loss, clock.window_start = [], now
+    return record
+
+
+def _summary(run: _Run, clock: _Clock) -> dict[str, Any]:
+    """The run's closing "summary" log line (also written to ``done.json``)."""
+    import torch
+
+    cfg = run.cfg
+    total = clock.wait_s + clock.compute_s
+    return {
         "event": "summary",
         "steps": cfg.steps,
-        "params": n_params,
-        "resumed_from": start_step,
+        "params": run.n_params,
+        "resumed_from": run.start_step,
         "train_s": total,
-        "samples_per_s": (cfg.steps - start_step) * cfg.batch_size / max(total, 1e-9),
-        "data_wait_share": wait_s / max(total, 1e-9),
+        "samples_per_s": (cfg.steps - run.start_step) * cfg.batch_size / max(total, 1e-9),
+        "data_wait_share": clock.wait_s / max(total, 1e-9),
         "torch_threads": torch.get_num_threads(),
         "load_avg": os.getloadavg()[0],
     }
-    log.write(summary)
-    done_marker.write_text(json.dumps(summary, indent=1) + "\n")
-    return final
