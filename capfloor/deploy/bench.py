@@ -225,10 +225,43 @@ def bench_policy(
     ``onnx_dir``: an existing ONNX export of ``policy`` to time (runtime ``onnx``; default: export
     into a temporary directory first). ``frame_size``: the camera frames' pixels (default: what the
     runtime takes, i.e. an ONNX export's ``input_size``, else ``config.image_size``)."""
-    import numpy as np
     import torch
 
-    from minerva_models import count_parameters, make_executor
+    _check_bench_args(threads, device, steps, warmup, runtime)
+    cfg = policy.config
+    policy, counts, weights_mb, rss0, sync = _set_up(
+        policy, threads, device, rss_before_mb, runtime, onnx_dir
+    )
+    frames = _frames(cfg, frame_size or getattr(policy, "input_size", cfg.image_size), seed)
+    results = _time_phases(policy, cfg, frames, device, steps, warmup, seed, sync)
+    if device == "cuda":
+        peak = torch.cuda.max_memory_allocated() / 2**20
+    else:  # resident memory sampled after steps; freed activations stay resident, so this is the peak
+        peak = max(0.0, max(r["rss"] for r in results.values()) - rss0)
+    out = _result(results, counts, peak, weights_mb)
+    out.update(
+        {
+            "head": cfg.head,
+            "flow_steps": cfg.flow_steps if cfg.head == "flow" else 0,
+            "image_size": cfg.image_size,
+            "crop_size": cfg.crop_size,
+            "views": len(cfg.views),
+            "n_obs_steps": cfg.n_obs_steps,
+            "chunk_size": cfg.chunk_size,
+            "threads": threads,
+            "device": device,
+            "runtime": runtime,
+            "steps": steps,
+            "torch": torch.__version__,
+            "peak_mem_kind": "cuda max_memory_allocated" if device == "cuda" else "process RSS increase",
+        }
+    )
+    return out
+
+
+def _check_bench_args(threads: int, device: str, steps: int, warmup: int, runtime: str) -> None:
+    """Refuse settings :func:`bench_policy` cannot measure, with a one-line error."""
+    import torch
 
     if steps < 1 or warmup < 0:
         raise CapfloorError(f"--steps must be >= 1 and warmup >= 0, got {steps}/{warmup}")
@@ -242,9 +275,17 @@ def bench_policy(
         raise CapfloorError(f"unknown runtime {runtime!r} (choose one of {', '.join(RUNTIMES)})")
     if runtime != "torch" and device != "cpu":
         raise CapfloorError(f"--runtime {runtime} runs on the CPU (use --device cpu)")
+
+
+def _set_up(policy, threads: int, device: str, rss_before_mb: float | None, runtime: str, onnx_dir):
+    """Put ``policy`` on ``device`` under ``runtime``; return (what runs it, parameter counts, weights
+    MB, resident MB before, the device's sync function)."""
+    import torch
+
+    from minerva_models import count_parameters
+
     torch_threads(runtime, threads)
     rss0 = _rss_mb() if rss_before_mb is None else rss_before_mb
-    cfg = policy.config
     policy = policy.to(device).eval()
     counts = count_parameters(policy)
     weights_mb = sum(p.numel() * p.element_size() for p in policy.parameters()) / 2**20
@@ -261,14 +302,30 @@ def bench_policy(
         def sync():
             return None
 
+    return policy, counts, weights_mb, rss0, sync
+
+
+def _frames(cfg, size: int, seed: int) -> list[dict[str, Any]]:
+    """Eight seeded observations: random ``(size, size, 3)`` uint8 images per view and a state."""
+    import numpy as np
+
     rng = np.random.default_rng(seed)
-    s = frame_size or getattr(policy, "input_size", cfg.image_size)
     frames = [
-        {f"observation.images.{v}": rng.integers(0, 256, (s, s, 3), dtype=np.uint8) for v in cfg.views}
+        {f"observation.images.{v}": rng.integers(0, 256, (size, size, 3), dtype=np.uint8) for v in cfg.views}
         for _ in range(8)
     ]
     for i, f in enumerate(frames):
         f["observation.state"] = rng.normal(size=cfg.state_dim).astype(np.float32) + 0.01 * i
+    return frames
+
+
+def _time_phases(policy, cfg, frames, device: str, steps: int, warmup: int, seed: int, sync):
+    """Time each phase (control step with and without incremental encoding, chunk, encode, head) of
+    ``policy`` (what runs the model of config ``cfg``)."""
+    import numpy as np
+    import torch
+
+    from minerva_models import make_executor
 
     def step_fn(executor):
         counter = {"t": 0}
@@ -300,10 +357,11 @@ def bench_policy(
         results["head"] = _timed(
             lambda: policy.predict_chunk_from_features(feats, state, task), steps, warmup, sync
         )
-    if device == "cuda":
-        peak = torch.cuda.max_memory_allocated() / 2**20
-    else:  # resident memory sampled after steps; freed activations stay resident, so this is the peak
-        peak = max(0.0, max(r["rss"] for r in results.values()) - rss0)
+    return results
+
+
+def _result(results: dict[str, dict[str, float]], counts: dict[str, int], peak: float, weights_mb: float):
+    """The parameter counts, latencies (ms, rounded) and memory of the result dict."""
     out: dict[str, Any] = {
         "params_total": counts["total"],
         "params_vision": counts["vision"],
@@ -326,23 +384,6 @@ def bench_policy(
         out[f"cpu_ms_per_{name}"] = round(results[key]["cpu"], 3)
     out["cpu_ms_encode_newest_frame"] = round(results["encode"]["cpu"], 3)
     out["cpu_ms_head"] = round(results["head"]["cpu"], 3)
-    out.update(
-        {
-            "head": cfg.head,
-            "flow_steps": cfg.flow_steps if cfg.head == "flow" else 0,
-            "image_size": cfg.image_size,
-            "crop_size": cfg.crop_size,
-            "views": len(cfg.views),
-            "n_obs_steps": cfg.n_obs_steps,
-            "chunk_size": cfg.chunk_size,
-            "threads": threads,
-            "device": device,
-            "runtime": runtime,
-            "steps": steps,
-            "torch": torch.__version__,
-            "peak_mem_kind": "cuda max_memory_allocated" if device == "cuda" else "process RSS increase",
-        }
-    )
     return out
 
 
