@@ -306,37 +306,44 @@ def plan(
     return action, proposal, state
 
 
+def _propose_budget_check(
+    records: Sequence[TrialRecord], cfg: StudyConfig, state: FloorState, active_all: list[TrialRecord]
+) -> tuple[str, Proposal | None]:
+    """The next training of a floor's budget check (``state.reason == "budget check"``)."""
+    # The same seeds protocol as the floor: seed 0 with the sequential test, then confirmation
+    # seeds; once it passes, the failure below the floor gets its missing seeds too.
+    if _check_verdict(state.check, cfg) != "pass":
+        if state.check is None:
+            busy = [r for r in records if same_budget(r.budget, state.check_budget)]
+            busy = [r for r in busy if knob_key(r.knobs) == knob_key(state.lo.knobs)]
+            if busy:
+                return "wait", None
+            return "run", Proposal(dict(state.lo.knobs), 0, "budget_check", state.check_budget)
+        action, proposal = next_evidence(state.check, records, cfg, floor=True)
+    else:
+        # The pass is compared with the failure on equal terms: its seeds too, each in full.
+        budget = state.budget
+        at = [r for r in records if same_budget(r.budget, budget)]
+        used = {r.seed for r in at if knob_key(r.knobs) == knob_key(state.lo.knobs)}
+        missing = [s for s in range(cfg.decision.seeds) if s not in used]
+        if missing:
+            return "run", Proposal(dict(state.lo.knobs), missing[0], "confirm", budget)
+        if not state.lo.partial:
+            return ("wait" if active_all else "done"), None
+        r = state.lo.partial[0]
+        action, proposal = "run", Proposal(dict(state.lo.knobs), r.seed, "extend", budget, key=r.key)
+    if action == "run":
+        return "run", proposal
+    return ("wait" if active_all else "done"), None
+
+
 def _propose(
     records: Sequence[TrialRecord], cfg: StudyConfig, params_of: Callable[[float], int], state: FloorState
 ) -> tuple[str, Proposal | None]:
     """The next training of an undecided ``state``, the trial budget aside (see :func:`plan`)."""
     active_all = [r for r in records if r.state in ("running", "waiting")]
     if state.reason == "budget check":
-        # The same seeds protocol as the floor: seed 0 with the sequential test, then confirmation
-        # seeds; once it passes, the failure below the floor gets its missing seeds too.
-        if _check_verdict(state.check, cfg) != "pass":
-            if state.check is None:
-                busy = [r for r in records if same_budget(r.budget, state.check_budget)]
-                busy = [r for r in busy if knob_key(r.knobs) == knob_key(state.lo.knobs)]
-                if busy:
-                    return "wait", None
-                return "run", Proposal(dict(state.lo.knobs), 0, "budget_check", state.check_budget)
-            action, proposal = next_evidence(state.check, records, cfg, floor=True)
-        else:
-            # The pass is compared with the failure on equal terms: its seeds too, each in full.
-            budget = state.budget
-            at = [r for r in records if same_budget(r.budget, budget)]
-            used = {r.seed for r in at if knob_key(r.knobs) == knob_key(state.lo.knobs)}
-            missing = [s for s in range(cfg.decision.seeds) if s not in used]
-            if missing:
-                return "run", Proposal(dict(state.lo.knobs), missing[0], "confirm", budget)
-            if not state.lo.partial:
-                return ("wait" if active_all else "done"), None
-            r = state.lo.partial[0]
-            action, proposal = "run", Proposal(dict(state.lo.knobs), r.seed, "extend", budget, key=r.key)
-        if action == "run":
-            return "run", proposal
-        return ("wait" if active_all else "done"), None
+        return _propose_budget_check(records, cfg, state, active_all)
     budget = state.budget
     records = [r for r in records if same_budget(r.budget, budget)]
     active = [r for r in records if r.state in ("running", "waiting")]
