@@ -137,8 +137,8 @@ def _seed_sd_line(sd: dict | None) -> str | None:
     if sd["measured_above_assumed"]:
         line += (
             f"; MEASURED ABOVE ASSUMED: the error rates the study promises (alpha {sd['alpha']:.0%}, "
-            f"beta {sd['beta']:.0%}) hold at the assumed SD, not at the measured one "
-            f"(decision.seed_sd: {sd['measured']:.2f} decides at the measured SD)"
+            f"beta {sd['beta']:.0%}) hold at the assumed SD; the test used it updated with the "
+            f"seeds' spread (decision.seed_sd: {sd['measured']:.2f} assumes the measured SD from the start)"
         )
     return line
 
