@@ -41,6 +41,7 @@ __all__ = [
     "SequentialTest",
     "measured_seed_sd",
     "updated_seed_sd",
+    "zone",
     "seed_sd_at",
     "stable_seed",
 ]
@@ -75,6 +76,12 @@ class Counts:
         return float(np.mean(rates)) if rates else 0.0
 
 
+def zone(target: float, indifference: float) -> tuple[float, float]:
+    """The indifference zone ``(p0, p1)`` around ``target`` that both tests share: ``indifference``
+    either side, but never more than half the distance to 0 or to 1 (see :class:`SequentialTest`)."""
+    return target - min(indifference, target / 2), target + min(indifference, (1 - target) / 2)
+
+
 @dataclass(frozen=True)
 class SequentialTest:
     """SPRT of ``H0: p = p0`` against ``H1: p = p1`` over pooled rollouts, ``p0 < target < p1``.
@@ -103,11 +110,11 @@ class SequentialTest:
 
     @property
     def p0(self) -> float:
-        return self.target - min(self.indifference, self.target / 2)
+        return zone(self.target, self.indifference)[0]
 
     @property
     def p1(self) -> float:
-        return self.target + min(self.indifference, (1 - self.target) / 2)
+        return zone(self.target, self.indifference)[1]
 
     def llr(self, k: int, n: int) -> float:
         """Log-likelihood ratio of H1 over H0 after ``k`` successes in ``n`` rollouts."""
@@ -188,11 +195,11 @@ class SeedTest:
 
     @property
     def p0(self) -> float:
-        return self.target - min(self.indifference, self.target / 2)
+        return zone(self.target, self.indifference)[0]
 
     @property
     def p1(self) -> float:
-        return self.target + min(self.indifference, (1 - self.target) / 2)
+        return zone(self.target, self.indifference)[1]
 
     def variance(self, s: SeedRate) -> float:
         """The seed's rate's variance about the size's mean: between seeds plus its rollouts'."""
