@@ -9,6 +9,7 @@ import typer
 
 from capfloor.cli._app import _DEBUG, app
 from capfloor.common.errors import CapfloorError
+from capfloor.common.threads import TRAINING_COMMANDS, sleep_waiting_threads
 
 # isort: split
 # Importing a command module adds its commands, and `capfloor --help` lists them in the order they were
@@ -46,12 +47,19 @@ def main() -> None:
     """Console entry point with the one-line error contract."""
     _SIGTERM["received"] = False
     signal.signal(signal.SIGTERM, _on_sigterm)
+    if _command(sys.argv[1:]) in TRAINING_COMMANDS:
+        sleep_waiting_threads()  # before torch loads: a busy neighbour then costs only its core
     code = _run_app()
     if code == _INTERRUPTED:
         print("interrupted (the run directory is kept; rerun the same command to resume)", file=sys.stderr)
         sys.exit(_TERMINATED if _SIGTERM["received"] else _INTERRUPTED)
     if isinstance(code, int) and code:
         sys.exit(code)
+
+
+def _command(args: list[str]) -> str | None:
+    """The subcommand's name: the first argument that is not a (global) option."""
+    return next((a for a in args if not a.startswith("-")), None)
 
 
 def _click_exceptions() -> tuple[tuple[type[BaseException], ...], tuple[type[BaseException], ...]]:

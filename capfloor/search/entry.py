@@ -260,6 +260,7 @@ def measure_floor_latency(
     ``quantize="int8"``: also its int8 export (``run_dir/floor/onnx-int8``, calibrated on
     ``calib_frames`` windows of the study's ``train.dataset``, else the demos the checkpoint trained
     on) timed the same way; a floor measured before without it is measured again with it."""
+    from capfloor.common.threads import call_with_user_wait_policy
     from capfloor.deploy.bench import floor_latency
     from capfloor.deploy.quantize import DEFAULT_CALIB_FRAMES
 
@@ -276,7 +277,9 @@ def measure_floor_latency(
         calib = resolve_dataset_root(cfg.train["dataset"])  # the study's own demos
     what = "PyTorch, ONNX Runtime and its int8 export" if quantize else "PyTorch and ONNX Runtime"
     print(f"measuring the floor's CPU latency ({ckpt}): ONNX export, then {what}")
-    result = floor_latency(
+    # timed as a deployment runs it: a training process's threads sleep (capfloor.common.threads)
+    result = call_with_user_wait_policy(
+        floor_latency,
         ckpt,
         out,
         steps=steps,
