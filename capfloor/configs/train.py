@@ -71,6 +71,10 @@ class TrainConfig:
             (:attr:`MinervaPolicy.history_grad`; the default). False encodes them without autograd:
             measured on the tabletop recipe, 1.3-1.7x the samples/s at 64 px, but 65% against 73%
             closed-loop success over three seeds at 2,000 steps (docs/results.md, "Rejected and opt-in").
+        ema: keep an exponential moving average of the weights (decay ``1 - (1 + step)^-0.75``, capped
+            at 0.9999; BatchNorm statistics averaged alike: :mod:`capfloor.train.ema`); checkpoints,
+            and so evaluation and export, hold the average. The training itself is unchanged: the
+            live weights step exactly as without it.
     """
 
     tasks: str
@@ -93,6 +97,7 @@ class TrainConfig:
     view_map: dict[str, str] | None = None
     compile: bool = False
     history_grad: bool = True
+    ema: bool = False
 
     def __post_init__(self) -> None:
         for name in ("steps", "batch_size", "checkpoint_every", "log_every"):
@@ -128,7 +133,7 @@ class TrainConfig:
                 raise CapfloorError(
                     f"TrainConfig.suite_weights has non-positive weights {bad} (use numbers > 0)"
                 )
-        for name in ("compile", "history_grad"):
+        for name in ("compile", "history_grad", "ema"):
             if not isinstance(getattr(self, name), bool):
                 raise CapfloorError(f"TrainConfig.{name}={getattr(self, name)!r} must be true or false")
         if not (self.device in ("auto", "cpu", "cuda") or self.device.startswith("cuda:")):

@@ -50,8 +50,11 @@ class JsonlLog:
             f.write(json.dumps(record) + "\n")
 
 
-def save_state(out_dir: Path, policy, optimizer, step: int, elapsed: float, samples_done: int) -> None:
-    """Training state as safetensors + JSON (no pickle), swapped in atomically."""
+def save_state(
+    out_dir: Path, policy, optimizer, step: int, elapsed: float, samples_done: int, average=None
+) -> None:
+    """Training state as safetensors + JSON (no pickle), swapped in atomically; ``average``: the
+    :class:`capfloor.train.ema.WeightAverage` of a run with ``ema``, saved beside the live weights."""
     import torch
     from safetensors.torch import save_file
 
@@ -59,6 +62,8 @@ def save_state(out_dir: Path, policy, optimizer, step: int, elapsed: float, samp
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir()
     tensors = {f"model.{k}": v.detach().cpu().contiguous() for k, v in policy.state_dict().items()}
+    if average is not None:
+        tensors.update({f"ema.{k}": v.detach().cpu().contiguous() for k, v in average.average.items()})
     optim = optimizer.state_dict()
     for index, slots in optim["state"].items():
         for name, value in slots.items():
@@ -94,7 +99,8 @@ def saved_step(out_dir: Path) -> int | None:
         return None
 
 
-def load_state(out_dir: Path, policy, optimizer, device) -> dict[str, Any]:
+def load_state(out_dir: Path, policy, optimizer, device, average=None) -> dict[str, Any]:
+    """Restore what :func:`save_state` saved into ``policy``, ``optimizer`` (and ``average``)."""
     import torch
     from safetensors.torch import load_file
 
@@ -106,6 +112,13 @@ def load_state(out_dir: Path, policy, optimizer, device) -> dict[str, Any]:
         )
     tensors = load_file(str(out_dir / "state" / "state.safetensors"))
     policy.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("model.")})
+    if average is not None:
+        saved = {k[4:]: v for k, v in tensors.items() if k.startswith("ema.")}
+        if not saved:
+            raise CapfloorError(
+                f"training state in {out_dir} has no weight average (start over with a new --out)"
+            )
+        average.load(saved)
     state: dict[int, dict[str, Any]] = {}
     for key, value in tensors.items():
         if key.startswith("optim."):
@@ -138,6 +151,7 @@ def check_resume_config(out_dir: Path, cfg: TrainConfig) -> None:
     saved = json.loads((out_dir / "train_config.json").read_text())
     now = json.loads(json.dumps(cfg.to_dict()))
     saved.setdefault("history_grad", True)  # runs from before the option trained with it
+    saved.setdefault("ema", False)  # ... and without a weight average
     diff = sorted(
         k for k in set(saved) | set(now) if k not in RESUME_FREE_FIELDS and saved.get(k) != now.get(k)
     )

@@ -11,8 +11,10 @@ reads and writes in ``out_dir`` :mod:`capfloor.train.checkpoint`.
     train_config.json   the resolved TrainConfig (a resume must match it)
     log.jsonl           one JSON line per ``log_every`` steps, then a final "summary" line
     state/              training state at the last periodic checkpoint: model + AdamW moments
-                        (safetensors), step, lr and RNG (state.json); exact resume reads it
-    checkpoint/         the model at that step, a minerva_models checkpoint; the final one when done
+                        (+ the weight average with ``ema``) as safetensors, step, lr and RNG
+                        (state.json); exact resume reads it
+    checkpoint/         the model at that step, a minerva_models checkpoint (with ``ema``: the
+                        weight average, :mod:`capfloor.train.ema`); the final one when done
 
 Example::
 
@@ -22,6 +24,7 @@ Example::
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -45,6 +48,7 @@ from capfloor.train.checkpoint import (
     save_model,
     save_state,
 )
+from capfloor.train.ema import WeightAverage
 
 if TYPE_CHECKING:
     from minerva_models import MinervaConfig
@@ -152,6 +156,7 @@ class _Run:
     device: Any
     policy: Any
     optimizer: Any
+    average: Any  # capfloor.train.ema.WeightAverage with cfg.ema, else None
     teacher: Any
     sampler: Any
     task_map: dict[int, str]
@@ -226,9 +231,10 @@ def _prepare(cfg: TrainConfig, out_dir: Path, resuming: bool, progress: bool) ->
     # fused: one kernel for all parameters instead of ~10 small ops per tensor; the same AdamW update up
     # to float rounding (measured: the 0.54M preset's optimiser step 27 -> 4.5 ms on one CPU thread)
     optimizer = torch.optim.AdamW(policy.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, fused=True)
+    average = WeightAverage(policy) if cfg.ema else None
     start_step, elapsed, samples_done = 0, 0.0, 0
     if resuming:
-        meta = load_state(out_dir, policy, optimizer, device)
+        meta = load_state(out_dir, policy, optimizer, device, average)
         start_step, elapsed, samples_done = meta["step"], meta["elapsed_s"], meta["samples"]
     else:
         (out_dir / "train_config.json").write_text(json.dumps(cfg.to_dict(), indent=1) + "\n")
@@ -265,6 +271,7 @@ def _prepare(cfg: TrainConfig, out_dir: Path, resuming: bool, progress: bool) ->
         device=device,
         policy=policy,
         optimizer=optimizer,
+        average=average,
         teacher=teacher,
         sampler=sampler,
         task_map=task_map,
@@ -350,6 +357,8 @@ def _loop(run: _Run, progress: bool) -> _Clock:
             batch = _to_device(batch, run.device)
             lr = lr_at(step, cfg.lr, cfg.steps, warmup)
             value, grad_norm, out = _optimise(run, batch, step, lr, autocast)
+            if run.average is not None:
+                run.average.update(step)
             t2 = time.perf_counter()
             clock.wait_s += t1 - t0
             clock.compute_s += t2 - t1
@@ -362,9 +371,17 @@ def _loop(run: _Run, progress: bool) -> _Clock:
                 bar.update(job, completed=step, loss=f"{record['loss']:.4f}", sps=f"{sps:.0f}")
             if step % cfg.checkpoint_every == 0 or step == cfg.steps:
                 run_s = run.elapsed + clock.wait_s + clock.compute_s
-                save_state(run.out_dir, run.policy, run.optimizer, step, run_s, run.samples_done)
-                save_model(run.out_dir, run.policy, run.task_map, {**run.extra, "step": step})
+                save_state(run.out_dir, run.policy, run.optimizer, step, run_s, run.samples_done, run.average)
+                _save_checkpoint(run, step)
     return clock
+
+
+def _save_checkpoint(run: _Run, step: int) -> None:
+    """The model checkpoint at ``step``: the weight average with ``cfg.ema``, else the live weights."""
+    extra = {**run.extra, "step": step, "ema": run.average is not None}
+    swapped = run.average.swapped_in(run.policy) if run.average is not None else contextlib.nullcontext()
+    with swapped:
+        save_model(run.out_dir, run.policy, run.task_map, extra)
 
 
 def _optimise(run: _Run, batch: dict[str, Any], step: int, lr: float, autocast) -> tuple[float, float, dict]:
