@@ -2,8 +2,8 @@
 
     export("runs/t0/checkpoint", "onnx", "deploy/")   # -> the directory written
 
-Formats live in :data:`EXPORT_FORMATS` (name -> ``fn(checkpoint_dir, out_dir) -> Path``); another
-module adds its own with :func:`register_export_format`.
+Formats live in the registry :data:`EXPORT_FORMATS` (name -> ``fn(checkpoint_dir, out_dir) -> Path``);
+another module adds its own with :func:`register_export_format`.
 
 ``onnx`` writes the graphs and the manifest that :class:`minerva_models.onnx_policy.OnnxPolicy`
 runs (see that module for their inputs and outputs). The graphs are traced from the policy's own
@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from capfloor.common.errors import CapfloorError
+from capfloor.common.registry import Registry
 
 __all__ = [
     "EXPORT_FORMATS",
@@ -39,24 +40,23 @@ __all__ = [
 ONNX_OPSET = 18  # the dynamo exporter's own opset in torch 2.10; ONNX Runtime >= 1.14 runs it
 
 ExportFn = Callable[[Path, Path], Path]
-EXPORT_FORMATS: dict[str, ExportFn] = {}
+EXPORT_FORMATS: Registry[ExportFn] = Registry("export format")
 
 
 def register_export_format(name: str, fn: ExportFn) -> None:
     """Make ``capfloor export --format name`` call ``fn(checkpoint_dir, out_dir) -> written dir``."""
-    EXPORT_FORMATS[name] = fn
+    EXPORT_FORMATS.register(name, fn)
 
 
 def export(checkpoint: str | Path, fmt: str, out: str | Path) -> Path:
     """Export ``checkpoint`` in format ``fmt`` into ``out``; returns the directory written."""
-    if fmt not in EXPORT_FORMATS:
-        raise CapfloorError(f"unknown export format {fmt!r} (choose one of {', '.join(EXPORT_FORMATS)})")
+    fn = EXPORT_FORMATS.get(fmt)
     path = Path(checkpoint)
     if not path.is_dir():
         raise CapfloorError(
             f"checkpoint {str(path)!r} is not a directory (pass a checkpoint dir written by `capfloor train`)"
         )
-    return EXPORT_FORMATS[fmt](path, Path(out))
+    return fn(path, Path(out))
 
 
 def _feature_names(extra: dict[str, Any], key: str, dim: int, prefix: str) -> list[str]:

@@ -10,17 +10,16 @@ storage alone.
 from __future__ import annotations
 
 import contextlib
-import importlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
-from capfloor.common.errors import CapfloorError
+from capfloor.common.registry import Registry
 from capfloor.configs.study import StudyConfig
 from capfloor.search.statistics import Counts
 
-__all__ = ["Backend", "Candidate", "backend_kinds", "make_backend", "register_backend"]
+__all__ = ["BACKENDS", "Backend", "Candidate", "backend_kinds", "make_backend", "register_backend"]
 
 
 @dataclass
@@ -54,31 +53,24 @@ class Backend(Protocol):
     def evaluator(self, model: Any) -> contextlib.AbstractContextManager[Callable[..., Counts]]: ...
 
 
-_REGISTRY: dict[str, Callable[[StudyConfig, dict[str, Any]], Backend]] = {}
-# Each registers itself on import; loaded on first use, as they import this module.
-_BUILTIN_MODULES = ("capfloor.search.train_eval", "capfloor.search.oracle")
+BackendFactory = Callable[[StudyConfig, dict[str, Any]], Backend]
+# Each built-in registers itself on import; loaded on first use, as they import this module.
+BACKENDS: Registry[BackendFactory] = Registry(
+    "backend", modules=("capfloor.search.train_eval", "capfloor.search.oracle")
+)
 
 
-def register_backend(name: str, factory: Callable[[StudyConfig, dict[str, Any]], Backend]) -> None:
+def register_backend(name: str, factory: BackendFactory) -> None:
     """Make ``factory(cfg, spec)`` the backend of kind ``name`` (``spec``: the stored spec less ``kind``)."""
-    _REGISTRY[name] = factory
-
-
-def _load_builtins() -> None:
-    for module in _BUILTIN_MODULES:
-        importlib.import_module(module)
+    BACKENDS.register(name, factory)
 
 
 def backend_kinds() -> list[str]:
     """The registered backend kinds, in registration order."""
-    _load_builtins()
-    return list(_REGISTRY)
+    return BACKENDS.names()
 
 
 def make_backend(cfg: StudyConfig, spec: dict[str, Any]) -> Backend:
     """``{"kind": "train_eval"}`` or ``{"kind": "oracle", ...OracleBackend fields}``, or a registered kind."""
-    kind = spec.get("kind", "train_eval")
-    _load_builtins()
-    if kind not in _REGISTRY:
-        raise CapfloorError(f"unknown backend {kind!r} (use {' or '.join(_REGISTRY)})")
-    return _REGISTRY[kind](cfg, {k: v for k, v in spec.items() if k != "kind"})
+    factory = BACKENDS.get(spec.get("kind", "train_eval"))
+    return factory(cfg, {k: v for k, v in spec.items() if k != "kind"})
