@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from capfloor.common.errors import CapfloorError
-from capfloor.tasksets.base import Task, TaskSet, task_list_change, taskset_version
+from capfloor.tasksets.base import Task, TaskSet, task_list_change
 from capfloor.tasksets.registry import get_taskset, taskset_names
 
 __all__ = ["TaskSetInfo", "data_status", "describe", "catalog"]
@@ -75,7 +75,7 @@ def data_status(name: str, ts: TaskSet) -> tuple[bool, str]:
         version = saved.get("taskset_version", 1)
         parts.append(f"task-set version {version}")
         names = [t.name for t in ts.tasks]
-        why = task_list_change(list(saved.get("per_task", {})), names, version, taskset_version(ts))
+        why = task_list_change(list(saved.get("per_task", {})), names, version, ts.version)
         if why:
             parts.append(
                 f"of an older task list ({why}){', recorded again on first use' if first_use else ''}"

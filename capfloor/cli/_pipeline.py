@@ -34,7 +34,7 @@ def demos(
         if not isinstance(ts, TabletopTaskSet):
             raise CapfloorError(f"--suites applies to tabletop only (got task set {taskset!r})")
         ts = TabletopTaskSet(suites=suites, seed=ts.seed)
-    if getattr(ts, "make_demo_source", None) is not None:
+    if ts.make_demo_source is not None:
         # hours of rendering: per-task parts that a rerun resumes (capfloor.demos.parts)
         from capfloor.demos.parts import record_demos_in_parts
 

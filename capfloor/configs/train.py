@@ -171,7 +171,7 @@ def default_suite_weights(suites: list[str], n_params: int) -> dict[str, float]:
 def task_id_count(taskset) -> int:
     """Rows of the task embedding: the task set's ``n_task_ids`` (LIBERO-90: 74 instructions for 90
     tasks) where it has one, else one per task."""
-    return int(getattr(taskset, "n_task_ids", None) or len(taskset.tasks))
+    return int(taskset.n_task_ids)
 
 
 def model_config_for(taskset, model: MinervaConfig) -> MinervaConfig:

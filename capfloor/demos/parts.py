@@ -32,7 +32,6 @@ from capfloor.demos.record import (
     demo_resolution,
     record_demos,
 )
-from capfloor.tasksets.base import taskset_version
 
 __all__ = ["parts_dir", "record_demos_in_parts"]
 
@@ -123,7 +122,7 @@ def record_demos_in_parts(
         "resolution": resolution,
         "noise": noise,
         "vcodec": vcodec,
-        "taskset_version": taskset_version(taskset),
+        "taskset_version": taskset.version,
     }
     stamp = parts / "settings.json"
     if parts.exists():
@@ -225,7 +224,7 @@ def _pool(taskset, parts: Path, out: Path, started: float) -> DemoSummary:
         attempts=sum(s["attempts"] for s in summaries),
         per_task={k: v for s in summaries for k, v in s["per_task"].items()},
         seconds=time.perf_counter() - started,
-        taskset_version=taskset_version(taskset),
+        taskset_version=taskset.version,
     )
     (out / "meta" / _SUMMARY).write_text(json.dumps(asdict(summary), indent=2))
     shutil.rmtree(parts)

@@ -47,7 +47,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from capfloor.common.errors import CapfloorError
-from capfloor.tasksets.base import ACTION, OBS_STATE, TaskSet, image_key, task_list_change, taskset_version
+from capfloor.tasksets.base import ACTION, OBS_STATE, TaskSet, image_key, task_list_change
 
 if TYPE_CHECKING:
     from capfloor.configs.study import StudyConfig
@@ -264,9 +264,8 @@ class _ExpertRollouts:
 
 
 def _demo_source(taskset: TaskSet, task, resolution: int, noise: float):
-    make_source = getattr(taskset, "make_demo_source", None)
-    if make_source is not None:
-        return make_source(task, resolution=resolution, noise=noise, seed=task.task_id)
+    if taskset.make_demo_source is not None:
+        return taskset.make_demo_source(task, resolution=resolution, noise=noise, seed=task.task_id)
     return _ExpertRollouts(taskset, task, resolution, noise, seed=task.task_id)
 
 
@@ -304,7 +303,7 @@ def record_demos(
     The env's ``reset_demo(i)`` (when it has one) gives init states disjoint from the evaluation ones.
     ``on_episode()`` is called after each kept episode (a parent process's progress bar).
     """
-    if getattr(taskset, "make_expert", None) is None and getattr(taskset, "make_demo_source", None) is None:
+    if taskset.make_expert is None and taskset.make_demo_source is None:
         raise CapfloorError(f"task set {taskset.name!r} has no scripted expert (record demos another way)")
     check_episodes_per_task(episodes_per_task)
     resolution = demo_resolution(taskset, resolution)
@@ -313,7 +312,7 @@ def record_demos(
         resolution,
         taskset.state_dim,
         taskset.action_dim,
-        getattr(taskset, "feature_names", None),
+        taskset.feature_names,
     )
     started = time.perf_counter()
     summary = DemoSummary(
@@ -322,7 +321,7 @@ def record_demos(
         episodes=0,
         frames=0,
         attempts=0,
-        taskset_version=taskset_version(taskset),
+        taskset_version=taskset.version,
     )
     from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeRemainingColumn
 
@@ -403,7 +402,7 @@ def default_demos_study(tasks: str, taskset: TaskSet) -> StudyConfig | None:
 
     from capfloor.configs.study import resolve_study
 
-    if taskset.dataset is None or not hasattr(taskset, "make_expert"):
+    if taskset.dataset is None or taskset.make_expert is None:
         return None
     study = resolve_study(None, tasks)
     if study.demos is None:
@@ -434,7 +433,7 @@ def ensure_demos(cfg: StudyConfig, taskset: TaskSet | None = None) -> None:
         saved = json.loads(summary.read_text())
         recorded = list(saved.get("per_task", {}))
         names = [t.name for t in taskset.tasks]
-        why = task_list_change(recorded, names, saved.get("taskset_version", 1), taskset_version(taskset))
+        why = task_list_change(recorded, names, saved.get("taskset_version", 1), taskset.version)
         if not why:
             return
         print(f"{dataset} holds demos of an older {taskset.name} task list ({why}): recording them again")

@@ -69,7 +69,7 @@ def _check_checkpoint(
         )
     task_map = {int(k): v for k, v in (info.task_map or {}).items()}
     if not task_map:
-        n_ids = getattr(taskset, "n_task_ids", None) or len(taskset.tasks)
+        n_ids = taskset.n_task_ids
         if cfg.n_tasks != n_ids:
             problems.append(f"{cfg.n_tasks} task ids vs {n_ids} in the task set (and no task map)")
     if problems:
@@ -136,7 +136,7 @@ class Evaluator:
         self.policy_ids: list[int | None] | None = None
         self.left_out: dict[str, str] = {}
         if self.checkpoint == EXPERT:
-            if not callable(getattr(self.taskset, "make_expert", None)):
+            if self.taskset.make_expert is None:
                 raise CapfloorError(
                     f"task set {self.taskset.name!r} has no scripted expert (evaluate a checkpoint)"
                 )

@@ -24,10 +24,10 @@ EXPERT = "expert"  # the checkpoint name that rolls out the task set's scripted 
 def max_live_envs(taskset) -> int | None:
     """How many envs one eval worker keeps alive (None: one per task, never closed).
 
-    A task set whose envs are heavy says so with a ``max_live_envs`` attribute: a worker that kept all
-    ten LIBERO-Object camera envs peaked at 9.4 GB, so all 40 of ``libero`` would not fit in 24 GB.
+    A task set whose envs are heavy says so with its ``max_live_envs``: a worker that kept all ten
+    LIBERO-Object camera envs peaked at 9.4 GB, so all 40 of ``libero`` would not fit in 24 GB.
     """
-    limit = getattr(taskset, "max_live_envs", None)
+    limit = taskset.max_live_envs
     return None if limit is None else max(int(limit), 1)
 
 

@@ -93,7 +93,7 @@ def _check_inputs(cfg: StudyConfig, taskset) -> None:
     try:
         resolve_dataset_root(dataset)
     except CapfloorError as exc:
-        scripted = hasattr(taskset, "make_expert")
+        scripted = taskset.make_expert is not None
         if looks_like_repo_id(str(dataset)):
             how = f"download them: `huggingface-cli download {dataset} --repo-type dataset`, or"
             if scripted:  # no hub needed: the scripted expert records the same schema
@@ -157,13 +157,12 @@ def run_search(
     taskset = task_names = None
     version = 1
     if backend_spec.get("kind") == "train_eval":
-        from capfloor.tasksets.base import taskset_version
         from capfloor.tasksets.registry import get_taskset
 
         taskset = get_taskset(cfg.tasks)  # an unknown task set fails before anything is written
         _check_inputs(cfg, taskset)
         task_names = [t.name for t in taskset.tasks]
-        version = taskset_version(taskset)
+        version = taskset.version
     run_dir.mkdir(parents=True, exist_ok=True)
     if workers > 1 and storage == ":memory:":
         raise CapfloorError(

@@ -7,7 +7,7 @@ from collections.abc import Callable
 
 from capfloor.common.errors import CapfloorError
 from capfloor.common.registry import Registry
-from capfloor.tasksets.base import TaskSet
+from capfloor.tasksets.base import TaskSet, check_taskset
 
 __all__ = ["TASKSETS", "get_taskset", "register_taskset", "taskset_names"]
 
@@ -44,6 +44,10 @@ def _import_factory(spec: str) -> Callable[[], object]:
 
 
 def get_taskset(name: str) -> TaskSet:
-    """Resolve ``--tasks NAME``: a registered name or ``package.module:factory``."""
+    """Resolve ``--tasks NAME``: a registered name or ``package.module:factory``.
+
+    The task set must have every :class:`~capfloor.tasksets.base.TaskSet` member; one that does not
+    subclass :class:`~capfloor.tasksets.base.TaskSetBase` and lacks some fails here, in one line.
+    """
     factory = _import_factory(name) if ":" in name else TASKSETS.get(name)
-    return factory()
+    return check_taskset(factory(), name)

@@ -12,11 +12,10 @@ from capfloor.tasksets.tabletop import TabletopTaskSet, make_tabletop
 
 def tabletop_shared_instruction() -> TabletopTaskSet:
     """Three goal-suite tasks where the third states the first's instruction, so it shares id 0 (as 16
-    of LIBERO-90's tasks share an instruction): ids ``[0, 1, 0]``, two embedding rows."""
+    of LIBERO-90's tasks share an instruction): ids ``[0, 1, 0]``, two embedding rows (``n_task_ids``)."""
     taskset = make_tabletop(suites=["tabletop_goal"])
     first, second, third = taskset.tasks[:3]
     taskset.tasks = [first, second, dataclasses.replace(third, task_id=0, instruction=first.instruction)]
-    taskset.n_task_ids = 2
     return taskset
 
 

@@ -7,13 +7,13 @@ from pathlib import Path
 
 import numpy as np
 
-from capfloor.tasksets.base import Task
+from capfloor.tasksets.base import Task, TaskSetBase
 
 INSTRUCTIONS = ("pick up the red block", "open the drawer")
 
 
 @dataclass
-class TinyTaskSet:
+class TinyTaskSet(TaskSetBase):
     """Just enough of the task-set protocol for reading data (no simulator)."""
 
     name: str = "tiny"

@@ -7,7 +7,7 @@ Task sets (``--tasks NAME``):
 - ``libero_spatial``, ``libero_object``, ``libero_goal``, ``libero_10``: one suite, ids 0..9.
 - ``libero_90``: 90 tasks but only 74 distinct instruction strings. Tasks with the same instruction
   share a task id (the policy cannot tell them apart either, as the paper notes), so ids run 0..73 and
-  ``tasks[i].task_id == i`` does *not* hold here; :attr:`LiberoTaskSet.n_task_ids` is the embedding size.
+  ``tasks[i].task_id == i`` does *not* hold here; ``n_task_ids`` (74) is the embedding size.
 - ``<suite>_lan|_object|_swap|_task`` for the four suites: LIBERO-PRO's perturbations (paraphrased
   instruction, replaced objects, swapped positions, a new task in the same scene). Task ``i`` keeps the
   base suite's task id and dataset instruction (so a policy trained on the base suite runs unchanged);
@@ -36,7 +36,7 @@ import os
 from pathlib import Path
 
 from capfloor.common.errors import CapfloorError
-from capfloor.tasksets.base import ACTION, OBS_STATE, Task, normalize_instruction
+from capfloor.tasksets.base import ACTION, OBS_STATE, Task, TaskSetBase, normalize_instruction
 from capfloor.tasksets.libero.env import (
     CAMERAS,
     CONTROL_HZ,
@@ -100,7 +100,7 @@ __all__ = [
 DATASET_REPO = "lerobot/libero"
 
 
-class LiberoTaskSet:
+class LiberoTaskSet(TaskSetBase):
     """A LIBERO task set (the :class:`capfloor.tasksets.base.TaskSet` protocol).
 
     Args:
@@ -150,11 +150,6 @@ class LiberoTaskSet:
                 chosen = [t for t in chosen if t.name in self._task_filter]
             self._tasks = number_by_instruction(chosen)
         return self._tasks
-
-    @property
-    def n_task_ids(self) -> int:
-        """Distinct task ids (the policy's ``n_tasks``): 74 for ``libero_90``, else ``len(tasks)``."""
-        return len({t.task_id for t in self.tasks})
 
     def task_id_for_instruction(self, text: str) -> int:
         """The task id an instruction names: a dataset string or a perturbed prompt (any case/spacing)."""

@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from capfloor.common.errors import CapfloorError
-from capfloor.tasksets.base import OBS_STATE, Task, image_key
+from capfloor.tasksets.base import OBS_STATE, Task, TaskSetBase, image_key
 from capfloor.tasksets.registry import register_taskset
 from capfloor.tasksets.tabletop.scene import CONTROL_HZ, HOME, ObjectSpec, PadSpec, SceneSpec, TabletopPhysics
 
@@ -415,7 +415,7 @@ class TabletopEnv:
         self.physics.close()
 
 
-class TabletopTaskSet:
+class TabletopTaskSet(TaskSetBase):
     """The tabletop task set, or one of its suites (the :class:`capfloor.tasksets.base.TaskSet` protocol).
 
     Args:
