@@ -7,6 +7,25 @@ import typer
 from capfloor.cli._app import _console, app
 from capfloor.common.errors import CapfloorError
 
+# The options `train` and `distill` share (and `eval` its --tasks and --quiet), each declared once;
+# typer copies an option before it reads a command's signature, so one object can serve several.
+_TASKS = typer.Option("tabletop", "--tasks", help="Task set name (or module:factory).")
+_STEPS = typer.Option(2000, "--steps", help="Optimiser steps.")
+_BATCH_SIZE = typer.Option(128, "--batch-size", help="Windows per step.")
+_LR = typer.Option(1e-4, "--lr", help="Peak AdamW learning rate.")
+_DISTILL_WEIGHT = typer.Option(1.0, "--distill-weight", help="Weight of the distillation term.")
+_SEED = typer.Option(0, "--seed", help="Seed of initialisation, sampling and noise.")
+_DATASET = typer.Option(
+    None,
+    "--dataset",
+    help="LeRobot v3 dataset root or cached repo id (default: the task set's, see `capfloor tasks`; "
+    "tabletop's data/tabletop is recorded on first use).",
+)
+_VIEW_MAP = typer.Option(None, "--view-map", help="Dataset views to ours: 'image2=wrist_image,...'.")
+_DEVICE = typer.Option("auto", "--device", help="auto, cpu, cuda or cuda:N.")
+_RUN_DIR = typer.Option(..., "--out", help="Run directory (rerun the same command to resume).")
+_QUIET = typer.Option(False, "--quiet", help="No progress bar.")
+
 
 @app.command("demos")
 def demos(
@@ -114,26 +133,21 @@ def _run_training(cfg, out: str, quiet: bool) -> None:
 
 @app.command("train")
 def train_command(
-    tasks: str = typer.Option("tabletop", "--tasks", help="Task set name (or module:factory)."),
+    tasks: str = _TASKS,
     model: str = typer.Option("minerva-0.5m", "--model", help="Preset name or a YAML MinervaConfig file."),
     head: str = typer.Option(None, "--head", help="l1 or flow (default: the preset's)."),
-    steps: int = typer.Option(2000, "--steps", help="Optimiser steps."),
-    batch_size: int = typer.Option(128, "--batch-size", help="Windows per step."),
-    lr: float = typer.Option(1e-4, "--lr", help="Peak AdamW learning rate."),
+    steps: int = _STEPS,
+    batch_size: int = _BATCH_SIZE,
+    lr: float = _LR,
     teacher: str = typer.Option(None, "--teacher", help="Checkpoint to distil from (frozen)."),
-    distill_weight: float = typer.Option(1.0, "--distill-weight", help="Weight of the distillation term."),
-    seed: int = typer.Option(0, "--seed", help="Seed of initialisation, sampling and noise."),
-    dataset: str = typer.Option(
-        None,
-        "--dataset",
-        help="LeRobot v3 dataset root or cached repo id (default: the task set's, see `capfloor tasks`; "
-        "tabletop's data/tabletop is recorded on first use).",
-    ),
-    view_map: str = typer.Option(None, "--view-map", help="Dataset views to ours: 'image2=wrist_image,...'."),
-    device: str = typer.Option("auto", "--device", help="auto, cpu, cuda or cuda:N."),
+    distill_weight: float = _DISTILL_WEIGHT,
+    seed: int = _SEED,
+    dataset: str = _DATASET,
+    view_map: str = _VIEW_MAP,
+    device: str = _DEVICE,
     checkpoint_every: int = typer.Option(1000, "--checkpoint-every", help="Steps between checkpoints."),
-    out: str = typer.Option(..., "--out", help="Run directory (rerun the same command to resume)."),
-    quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
+    out: str = _RUN_DIR,
+    quiet: bool = _QUIET,
     compile_model: bool = typer.Option(
         False, "--compile/--no-compile", help="torch.compile the loss and backward (compiles first)."
     ),
@@ -174,28 +188,23 @@ def distill_command(
     student: str = typer.Argument(
         ..., help="Preset name, YAML MinervaConfig, or a width scale of the teacher."
     ),
-    tasks: str = typer.Option("tabletop", "--tasks", help="Task set name (or module:factory)."),
+    tasks: str = _TASKS,
     head: str = typer.Option(
         None,
         "--head",
         help="Student head: l1 or flow (default: the teacher's; a YAML STUDENT keeps its own). A flow "
         "student needs a flow teacher; an l1 student learns any teacher's chunks.",
     ),
-    steps: int = typer.Option(2000, "--steps", help="Optimiser steps."),
-    batch_size: int = typer.Option(128, "--batch-size", help="Windows per step."),
-    lr: float = typer.Option(1e-4, "--lr", help="Peak AdamW learning rate."),
-    distill_weight: float = typer.Option(1.0, "--distill-weight", help="Weight of the distillation term."),
-    seed: int = typer.Option(0, "--seed", help="Seed of initialisation, sampling and noise."),
-    dataset: str = typer.Option(
-        None,
-        "--dataset",
-        help="LeRobot v3 dataset root or cached repo id (default: the task set's, see `capfloor tasks`; "
-        "tabletop's data/tabletop is recorded on first use).",
-    ),
-    view_map: str = typer.Option(None, "--view-map", help="Dataset views to ours: 'image2=wrist_image,...'."),
-    device: str = typer.Option("auto", "--device", help="auto, cpu, cuda or cuda:N."),
-    out: str = typer.Option(..., "--out", help="Run directory (rerun the same command to resume)."),
-    quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
+    steps: int = _STEPS,
+    batch_size: int = _BATCH_SIZE,
+    lr: float = _LR,
+    distill_weight: float = _DISTILL_WEIGHT,
+    seed: int = _SEED,
+    dataset: str = _DATASET,
+    view_map: str = _VIEW_MAP,
+    device: str = _DEVICE,
+    out: str = _RUN_DIR,
+    quiet: bool = _QUIET,
 ):
     """Train a smaller student from a frozen teacher (flow: velocity distillation; l1: teacher chunks)."""
     from pathlib import Path
@@ -236,7 +245,7 @@ def eval_command(
     checkpoint: str = typer.Argument(
         ..., help="Checkpoint dir, or 'expert' for the task set's scripted expert."
     ),
-    tasks: str = typer.Option("tabletop", "--tasks", help="Task set name (or module:factory)."),
+    tasks: str = _TASKS,
     episodes: int = typer.Option(50, "--episodes", help="Rollouts per task (init states 0..N-1)."),
     workers: int = typer.Option(1, "--workers", help="Parallel simulator processes."),
     strategy: str = typer.Option("temporal_ensembling", "--strategy", help="Execution strategy."),
@@ -256,7 +265,7 @@ def eval_command(
     ),
     video: str = typer.Option(None, "--video", help="Write an mp4 of every rollout into this directory."),
     out: str = typer.Option(None, "--out", help="JSON result path (default: beside the checkpoint)."),
-    quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
+    quiet: bool = _QUIET,
 ):
     """Closed-loop success per task and suite, with Wilson 95% intervals."""
     from pathlib import Path
