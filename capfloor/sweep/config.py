@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from capfloor.common.errors import CapfloorError
+from capfloor.configs.eval import RUNTIMES, EvalOptions
 from capfloor.configs.study import STUDIES_DIR
 
 __all__ = [
@@ -56,8 +57,10 @@ _NO_TEACHER = "none"
 
 
 @dataclass(frozen=True)
-class EvalSpec:
+class EvalSpec(EvalOptions):
     """How one variant is evaluated: :class:`capfloor.evaluate.EvalOptions` fields plus the budget.
+
+    The strategy fields are inherited from :class:`EvalOptions`, documented and validated there.
 
     Attributes:
         tasks: task sets to evaluate on (default: the sweep's training task set).
@@ -67,20 +70,12 @@ class EvalSpec:
             ``capfloor eval --runtime onnx``: the same strategies, several times faster rollouts).
     """
 
-    strategy: str = "temporal_ensembling"
-    horizon: int | None = None
-    temperature: float | None = None
-    ensemble_decay: float | None = None
-    candidates: int | None = None
-    permute_tasks: str | None = None
     tasks: tuple[str, ...] | None = None
     episodes: int = 50
     workers: int = 1
     runtime: str = "torch"
 
     def __post_init__(self) -> None:
-        from capfloor.configs.eval import RUNTIMES
-
         if self.runtime not in RUNTIMES:
             raise CapfloorError(f"eval runtime={self.runtime!r} (choose one of: {', '.join(RUNTIMES)})")
         if isinstance(self.episodes, bool) or not isinstance(self.episodes, int) or self.episodes < 1:
@@ -90,19 +85,11 @@ class EvalSpec:
         if self.tasks is not None:
             tasks = (self.tasks,) if isinstance(self.tasks, str) else tuple(self.tasks)
             object.__setattr__(self, "tasks", tasks)
-        self.options()  # validates the strategy and its knobs
+        super().__post_init__()  # the strategy and its knobs
 
-    def options(self):
-        from capfloor.configs.eval import EvalOptions
-
-        return EvalOptions(
-            self.strategy,
-            self.horizon,
-            self.temperature,
-            self.ensemble_decay,
-            self.candidates,
-            None if self.permute_tasks is None else str(self.permute_tasks),
-        )
+    def options(self) -> EvalOptions:
+        """The strategy fields alone, as every ``eval.json`` records them."""
+        return EvalOptions(**{f.name: getattr(self, f.name) for f in dataclasses.fields(EvalOptions)})
 
 
 @dataclass(frozen=True)
