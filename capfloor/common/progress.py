@@ -71,7 +71,6 @@ class Progress(_RichProgress):
 
     def _log_loop(self) -> None:
         while not self._log_stop.wait(self.log_every):
-            with self._lock:
-                tasks = [t for t in self._tasks.values() if t.visible and not t.finished]
-            for task in tasks:
+            # rich's public ``tasks`` copies the list under the progress's own lock
+            for task in [t for t in self.tasks if t.visible and not t.finished]:
                 self.console.print(self.plain_line(task), markup=False, highlight=False, soft_wrap=True)
