@@ -154,8 +154,7 @@ class LeRobotWriter:
             for frame in frames:
                 self.dataset.add_frame({**{k: frame[k] for k in self.features}, "task": task})
             self.dataset.save_episode()
-        encoder = getattr(self.dataset, "_streaming_encoder", None)
-        dropped = sum(getattr(encoder, "_dropped_frames", {}).values())
+        dropped = _dropped_frames(self.dataset)
         if dropped:
             raise RuntimeError(
                 f"lerobot's video encoder dropped {dropped} frame(s) of episode {self.episodes - 1}"
@@ -180,6 +179,27 @@ class LeRobotWriter:
 
     def __exit__(self, *exc) -> None:
         self.finalize()
+
+
+def _dropped_frames(dataset) -> int:
+    """Frames lerobot's streaming encoder dropped from the episode it last saved.
+
+    lerobot 0.4.4 has no public count: it logs each drop as a warning (which :func:`_quiet_lerobot`
+    hides) and keeps the count in ``LeRobotDataset._streaming_encoder._dropped_frames``, reset when an
+    episode starts. This is the one place that reads those private names; if a lerobot release renames
+    them it fails, naming the version, rather than let the check pass in silence.
+    :func:`check_video_frames` checks the same thing publicly, but only once the dataset is finalized.
+    """
+    try:
+        counts = dataset._streaming_encoder._dropped_frames
+    except AttributeError as exc:
+        from importlib.metadata import version
+
+        raise CapfloorError(
+            f"lerobot {version('lerobot')} no longer keeps its streaming encoder's dropped-frame count "
+            f"where capfloor reads it ({exc}; capfloor is tested with lerobot 0.4.4)"
+        ) from exc
+    return sum(counts.values())
 
 
 def check_video_frames(root: str | Path) -> None:

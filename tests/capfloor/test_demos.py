@@ -179,6 +179,19 @@ def test_writer_refuses_to_overwrite_unless_asked(tmp_path):
     assert _load(root).num_episodes == 1
 
 
+def test_the_dropped_frame_check_reads_lerobots_count_and_fails_loudly_without_it(tmp_path):
+    from capfloor.demos.record import _dropped_frames
+
+    writer = LeRobotWriter(tmp_path / "ds", 10, demo_features(("image",), 32, 8, 7))
+    frame = {image_key("image"): np.zeros((32, 32, 3), np.uint8), OBS_STATE: np.zeros(8, np.float32)}
+    writer.add_episode([{**frame, ACTION: np.zeros(7, np.float32)}] * 3, "hold still")
+    assert _dropped_frames(writer.dataset) == 0  # the installed lerobot keeps the count where we read it
+    writer.finalize()
+    with pytest.raises(CapfloorError, match=r"lerobot \S+ no longer keeps") as err:
+        _dropped_frames(object())  # a lerobot without the private names: no silent zero
+    assert "\n" not in str(err.value)
+
+
 def test_writer_rejects_frames_too_small_for_the_av1_encoder(tmp_path):
     with pytest.raises(CapfloorError, match="at least 32 px"):
         LeRobotWriter(tmp_path / "small", 10, demo_features(("image",), 16, 8, 7))
