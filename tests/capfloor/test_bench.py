@@ -5,10 +5,11 @@ import subprocess
 import sys
 
 import pytest
+from _minerva_tiny import tiny_config
 
 from capfloor.common.errors import CapfloorError
 from capfloor.deploy.bench import bench, resolve_policy
-from minerva_models import MinervaConfig, MinervaPolicy, count_parameters, save_checkpoint
+from minerva_models import MinervaPolicy, count_parameters, save_checkpoint
 
 KEYS = (
     "params_total",
@@ -22,21 +23,7 @@ KEYS = (
 
 
 def _tiny_checkpoint(tmp_path, head="flow"):
-    cfg = MinervaConfig(
-        image_size=36,
-        crop_size=32,
-        n_tasks=2,
-        chunk_size=8,
-        cnn_widths=(8, 8, 16, 16),
-        cnn_blocks=(1, 1, 1, 1),
-        n_keypoints=8,
-        view_feature_dim=8,
-        task_embed_dim=8,
-        state_hidden_dim=8,
-        head_width=16,
-        head=head,
-        flow_steps=3,
-    )
+    cfg = tiny_config(n_tasks=2, head=head)
     policy = MinervaPolicy(cfg, seed=0)
     return save_checkpoint(tmp_path / "ck", policy), count_parameters(policy)
 

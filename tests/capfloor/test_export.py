@@ -17,38 +17,25 @@ import sys
 import numpy as np
 import pytest
 import torch
+from _minerva_tiny import STATS, TINY, tiny_config
 
 from capfloor.common.errors import CapfloorError
 from capfloor.deploy.onnx import EXPORT_FORMATS, ONNX_OPSET, export
 from minerva_models import MinervaConfig, MinervaError, MinervaPolicy, make_executor, save_checkpoint
 from minerva_models.onnx_policy import MANIFEST, OnnxPolicy
 
-TINY = dict(
-    image_size=36,
-    crop_size=32,
-    n_tasks=3,
-    chunk_size=8,
-    cnn_widths=(8, 8, 16, 16),
-    cnn_blocks=(1, 1, 1, 1),
-    n_keypoints=8,
-    view_feature_dim=8,
-    task_embed_dim=8,
-    state_hidden_dim=8,
-    head_width=16,
-    head_depth=2,
-    time_embed_dim=8,
-    flow_steps=3,  # unrolled like the deployed 10; the exporter's time grows with the graph
-)
 TABLETOP = "tabletop_spatial"
-STATS = {
-    "observation.state": {"mean": [1.0] * 8, "std": [3.0] * 8},
-    "action": {"min": [-2.0] * 7, "max": [2.0] * 7},
-}
 TASKS = {0: "pick up the red block", 1: "open the drawer", 2: "push the button"}
 
 
+def _config(head: str, **overrides) -> MinervaConfig:
+    """The shared tiny config with two head blocks, not four: the exporter's time grows with the
+    graph, and its 3 flow steps are unrolled like the deployed 10."""
+    return tiny_config(head=head, head_depth=2, **overrides)
+
+
 def _policy(head: str, **overrides) -> MinervaPolicy:
-    policy = MinervaPolicy(MinervaConfig(head=head, **{**TINY, **overrides}), seed=0)
+    policy = MinervaPolicy(_config(head, **overrides), seed=0)
     policy.set_normalization(STATS)
     g = torch.Generator().manual_seed(1)
     with torch.no_grad():
@@ -490,7 +477,7 @@ def test_a_search_stopped_by_its_trial_budget_measures_its_best_floor_so_far(exp
 def test_an_untrained_policy_exports_its_task_graph(tmp_path):
     """Zero-initialised FiLM makes many folded biases equal: no exporter pass may merge them away
     (``capfloor bench PRESET --runtime onnx`` exports an untrained preset)."""
-    policy = MinervaPolicy(MinervaConfig(head="l1", **TINY), seed=0).eval()
+    policy = MinervaPolicy(_config("l1"), seed=0).eval()
     out = export(save_checkpoint(tmp_path / "ck", policy, task_map=TASKS), "onnx", tmp_path / "onnx")
     fast, generic = OnnxPolicy(out), OnnxPolicy(out, use_task_graph=False)
     images = torch.randint(0, 256, (3, 1, 2, 3, fast.input_size, fast.input_size), dtype=torch.uint8)

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from _minerva_tiny import tiny_config
 
 pytest.importorskip(
     "lerobot_policy_minerva", reason="install the plugin: pip install -e plugins/lerobot_policy_minerva"
@@ -21,7 +22,6 @@ pytest.importorskip(
 from capfloor.deploy.lerobot import export_lerobot, import_lerobot, is_lerobot_pretrained  # noqa: E402
 from capfloor.tasksets.tabletop import TabletopTaskSet  # noqa: E402
 from minerva_models import (  # noqa: E402
-    MinervaConfig,
     MinervaPolicy,
     load_checkpoint,
     make_executor,
@@ -30,21 +30,6 @@ from minerva_models import (  # noqa: E402
 
 TASKS = ["red_to_blue", "red_on_green"]
 STEPS = 25
-TINY = dict(
-    image_size=64,
-    crop_size=56,
-    n_tasks=2,
-    chunk_size=8,
-    cnn_widths=(8, 8, 16, 16),
-    cnn_blocks=(1, 1, 1, 1),
-    n_keypoints=8,
-    view_feature_dim=8,
-    task_embed_dim=8,
-    state_hidden_dim=8,
-    head_width=16,
-    time_embed_dim=8,
-    flow_steps=3,
-)
 
 
 def two_tasks() -> TabletopTaskSet:
@@ -55,7 +40,7 @@ def two_tasks() -> TabletopTaskSet:
 def _checkpoint(path: Path, head: str) -> Path:
     """A capfloor checkpoint with random weights and non-trivial normalisation statistics."""
     taskset = two_tasks()
-    policy = MinervaPolicy(MinervaConfig(**TINY, head=head))
+    policy = MinervaPolicy(tiny_config(image_size=64, crop_size=56, n_tasks=2, head=head))
     g = torch.Generator().manual_seed(1)
     with torch.no_grad():
         for p in policy.parameters():  # AdaLN-Zero's zero init would make every action the same

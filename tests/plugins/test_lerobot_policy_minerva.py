@@ -10,6 +10,7 @@ import dataclasses
 
 import pytest
 import torch
+from _minerva_tiny import TINY as TINY_MODEL
 
 lerobot_policy_minerva = pytest.importorskip(
     "lerobot_policy_minerva", reason="install the plugin: pip install -e plugins/lerobot_policy_minerva"
@@ -23,20 +24,8 @@ import minerva_models as mm  # noqa: E402
 
 VIEWS = ("image", "wrist_image")
 TASKS = ["pick up the red block", "open the drawer", "close the drawer"]
-TINY = dict(
-    image_size=36,
-    crop_size=32,
-    chunk_size=8,
-    cnn_widths=(8, 8, 16, 16),
-    cnn_blocks=(1, 1, 1, 1),
-    n_keypoints=8,
-    view_feature_dim=8,
-    task_embed_dim=8,
-    state_hidden_dim=8,
-    head_width=16,
-    time_embed_dim=8,
-    flow_steps=3,
-)
+# the plugin's config takes the model's sizes; the tasks come from task_instructions
+TINY = {k: v for k, v in TINY_MODEL.items() if k not in DATA_FIELDS}
 
 
 def _config(**overrides) -> MinervaConfig:

@@ -1,4 +1,8 @@
-"""Tiny MINERVA configs and batches shared by the minerva_models tests (CPU, milliseconds)."""
+"""Tiny MINERVA configs and batches shared by the tests (CPU, milliseconds).
+
+It sits at the top of tests/ so that every test tree imports it by name (``from _minerva_tiny import
+tiny_config``): the rootdir conftest puts this folder on ``sys.path``.
+"""
 
 from __future__ import annotations
 
