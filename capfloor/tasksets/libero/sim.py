@@ -3,7 +3,8 @@
 :func:`availability` says whether the extra ``capfloor[libero]`` is installed (and :func:`require`
 raises its install hint as a one-line :class:`CapfloorError`); :func:`import_libero` imports the
 simulator once, quietly and without touching the user's files; :func:`suite_benchmark` is a suite's
-LIBERO benchmark object; :func:`quiet` swallows the third-party chatter around every simulator call.
+LIBERO benchmark object; :func:`quiet` swallows the third-party chatter around every simulator call;
+:func:`mujoco_handles` is the raw MuJoCo model and data under robosuite's wrappers.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ __all__ = [
     "availability",
     "control_env_class",
     "import_libero",
+    "mujoco_handles",
     "quiet",
     "require",
     "suite_benchmark",
@@ -106,3 +108,24 @@ def suite_benchmark(name: str):
     benchmark, _, _ = import_libero()
     with quiet():
         return benchmark.get_benchmark_dict()[name]()
+
+
+def mujoco_handles(sim):
+    """``(mujoco.MjModel, mujoco.MjData)`` under a robosuite ``MjSim`` (``env.sim``).
+
+    robosuite 1.4 wraps both in its own ``MjModel``/``MjData`` and keeps the raw structs, which mujoco's
+    functions and arrays (``geom_aabb``, ``xpos``) need, only as the private ``_model``/``_data`` (its
+    own ``MjSim.step`` reads them the same way). This is the one place that reaches in; if a robosuite
+    release renames them it fails, naming the version.
+    """
+    import mujoco
+
+    model, data = getattr(sim.model, "_model", None), getattr(sim.data, "_data", None)
+    if not isinstance(model, mujoco.MjModel) or not isinstance(data, mujoco.MjData):
+        from importlib.metadata import version
+
+        raise CapfloorError(
+            f"robosuite {version('robosuite')}'s MjSim no longer holds its mujoco model and data as "
+            f"_model/_data (capfloor is tested with robosuite 1.4; {INSTALL_HINT})"
+        )
+    return model, data

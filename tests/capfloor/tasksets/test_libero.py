@@ -145,6 +145,21 @@ def test_object_env_resets_to_init_state_and_steps(object_env):
     np.testing.assert_array_equal(object_env.reset_state, object_env._init_states[3])
 
 
+@libero
+def test_mujoco_handles_are_the_structs_under_robosuites_wrappers_or_a_one_line_error(object_env):
+    import types
+
+    import mujoco
+
+    wrapped = object_env.raw_env.sim
+    model, data = sim.mujoco_handles(wrapped)
+    assert isinstance(model, mujoco.MjModel) and isinstance(data, mujoco.MjData)
+    assert model.nq == wrapped.model.nq and np.shares_memory(data.qpos, wrapped.data.qpos)
+    with pytest.raises(CapfloorError, match=r"robosuite \S+'s MjSim no longer holds") as err:
+        sim.mujoco_handles(types.SimpleNamespace(model=object(), data=object()))  # a renamed private
+    assert "\n" not in str(err.value)
+
+
 def _check_reset_and_step(env):
     obs = env.reset(0)
     np.testing.assert_array_equal(env.reset_state, env._init_states[0])

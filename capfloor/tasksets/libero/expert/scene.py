@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from capfloor.common.errors import CapfloorError
+from capfloor.tasksets.libero.sim import mujoco_handles
 
 __all__ = ["Goal", "Grasp", "Scene", "gripper_points", "problem_of", "yaw_error"]
 
@@ -119,8 +120,7 @@ class Scene:
         self.problem = problem
         sim = problem.sim
         self.sim = sim
-        self.m = sim.model._model
-        self.d = sim.data._data
+        self.m, self.d = mujoco_handles(sim)
         robot = problem.robots[0]
         self.gripper = robot.gripper
         self.grip_site = sim.model.site_name2id(robot.gripper.important_sites["grip_site"])
