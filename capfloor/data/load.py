@@ -125,6 +125,43 @@ def load_demos(
     ds, info = _open_lerobot(root)
     meta = ds.meta
     view_keys = resolve_views(meta.camera_keys, taskset.views, view_map)
+    _check_dims(meta, root, taskset)
+    data_resolution = _view_resolution(meta, view_keys, taskset.views, crop_size)
+    columns = _columns(ds)
+    n = len(columns["index"])
+    row_of_index = {int(i): r for r, i in enumerate(columns["index"])}
+
+    dataset_tasks = [str(t) for t in meta.tasks.sort_values("task_index").index]
+    task_map = match_tasks(dataset_tasks, taskset)
+    task_id = np.array([task_map[int(t)] for t in columns["task_index"]], dtype=np.int64)
+    episode_start, episode_end, n_episodes = _episode_bounds(columns["episode_index"])
+
+    frames = open_frame_cache(
+        ds, root, info, {v: view_keys[v] for v in taskset.views}, row_of_index, n, image_size, progress
+    )
+
+    return DemoData(
+        frames=frames,
+        state=columns[OBS_STATE].astype(np.float32).reshape(n, -1),
+        action=columns[ACTION].astype(np.float32).reshape(n, -1),
+        task_id=task_id,
+        episode_start=episode_start,
+        episode_end=episode_end,
+        frame_index=(np.arange(n) - episode_start).astype(np.int64),
+        stats=_normalization_stats(meta.stats, columns),
+        views=tuple(taskset.views),
+        view_keys={v: view_keys[v] for v in taskset.views},
+        data_resolution=int(data_resolution),
+        image_size=image_size,
+        fps=int(meta.fps),
+        root=root,
+        n_episodes=n_episodes,
+        tasks_present=sorted(set(task_map.values())),
+    )
+
+
+def _check_dims(meta, root: Path, taskset: TaskSet) -> None:
+    """The dataset has the task set's state and action features, of the task set's sizes."""
     for key, want in ((OBS_STATE, taskset.state_dim), (ACTION, taskset.action_dim)):
         if key not in meta.features:
             raise CapfloorError(
@@ -136,7 +173,13 @@ def load_demos(
                 f"dataset {key} has {have} dims, task set {taskset.name!r} uses {want} "
                 "(use demos of this task set)"
             )
-    shapes = {tuple(meta.features[view_keys[v]]["shape"]) for v in taskset.views}
+
+
+def _view_resolution(meta, view_keys: Mapping[str, str], views, crop_size: int | None) -> int:
+    """The pixels of the dataset's views, which must be square, of one size and no smaller than the crop.
+
+    A view's shape is ``(H, W, 3)`` or ``(3, H, W)``."""
+    shapes = {tuple(meta.features[view_keys[v]]["shape"]) for v in views}
     sizes = {s[0] if s[-1] == 3 else s[-1] for s in shapes}
     if len(sizes) != 1 or any(
         (s[0] if s[-1] == 3 else s[-2]) != (s[1] if s[-1] == 3 else s[-1]) for s in shapes
@@ -150,50 +193,26 @@ def load_demos(
             f"model crops {crop_size} px but dataset images are {data_resolution} px (use a model config for "
             f"{data_resolution} px images, e.g. a preset, which takes its sizes from the task set)"
         )
+    return data_resolution
 
+
+def _columns(ds) -> dict[str, np.ndarray]:
+    """The dataset's low-dimensional columns as numpy arrays, rows sorted by the global frame ``index``."""
     columns = ds.hf_dataset.with_format(
         "numpy", columns=[OBS_STATE, ACTION, "episode_index", "frame_index", "index", "task_index"]
     )[:]
     order = np.argsort(columns["index"], kind="stable")
-    columns = {k: np.asarray(v)[order] for k, v in columns.items()}
-    n = len(order)
-    row_of_index = {int(i): r for r, i in enumerate(columns["index"])}
+    return {k: np.asarray(v)[order] for k, v in columns.items()}
 
-    dataset_tasks = [str(t) for t in meta.tasks.sort_values("task_index").index]
-    task_map = match_tasks(dataset_tasks, taskset)
-    task_id = np.array([task_map[int(t)] for t in columns["task_index"]], dtype=np.int64)
 
-    episode = columns["episode_index"]
+def _episode_bounds(episode: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """``(episode_start, episode_end, n_episodes)``: each row's episode's first row and one past its
+    last (int64 ``(N,)``), for rows grouped by episode."""
     boundaries = np.flatnonzero(np.diff(episode) != 0) + 1
     starts = np.concatenate([[0], boundaries])
-    ends = np.concatenate([boundaries, [n]])
+    ends = np.concatenate([boundaries, [len(episode)]])
     lengths = ends - starts
-    episode_start = np.repeat(starts, lengths).astype(np.int64)
-    episode_end = np.repeat(ends, lengths).astype(np.int64)
-    frame_index = (np.arange(n) - episode_start).astype(np.int64)
-
-    frames = open_frame_cache(
-        ds, root, info, {v: view_keys[v] for v in taskset.views}, row_of_index, n, image_size, progress
-    )
-
-    return DemoData(
-        frames=frames,
-        state=columns[OBS_STATE].astype(np.float32).reshape(n, -1),
-        action=columns[ACTION].astype(np.float32).reshape(n, -1),
-        task_id=task_id,
-        episode_start=episode_start,
-        episode_end=episode_end,
-        frame_index=frame_index,
-        stats=_normalization_stats(meta.stats, columns),
-        views=tuple(taskset.views),
-        view_keys={v: view_keys[v] for v in taskset.views},
-        data_resolution=int(data_resolution),
-        image_size=image_size,
-        fps=int(meta.fps),
-        root=root,
-        n_episodes=len(starts),
-        tasks_present=sorted(set(task_map.values())),
-    )
+    return np.repeat(starts, lengths).astype(np.int64), np.repeat(ends, lengths).astype(np.int64), len(starts)
 
 
 def _normalization_stats(
