@@ -344,6 +344,37 @@ def record_demos(
         attempts=0,
         taskset_version=taskset_version(taskset),
     )
+    writer = LeRobotWriter(
+        out, taskset.fps, features, repo_id=f"capfloor/{taskset.name}", vcodec=vcodec, overwrite=overwrite
+    )
+    partial = Path(out) / "meta" / "capfloor_demos.partial"  # removed once the recording is complete
+    partial.parent.mkdir(parents=True, exist_ok=True)
+    partial.touch()
+    with writer, _demos_bar(progress) as bar:
+        job = bar.add_task("demos", total=episodes_per_task * len(taskset.tasks), name="", rate="")
+
+        def kept_one(task) -> None:
+            bar.update(job, advance=1, name=task.name, rate=f"{summary.episodes}/{summary.attempts} ok")
+            if on_episode is not None:
+                on_episode()
+
+        for task in taskset.tasks:
+            source = _demo_source(taskset, task, resolution, noise)
+            try:
+                kept = _record_task(
+                    source, task, writer, summary, episodes_per_task, max_attempts_per_episode, kept_one
+                )
+            finally:
+                source.close()
+            summary.per_task[task.name] = kept
+    summary.seconds = time.perf_counter() - started
+    (Path(out) / "meta" / "capfloor_demos.json").write_text(json.dumps(asdict(summary), indent=2))
+    partial.unlink()
+    return summary
+
+
+def _demos_bar(progress: bool):
+    """The recording's progress bar: the task being recorded, episodes kept, the success rate so far."""
     from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeRemainingColumn
 
     from capfloor.common.progress import Progress
@@ -355,46 +386,36 @@ def record_demos(
         TextColumn("{task.fields[rate]}"),
         TimeRemainingColumn(),
     )
-    total = episodes_per_task * len(taskset.tasks)
-    writer = LeRobotWriter(
-        out, taskset.fps, features, repo_id=f"capfloor/{taskset.name}", vcodec=vcodec, overwrite=overwrite
-    )
-    partial = Path(out) / "meta" / "capfloor_demos.partial"  # removed once the recording is complete
-    partial.parent.mkdir(parents=True, exist_ok=True)
-    partial.touch()
-    with writer, Progress(*columns, disable=not progress, transient=False) as bar:
-        job = bar.add_task("demos", total=total, name="", rate="")
-        for task in taskset.tasks:
-            source = _demo_source(taskset, task, resolution, noise)
-            kept, index = 0, 0
-            try:
-                while kept < episodes_per_task:
-                    if index >= episodes_per_task * max_attempts_per_episode:
-                        raise CapfloorError(
-                            f"the expert succeeded on only {kept} of {index} demo episodes of {task.name!r} "
-                            "(lower --noise or check the task's success predicate)"
-                        )
-                    frames = source.episode(index)
-                    index += 1
-                    summary.attempts += 1
-                    if frames is None:
-                        continue
-                    writer.add_episode(frames, task.instruction)
-                    kept += 1
-                    summary.episodes += 1
-                    summary.frames += len(frames)
-                    bar.update(
-                        job, advance=1, name=task.name, rate=f"{summary.episodes}/{summary.attempts} ok"
-                    )
-                    if on_episode is not None:
-                        on_episode()
-            finally:
-                source.close()
-            summary.per_task[task.name] = kept
-    summary.seconds = time.perf_counter() - started
-    (Path(out) / "meta" / "capfloor_demos.json").write_text(json.dumps(asdict(summary), indent=2))
-    partial.unlink()
-    return summary
+    return Progress(*columns, disable=not progress, transient=False)
+
+
+def _record_task(
+    source, task, writer: LeRobotWriter, summary: DemoSummary, episodes: int, max_attempts: int, kept_one
+) -> int:
+    """Write ``episodes`` successful episodes of ``task`` from ``source``, counting into ``summary``;
+    ``kept_one(task)`` after each. Returns the episodes kept.
+
+    Raises:
+        CapfloorError: the source failed more often than ``max_attempts`` tries per episode allow.
+    """
+    kept, index = 0, 0
+    while kept < episodes:
+        if index >= episodes * max_attempts:
+            raise CapfloorError(
+                f"the expert succeeded on only {kept} of {index} demo episodes of {task.name!r} "
+                "(lower --noise or check the task's success predicate)"
+            )
+        frames = source.episode(index)
+        index += 1
+        summary.attempts += 1
+        if frames is None:
+            continue
+        writer.add_episode(frames, task.instruction)
+        kept += 1
+        summary.episodes += 1
+        summary.frames += len(frames)
+        kept_one(task)
+    return kept
 
 
 def _rollout(env, expert, max_steps: int, obs: dict) -> list[dict] | None:
