@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from capfloor.tasksets.libero.expert.phases import PhaseMachine, SkillCommand
 from capfloor.tasksets.libero.expert.scene import (
     FINGER_BELOW,
     HAND_ABOVE,
@@ -83,7 +84,7 @@ def _support(scene: Scene, geom: int, direction: np.ndarray) -> float:
     return float(np.abs(rot.T @ direction) @ half)
 
 
-class ArticulatedSkill:
+class ArticulatedSkill(PhaseMachine):
     """One articulated subgoal (see the module docstring); :meth:`plan` is called once per step."""
 
     def __init__(self, scene: Scene, goal: Goal):
@@ -238,11 +239,6 @@ class ArticulatedSkill:
         self.q_mark, self.mark_count = art.qpos, 0
         self._enter("rise")
 
-    def _enter(self, phase: str) -> None:
-        self.phase = phase
-        self.count = 0
-        self.history.append(phase)
-
     def _retry(self) -> None:
         self.attempt += 1
         self._enter("release")
@@ -268,98 +264,126 @@ class ArticulatedSkill:
         error = (1.0 - 2.0 * width / MAX_OPENING) - closure
         return 1.0 if error > 0.13 else -1.0 if error < -0.13 else 0.0
 
-    def plan(self) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, float]:
+    def plan(self) -> SkillCommand:
         """Advance the phases; return (grip-site target, approach axis, closing axis or None, gripper)."""
-        s = self.scene
-        eef = s.eef()
+        eef = self.scene.eef()
         pull = self.mode == "pull"
-        twist = self.mode == "twist"
-        grasping = pull or twist
         approach = -self.motion0 if pull else self.approach if self.tilted else DOWN
         closing = UP if pull else _unit(np.cross(UP, self.motion0)) if self.tilted else self.motion0
         # Pull: the fingers open only so far round the handle, the upper one clear of the part above.
         grip = self._shape(self.handle_width + PULL_OPENING_MARGIN) if pull else 1.0
-        if twist:
+        if self.mode == "twist":
             closing = self._twist_axis(self._art()) if self.phase == "move" else self._grasped_axis()
             grip = self._shape(self.grip_width + PULL_OPENING_MARGIN)
-        for _ in range(10):
-            self.count += 1
-            c = self.count
-            art = self._art()
-            point = self._contact(art)
-            if self.phase == "rise":
-                if eef[2] >= self.travel_z - 0.02 or c > MAX_PHASE_STEPS:
-                    self._enter("over")
-                    continue
-                return np.array([eef[0], eef[1], self.travel_z]), approach, closing, grip
-            if self.phase == "over":
-                start = point + self.motion0 * STANDOFF if pull else point
-                aligned = float(s.eef_mat()[:, 2] @ approach) > np.cos(ALIGN_TOL)
-                if twist:
-                    aligned = aligned and abs(yaw_error(s.closing_axis(), closing)) < ALIGN_TOL
-                if (np.linalg.norm(eef[:2] - start[:2]) < POS_TOL * 1.5 and aligned) or c > MAX_PHASE_STEPS:
-                    self._enter("descend")
-                    continue
-                return np.array([start[0], start[1], self.travel_z]), approach, closing, grip
-            if self.phase == "descend":
-                start = point + self.motion0 * STANDOFF if pull else point
-                if np.linalg.norm(eef - start) < POS_TOL or c > MAX_PHASE_STEPS:
-                    self._enter("approach" if pull else "close" if twist else "move")
-                    continue
-                target = start.copy()
-                if np.linalg.norm(eef[:2] - start[:2]) > DESCEND_XY_TOL:
-                    target[2] = max(eef[2], start[2])  # the arm drifts when it drops: wait over the point
-                return target, approach, closing, grip
-            if self.phase == "approach":  # pull only: in along the approach axis, fingers open
-                if np.linalg.norm(eef - point) < POS_TOL or c > MAX_PHASE_STEPS:
-                    self._enter("close")
-                    continue
-                return point, approach, closing, grip
-            if self.phase == "close":
-                if c > CLOSE_STEPS:
-                    self.q_mark, self.mark_count = art.qpos, 0
-                    self._enter("move")
-                    continue
-                return point, approach, None if twist else closing, 1.0
-            if self.phase == "move":
-                if self._reached(art):
-                    self._enter("release")
-                    self.done = True
-                    continue
-                if self._stuck(art) or (pull and np.linalg.norm(eef - point) > 0.04):
-                    self._retry()
-                    continue
-                if twist:
-                    return point, approach, self._twist_axis(art), 1.0
-                lead = self._motion(art, self._to_world(art, self.lever_local))
-                target = point + lead * (PULL_LEAD if pull else PUSH_LEAD)
-                if art.kind == "hinge" and not self.tilted:  # a door: the fingers turn with its swing
-                    closing = _unit(lead * np.array([1.0, 1.0, 0.0]))
-                    # ...and the hand, pressed on its panel, leads itself along the swing at the push
-                    # point's radius (the panel's face lies ahead of the tip geom the point is set by)
-                    rel = eef - art.anchor
-                    rel = rel - (rel @ art.axis) * art.axis
-                    radius = float(np.linalg.norm(rel))
-                    target = eef + lead * DOOR_LEAD + rel / max(radius, 1e-9) * (self.push_radius - radius)
-                    target[2] = self.height
-                return target, approach, closing, 1.0
-            if self.phase == "release":
-                if c > OPEN_STEPS or not grasping:
-                    self._enter("back")
-                    continue
-                return eef, approach, None, -1.0
-            if self.phase == "back":  # a fixed retreat from where the fingers let go
-                if c == 1:
-                    back = (self.motion0 if pull else np.zeros(3) if twist else -self.motion0) * RETREAT
-                    self.back_to = eef + back + (0 if pull else UP * (RETREAT if twist else 0.03))
-                if c > 20:
-                    if self.done:
-                        return self.back_to + UP * RETREAT, approach, None, -1.0
-                    self._start()
-                    continue
-                return self.back_to, approach, None, -1.0
-            raise AssertionError(f"unknown phase {self.phase}")
-        return eef, approach, None, grip
+        return self._advance(10, (eef, approach, None, grip), eef, approach, closing, grip)
+
+    # Each phase steps with the hand's position and the step's approach axis, closing axis and gripper
+    # command (read once per control step, before any phase change).
+
+    def _start_point(self) -> np.ndarray:
+        """Where the hand comes down to: the contact point, or for a pull the standoff before it."""
+        point = self._contact(self._art())
+        return point + self.motion0 * STANDOFF if self.mode == "pull" else point
+
+    def _rise(self, eef, approach, closing, grip) -> SkillCommand | None:
+        if eef[2] >= self.travel_z - 0.02 or self.count > MAX_PHASE_STEPS:
+            self._enter("over")
+            return None
+        return np.array([eef[0], eef[1], self.travel_z]), approach, closing, grip
+
+    def _over(self, eef, approach, closing, grip) -> SkillCommand | None:
+        s = self.scene
+        start = self._start_point()
+        aligned = float(s.eef_mat()[:, 2] @ approach) > np.cos(ALIGN_TOL)
+        if self.mode == "twist":
+            aligned = aligned and abs(yaw_error(s.closing_axis(), closing)) < ALIGN_TOL
+        if (np.linalg.norm(eef[:2] - start[:2]) < POS_TOL * 1.5 and aligned) or self.count > MAX_PHASE_STEPS:
+            self._enter("descend")
+            return None
+        return np.array([start[0], start[1], self.travel_z]), approach, closing, grip
+
+    def _descend(self, eef, approach, closing, grip) -> SkillCommand | None:
+        start = self._start_point()
+        if np.linalg.norm(eef - start) < POS_TOL or self.count > MAX_PHASE_STEPS:
+            self._enter({"pull": "approach", "twist": "close"}.get(self.mode, "move"))
+            return None
+        target = start.copy()
+        if np.linalg.norm(eef[:2] - start[:2]) > DESCEND_XY_TOL:
+            target[2] = max(eef[2], start[2])  # the arm drifts when it drops: wait over the point
+        return target, approach, closing, grip
+
+    def _approach(self, eef, approach, closing, grip) -> SkillCommand | None:
+        """Pull only: in along the approach axis, fingers open."""
+        point = self._contact(self._art())
+        if np.linalg.norm(eef - point) < POS_TOL or self.count > MAX_PHASE_STEPS:
+            self._enter("close")
+            return None
+        return point, approach, closing, grip
+
+    def _close(self, eef, approach, closing, grip) -> SkillCommand | None:
+        art = self._art()
+        if self.count > CLOSE_STEPS:
+            self.q_mark, self.mark_count = art.qpos, 0
+            self._enter("move")
+            return None
+        return self._contact(art), approach, None if self.mode == "twist" else closing, 1.0
+
+    def _move(self, eef, approach, closing, grip) -> SkillCommand | None:
+        """Move the joint towards the goal: pull the handle, twist the knob, or push the lever."""
+        art = self._art()
+        point = self._contact(art)
+        pull = self.mode == "pull"
+        if self._reached(art):
+            self._enter("release")
+            self.done = True
+            return None
+        if self._stuck(art) or (pull and np.linalg.norm(eef - point) > 0.04):
+            self._retry()
+            return None
+        if self.mode == "twist":
+            return point, approach, self._twist_axis(art), 1.0
+        lead = self._motion(art, self._to_world(art, self.lever_local))
+        target = point + lead * (PULL_LEAD if pull else PUSH_LEAD)
+        if art.kind == "hinge" and not self.tilted:  # a door: the fingers turn with its swing
+            closing = _unit(lead * np.array([1.0, 1.0, 0.0]))
+            # ...and the hand, pressed on its panel, leads itself along the swing at the push
+            # point's radius (the panel's face lies ahead of the tip geom the point is set by)
+            rel = eef - art.anchor
+            rel = rel - (rel @ art.axis) * art.axis
+            radius = float(np.linalg.norm(rel))
+            target = eef + lead * DOOR_LEAD + rel / max(radius, 1e-9) * (self.push_radius - radius)
+            target[2] = self.height
+        return target, approach, closing, 1.0
+
+    def _release(self, eef, approach, closing, grip) -> SkillCommand | None:
+        if self.count > OPEN_STEPS or self.mode not in ("pull", "twist"):
+            self._enter("back")
+            return None
+        return eef, approach, None, -1.0
+
+    def _back(self, eef, approach, closing, grip) -> SkillCommand | None:
+        """A fixed retreat from where the fingers let go."""
+        if self.count == 1:
+            pull, twist = self.mode == "pull", self.mode == "twist"
+            back = (self.motion0 if pull else np.zeros(3) if twist else -self.motion0) * RETREAT
+            self.back_to = eef + back + (0 if pull else UP * (RETREAT if twist else 0.03))
+        if self.count > 20:
+            if self.done:
+                return self.back_to + UP * RETREAT, approach, None, -1.0
+            self._start()
+            return None
+        return self.back_to, approach, None, -1.0
+
+    PHASES = {
+        "rise": _rise,
+        "over": _over,
+        "descend": _descend,
+        "approach": _approach,
+        "close": _close,
+        "move": _move,
+        "release": _release,
+        "back": _back,
+    }
 
     @property
     def finished(self) -> bool:

@@ -27,6 +27,7 @@ from __future__ import annotations
 import numpy as np
 
 from capfloor.tasksets.libero.expert.clear import posed
+from capfloor.tasksets.libero.expert.phases import PhaseMachine, SkillCommand
 from capfloor.tasksets.libero.expert.scene import FINGER_BELOW, HAND_ABOVE, Goal, Scene, yaw_error
 
 __all__ = ["InsertSkill", "needs_insert"]
@@ -92,7 +93,7 @@ def needs_insert(scene: Scene, goal: Goal) -> bool:
     return _roof(scene, goal.target) is not None and _door(scene, goal.target) is not None
 
 
-class InsertSkill:
+class InsertSkill(PhaseMachine):
     """Grasp a mug by its handle and slide it into a roofed region (see the module docstring)."""
 
     def __init__(self, scene: Scene, goal: Goal):
@@ -205,118 +206,143 @@ class InsertSkill:
         self.travel_z = max(top + FINGER_BELOW + CLEARANCE, point[2] + 0.06)
         self._enter("rise")
 
-    def _enter(self, phase: str) -> None:
-        self.phase = phase
-        self.count = 0
-        self.history.append(phase)
-
-    def plan(self) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, float]:
+    def plan(self) -> SkillCommand:
         """Advance the phases; return (grip-site target, approach axis, closing axis or None, gripper)."""
-        s = self.scene
-        eef = s.eef()
-        obj = self.goal.obj
-        for _ in range(8):
-            self.count += 1
-            c = self.count
-            if self.phase in ("rise", "over", "descend"):
-                point, closing, _ = self._handle()
-                if self.phase == "rise":
-                    if eef[2] >= self.travel_z - 0.02 or c > MAX_PHASE_STEPS:
-                        self._enter("over")
-                        continue
-                    return np.array([eef[0], eef[1], self.travel_z]), DOWN, closing, -1.0
-                if self.phase == "over":
-                    yaw = abs(yaw_error(s.closing_axis(), closing))
-                    if (
-                        np.linalg.norm(eef[:2] - point[:2]) < POS_TOL and yaw < YAW_TOL
-                    ) or c > MAX_PHASE_STEPS:
-                        self._enter("descend")
-                        continue
-                    return np.array([point[0], point[1], self.travel_z]), DOWN, closing, -1.0
-                if np.linalg.norm(eef - point) < POS_TOL or c > MAX_PHASE_STEPS:
-                    self.close_at = eef.copy()
-                    self._enter("close")
-                    continue
-                target = point.copy()
-                if np.linalg.norm(eef[:2] - point[:2]) > DESCEND_XY_TOL:
-                    target[2] = max(eef[2], point[2])
-                return target, DOWN, closing, -1.0
-            if self.phase == "close":
-                if c > CLOSE_STEPS:
-                    left, right = s.touching(obj)
-                    if not (left and right):
-                        self._start()  # missed the handle: again
-                        continue
-                    self.grip_at = eef.copy()
-                    lo, _ = s.box(obj)
-                    self.below = eef[2] - lo[2]  # grip site over the mug's underside
-                    self.insert_z = self.floor + FLOOR_GAP + self.below
-                    dest = self._pre_insert()
-                    top = s.top_along(s.pos(obj), dest, exclude=(obj,), half_width=CORRIDOR)
-                    self.carry_z = max(top + CLEARANCE + self.below, self.insert_z, eef[2] + 0.05)
-                    self._enter("lift")
-                    continue
-                return self.close_at, DOWN, None, 1.0
-            if self.phase == "lift":
-                if eef[2] >= self.carry_z - 0.015 or c > MAX_PHASE_STEPS:
-                    self._enter("carry")
-                    continue
-                return np.array([self.grip_at[0], self.grip_at[1], self.carry_z]), DOWN, None, 1.0
-            if self.phase in ("carry", "lower", "slide"):
-                wanted, turn = self._closing_for_out()
-                turned = abs(turn) < YAW_TOL
-                offset = s.pos(obj) - eef
-                if self.phase == "carry":
-                    dest = self._pre_insert()
-                    target = np.array([*(dest[:2] - offset[:2]), self.carry_z])
-                    if (np.linalg.norm(eef[:2] - target[:2]) < POS_TOL and turned) or c > MAX_PHASE_STEPS:
-                        self._enter("lower")
-                        continue
-                    return target, DOWN, wanted, 1.0
-                if self.phase == "lower":
-                    dest = self._pre_insert()
-                    target = np.array([*(dest[:2] - offset[:2]), self.insert_z])
-                    if abs(eef[2] - self.insert_z) < POS_TOL or c > MAX_PHASE_STEPS:
-                        self.grip_at = eef.copy()
-                        self._choose_lateral()
-                        self._enter("slide")
-                        continue
-                    return target, DOWN, wanted, 1.0
-                dest = self._inserted()
-                target = np.array([*(dest[:2] - offset[:2]), self.insert_z])
-                depth = float(s.pos(obj) @ self.inward)
-                if c == 1 or depth > self.slid + STALL_MOVE:
-                    self.slid, self.slid_at = depth, c
-                short = float(dest @ self.inward) - depth
-                # in as far as it goes: the hand meets the container's front (a shallower placement)
-                stalled = c - self.slid_at > STALL_STEPS and s.holds(self.goal)
-                if short < IN_TOL or stalled or c > MAX_PHASE_STEPS:
-                    self.release_at = eef.copy()
-                    self._enter("set")
-                    continue
-                return target, DOWN, wanted, 1.0
-            if self.phase == "set":  # down onto the floor, still held (dropped, it slides back out)
-                lo, _ = s.box(obj)
-                if lo[2] - self.floor < SET_GAP or c > SET_STEPS:
-                    self.release_at = eef.copy()
-                    self._enter("release")
-                    continue
-                target = self.release_at.copy()
-                target[2] -= FLOOR_GAP
-                return target, DOWN, None, 1.0
-            if self.phase == "release":
-                if c > OPEN_STEPS:
-                    self.done = True
-                    self.back_to = self.release_at - self.inward * RETREAT
-                    self._enter("back")
-                    continue
-                return self.release_at, DOWN, None, -1.0
-            if self.phase == "back":  # out of the opening, then up
-                if c > 12:
-                    return self.back_to + UP * RETREAT, DOWN, None, -1.0
-                return self.back_to, DOWN, None, -1.0
-            raise AssertionError(f"unknown phase {self.phase}")
-        return eef, DOWN, None, -1.0
+        eef = self.scene.eef()
+        return self._advance(8, (eef, DOWN, None, -1.0), eef)
+
+    def _rise(self, eef: np.ndarray) -> SkillCommand | None:
+        _, closing, _ = self._handle()
+        if eef[2] >= self.travel_z - 0.02 or self.count > MAX_PHASE_STEPS:
+            self._enter("over")
+            return None
+        return np.array([eef[0], eef[1], self.travel_z]), DOWN, closing, -1.0
+
+    def _over(self, eef: np.ndarray) -> SkillCommand | None:
+        point, closing, _ = self._handle()
+        yaw = abs(yaw_error(self.scene.closing_axis(), closing))
+        if (np.linalg.norm(eef[:2] - point[:2]) < POS_TOL and yaw < YAW_TOL) or self.count > MAX_PHASE_STEPS:
+            self._enter("descend")
+            return None
+        return np.array([point[0], point[1], self.travel_z]), DOWN, closing, -1.0
+
+    def _descend(self, eef: np.ndarray) -> SkillCommand | None:
+        point, closing, _ = self._handle()
+        if np.linalg.norm(eef - point) < POS_TOL or self.count > MAX_PHASE_STEPS:
+            self.close_at = eef.copy()
+            self._enter("close")
+            return None
+        target = point.copy()
+        if np.linalg.norm(eef[:2] - point[:2]) > DESCEND_XY_TOL:
+            target[2] = max(eef[2], point[2])
+        return target, DOWN, closing, -1.0
+
+    def _close(self, eef: np.ndarray) -> SkillCommand | None:
+        if self.count <= CLOSE_STEPS:
+            return self.close_at, DOWN, None, 1.0
+        s, obj = self.scene, self.goal.obj
+        left, right = s.touching(obj)
+        if not (left and right):
+            self._start()  # missed the handle: again
+            return None
+        self.grip_at = eef.copy()
+        lo, _ = s.box(obj)
+        self.below = eef[2] - lo[2]  # grip site over the mug's underside
+        self.insert_z = self.floor + FLOOR_GAP + self.below
+        dest = self._pre_insert()
+        top = s.top_along(s.pos(obj), dest, exclude=(obj,), half_width=CORRIDOR)
+        self.carry_z = max(top + CLEARANCE + self.below, self.insert_z, eef[2] + 0.05)
+        self._enter("lift")
+        return None
+
+    def _lift(self, eef: np.ndarray) -> SkillCommand | None:
+        if eef[2] >= self.carry_z - 0.015 or self.count > MAX_PHASE_STEPS:
+            self._enter("carry")
+            return None
+        return np.array([self.grip_at[0], self.grip_at[1], self.carry_z]), DOWN, None, 1.0
+
+    def _carry(self, eef: np.ndarray) -> SkillCommand | None:
+        """To the point in front of the opening, turning the handle out on the way."""
+        wanted, turn = self._closing_for_out()
+        offset = self.scene.pos(self.goal.obj) - eef
+        dest = self._pre_insert()
+        target = np.array([*(dest[:2] - offset[:2]), self.carry_z])
+        turned = abs(turn) < YAW_TOL
+        if (np.linalg.norm(eef[:2] - target[:2]) < POS_TOL and turned) or self.count > MAX_PHASE_STEPS:
+            self._enter("lower")
+            return None
+        return target, DOWN, wanted, 1.0
+
+    def _lower(self, eef: np.ndarray) -> SkillCommand | None:
+        """Down to the insertion height in front of the opening."""
+        wanted, _ = self._closing_for_out()
+        offset = self.scene.pos(self.goal.obj) - eef
+        dest = self._pre_insert()
+        target = np.array([*(dest[:2] - offset[:2]), self.insert_z])
+        if abs(eef[2] - self.insert_z) < POS_TOL or self.count > MAX_PHASE_STEPS:
+            self.grip_at = eef.copy()
+            self._choose_lateral()
+            self._enter("slide")
+            return None
+        return target, DOWN, wanted, 1.0
+
+    def _slide(self, eef: np.ndarray) -> SkillCommand | None:
+        """In along the opening's inward axis, as deep as the hand goes."""
+        s, c = self.scene, self.count
+        wanted, _ = self._closing_for_out()
+        offset = s.pos(self.goal.obj) - eef
+        dest = self._inserted()
+        target = np.array([*(dest[:2] - offset[:2]), self.insert_z])
+        depth = float(s.pos(self.goal.obj) @ self.inward)
+        if c == 1 or depth > self.slid + STALL_MOVE:
+            self.slid, self.slid_at = depth, c
+        short = float(dest @ self.inward) - depth
+        # in as far as it goes: the hand meets the container's front (a shallower placement)
+        stalled = c - self.slid_at > STALL_STEPS and s.holds(self.goal)
+        if short < IN_TOL or stalled or c > MAX_PHASE_STEPS:
+            self.release_at = eef.copy()
+            self._enter("set")
+            return None
+        return target, DOWN, wanted, 1.0
+
+    def _set(self, eef: np.ndarray) -> SkillCommand | None:
+        """Down onto the floor, still held (dropped, it slides back out)."""
+        lo, _ = self.scene.box(self.goal.obj)
+        if lo[2] - self.floor < SET_GAP or self.count > SET_STEPS:
+            self.release_at = eef.copy()
+            self._enter("release")
+            return None
+        target = self.release_at.copy()
+        target[2] -= FLOOR_GAP
+        return target, DOWN, None, 1.0
+
+    def _release(self, eef: np.ndarray) -> SkillCommand | None:
+        if self.count > OPEN_STEPS:
+            self.done = True
+            self.back_to = self.release_at - self.inward * RETREAT
+            self._enter("back")
+            return None
+        return self.release_at, DOWN, None, -1.0
+
+    def _back(self, eef: np.ndarray) -> SkillCommand | None:
+        """Out of the opening, then up."""
+        if self.count > 12:
+            return self.back_to + UP * RETREAT, DOWN, None, -1.0
+        return self.back_to, DOWN, None, -1.0
+
+    PHASES = {
+        "rise": _rise,
+        "over": _over,
+        "descend": _descend,
+        "close": _close,
+        "lift": _lift,
+        "carry": _carry,
+        "lower": _lower,
+        "slide": _slide,
+        "set": _set,
+        "release": _release,
+        "back": _back,
+    }
 
     def _closing_for_out(self) -> tuple[np.ndarray, float]:
         """The closing axis to turn to now, so that the held handle comes to face out of the opening,

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from capfloor.tasksets.libero.expert.phases import PhaseMachine, SkillCommand
 from capfloor.tasksets.libero.expert.scene import FINGER_BELOW, MAX_OPENING, Goal, Scene, yaw_error
 
 __all__ = ["PushSkill", "needs_push"]
@@ -119,7 +120,7 @@ def sweep_hits(
     return hits
 
 
-class PushSkill:
+class PushSkill(PhaseMachine):
     """Push one dish into its goal region (see the module docstring); :meth:`plan` once per step."""
 
     def __init__(self, scene: Scene, goal: Goal, dest: np.ndarray | None = None, press: float = PRESS_DEPTH):
@@ -184,78 +185,85 @@ class PushSkill:
         self.travel_z = top + FINGER_BELOW + CLEARANCE
         self._enter("rise")
 
-    def _enter(self, phase: str) -> None:
-        self.phase = phase
-        self.count = 0
-        self.history.append(phase)
-
-    def plan(self) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, float]:
+    def plan(self) -> SkillCommand:
         """Advance the phases; return (grip-site target, approach axis, closing axis or None, gripper)."""
+        eef = self.scene.eef()
+        return self._advance(6, (eef, DOWN, None, 1.0), eef)
+
+    def _aim(self) -> tuple[np.ndarray, np.ndarray]:
+        """The push's direction now and the closing axis: the closed fingers side by side across the
+        push (a wall push: whichever way round the hand turns least)."""
+        u = self._direction() if self.phase == "push" else self.u0
+        return u, u if self.along else _unit(np.cross(UP, u))
+
+    def _rise(self, eef: np.ndarray) -> SkillCommand | None:
+        _, closing = self._aim()
+        if eef[2] >= self.travel_z - 0.02 or self.count > MAX_PHASE_STEPS:
+            self._enter("over")
+            return None
+        return np.array([eef[0], eef[1], self.travel_z]), DOWN, closing, 1.0
+
+    def _over(self, eef: np.ndarray) -> SkillCommand | None:
+        _, closing = self._aim()
+        start = self.start_point
+        if np.linalg.norm(eef[:2] - start[:2]) < POS_TOL or self.count > MAX_PHASE_STEPS:
+            self._enter("descend")
+            return None
+        return np.array([start[0], start[1], self.travel_z]), DOWN, closing, 1.0
+
+    def _descend(self, eef: np.ndarray) -> SkillCommand | None:
+        """Onto the floor (the target lies under it: stop when standing)."""
+        _, closing = self._aim()
+        c = self.count
+        start = self.start_point
+        aligned = np.linalg.norm(eef[:2] - start[:2]) <= DESCEND_XY_TOL
+        if c == 1 or eef[2] < self.lowest - 0.001 or not aligned:
+            self.lowest, self.low_count = eef[2], 0  # a pause over the point is no stand
+        self.low_count += 1
+        standing = self.low_count > DESCEND_STALL and eef[2] < self.travel_z - 0.03
+        if standing or c > MAX_PHASE_STEPS:
+            self.mark, self.mark_count = self.scene.pos(self.goal.obj), 0
+            self._enter("push")
+            return None
+        target = start.copy()
+        if not aligned:
+            target[2] = max(eef[2], start[2])  # the arm drifts when it drops: wait over the point
+        return target, DOWN, closing, 1.0
+
+    def _push(self, eef: np.ndarray) -> SkillCommand | None:
         s = self.scene
-        eef = s.eef()
-        for _ in range(6):
-            self.count += 1
-            c = self.count
-            u = self._direction() if self.phase == "push" else self.u0
-            # the closed fingers side by side across the push (a wall push: whichever way round the hand
-            # turns least)
-            closing = u if self.along else _unit(np.cross(UP, u))
-            if self.phase == "rise":
-                if eef[2] >= self.travel_z - 0.02 or c > MAX_PHASE_STEPS:
-                    self._enter("over")
-                    continue
-                return np.array([eef[0], eef[1], self.travel_z]), DOWN, closing, 1.0
-            if self.phase == "over":
-                start = self.start_point
-                if np.linalg.norm(eef[:2] - start[:2]) < POS_TOL or c > MAX_PHASE_STEPS:
-                    self._enter("descend")
-                    continue
-                return np.array([start[0], start[1], self.travel_z]), DOWN, closing, 1.0
-            if self.phase == "descend":  # onto the floor (the target lies under it: stop when standing)
-                start = self.start_point
-                aligned = np.linalg.norm(eef[:2] - start[:2]) <= DESCEND_XY_TOL
-                if c == 1 or eef[2] < self.lowest - 0.001 or not aligned:
-                    self.lowest, self.low_count = eef[2], 0  # a pause over the point is no stand
-                self.low_count += 1
-                standing = self.low_count > DESCEND_STALL and eef[2] < self.travel_z - 0.03
-                if standing or c > MAX_PHASE_STEPS:
-                    self.mark, self.mark_count = s.pos(self.goal.obj), 0
-                    self._enter("push")
-                    continue
-                target = start.copy()
-                if not aligned:
-                    target[2] = max(eef[2], start[2])  # the arm drifts when it drops: wait over the point
-                return target, DOWN, closing, 1.0
-            if self.phase == "push":
-                pos = s.pos(self.goal.obj)
-                arrived = self.fixed_dest is not None or s.holds(self.goal)
-                if arrived and np.linalg.norm(pos[:2] - self.dest) < CENTRED:
-                    self.done = True
-                    self.back_to = eef - u * RETREAT
-                    self.back_to[2] = eef[2] + RETREAT
-                    if self.wall:  # straight up out of the dish (backing off drags it back by its wall)
-                        self.back_to = eef.copy()
-                        self.back_to[2] = s.box(self.goal.obj)[1][2] + FINGER_BELOW + CLEARANCE
-                    self._enter("back")
-                    continue
-                self.mark_count += 1
-                if np.linalg.norm(pos[:2] - self.mark[:2]) > STALL_MOVE:
-                    self.mark, self.mark_count = pos, 0
-                rel = eef[:2] - pos[:2]
-                off_line = abs(rel[0] * u[1] - rel[1] * u[0])
-                if off_line > OFF_LINE or self.mark_count > STALL_STEPS or c > MAX_PUSH_STEPS:
-                    self.attempt += 1
-                    self._start()
-                    continue
-                # on the line through the centre, at the dish's far edge: the pull of a target that
-                # far ahead of the hand beats the friction of the press (one a centimetre ahead does not)
-                target = pos + u * max(self.reach, float(rel @ u[:2]) + PUSH_LEAD)
-                target[2] = self.push_z
-                return target, DOWN, closing, 1.0
-            if self.phase == "back":  # up and away from the dish
-                return self.back_to, DOWN, None, 1.0
-            raise AssertionError(f"unknown phase {self.phase}")
-        return eef, DOWN, None, 1.0
+        u, closing = self._aim()
+        pos = s.pos(self.goal.obj)
+        arrived = self.fixed_dest is not None or s.holds(self.goal)
+        if arrived and np.linalg.norm(pos[:2] - self.dest) < CENTRED:
+            self.done = True
+            self.back_to = eef - u * RETREAT
+            self.back_to[2] = eef[2] + RETREAT
+            if self.wall:  # straight up out of the dish (backing off drags it back by its wall)
+                self.back_to = eef.copy()
+                self.back_to[2] = s.box(self.goal.obj)[1][2] + FINGER_BELOW + CLEARANCE
+            self._enter("back")
+            return None
+        self.mark_count += 1
+        if np.linalg.norm(pos[:2] - self.mark[:2]) > STALL_MOVE:
+            self.mark, self.mark_count = pos, 0
+        rel = eef[:2] - pos[:2]
+        off_line = abs(rel[0] * u[1] - rel[1] * u[0])
+        if off_line > OFF_LINE or self.mark_count > STALL_STEPS or self.count > MAX_PUSH_STEPS:
+            self.attempt += 1
+            self._start()
+            return None
+        # on the line through the centre, at the dish's far edge: the pull of a target that
+        # far ahead of the hand beats the friction of the press (one a centimetre ahead does not)
+        target = pos + u * max(self.reach, float(rel @ u[:2]) + PUSH_LEAD)
+        target[2] = self.push_z
+        return target, DOWN, closing, 1.0
+
+    def _back(self, eef: np.ndarray) -> SkillCommand | None:
+        """Up and away from the dish."""
+        return self.back_to, DOWN, None, 1.0
+
+    PHASES = {"rise": _rise, "over": _over, "descend": _descend, "push": _push, "back": _back}
 
     @property
     def finished(self) -> bool:
