@@ -41,6 +41,7 @@ import numpy as np
 from capfloor.tasksets.libero.expert.articulated import ArticulatedSkill
 from capfloor.tasksets.libero.expert.clear import CLEAR_PRESS, clearing_destination, escape_point
 from capfloor.tasksets.libero.expert.insert import InsertSkill, needs_insert
+from capfloor.tasksets.libero.expert.placement import fit_axis, slot_offset
 from capfloor.tasksets.libero.expert.planner import ARTICULATED_GOALS, SUPPORTED_GOALS, plan_goals
 from capfloor.tasksets.libero.expert.push import PushSkill, needs_push
 from capfloor.tasksets.libero.expert.scene import (
@@ -75,10 +76,7 @@ DESCEND_SPEED = 0.7
 DESCEND_XY_TOL = 0.006
 MIN_DESCEND_XY_TOL = 0.002  # ...for a top grasp whose open fingers barely clear the object (a moka pot)
 ROOM_MARGIN = 0.002  # ...which waits within its room either side less this
-FIT_MARGIN = 0.01  # a held object longer than a region's narrow side less this is turned to fit it
-FIT_TOL = 0.06  # rad: ...and lowered once turned this close
-SLOT_GAP = 0.012  # between the footprints of objects placed side by side in one region
-SLOT_MARGIN = 0.01  # an object's body origin at least this far inside the region's edge
+FIT_TOL = 0.06  # rad: a held object turned to fit its region (placement.fit_axis) is lowered once this close
 RECOVER_TOL = 0.3  # rad: a hand pointing further than this from down turns back at the start pose first
 # ...and turns about the vertical to the grasp's closing axis only once it points this close to down:
 # both turns at once from a drawer's front grasp folded the elbow onto its joint limit (the arm then
@@ -260,54 +258,6 @@ class LiberoExpert:
         a[2] = 0.0
         return a / max(np.linalg.norm(a), 1e-9)
 
-    def _slot(self) -> np.ndarray:
-        """Where in a region the held object goes, from the region's centre (``(3,)``, z 0).
-
-        Several objects going onto one region (both moka pots onto the stove) stand side by side along
-        the horizontal axis where the held object's footprint takes the least of the region, the i-th of
-        the goal's objects in the i-th place, its footprint's centre there."""
-        s, goal = self.scene, self.goal
-        shift = np.zeros(3)
-        if goal.relation != "on" or goal.target not in s.problem.object_sites_dict:
-            return shift
-        sharing = [g.obj for g in self.goals if g.relation == "on" and g.target == goal.target]
-        if len(sharing) < 2:
-            return shift
-        lo, hi = s.site_region(goal.target)
-        half = (hi - lo)[:2] / 2
-        box_lo, box_hi = s.box(goal.obj)
-        width = (box_hi - box_lo)[:2] / 2
-        k = int(np.argmin(width / half))
-        n, i = len(sharing), sharing.index(goal.obj)
-        spacing = 2 * width[k] + SLOT_GAP
-        shift[k] = float(np.clip((i - (n - 1) / 2) * spacing, -half[k] + SLOT_MARGIN, half[k] - SLOT_MARGIN))
-        # the body origin (what LIBERO's check reads) is off the footprint's centre by this much
-        shift[:2] -= ((box_lo + box_hi) / 2 - s.pos(goal.obj))[:2]
-        shift[:2] = np.clip(shift[:2], -half + SLOT_MARGIN, half - SLOT_MARGIN)
-        return shift
-
-    def _fit_axis(self) -> np.ndarray | None:
-        """The closing axis to carry the held object with into a region narrower than the object is long
-        (a book into a caddy's compartment): turned so that the object's narrow side lies along the
-        region's. None where it fits either way round. Its footprint's centre then goes to the region's."""
-        s, goal = self.scene, self.goal
-        if goal.relation != "in" or goal.target not in s.problem.object_sites_dict:
-            return None
-        site = s.sim.model.site_name2id(goal.target)
-        rot = s.d.site_xmat[site].reshape(3, 3)
-        size = np.abs(np.asarray(s.problem.object_sites_dict[goal.target].size, dtype=float))
-        narrow = min(np.argsort(np.abs(rot[2]))[:2], key=lambda k: size[k])  # of its two horizontal axes
-        horizontal, extent, _ = s.footprint(goal.obj)
-        if 2 * size[narrow] >= max(extent) + FIT_MARGIN:
-            return None
-        along = rot[:, narrow].copy()
-        along[2] = 0.0
-        along /= max(np.linalg.norm(along), 1e-9)
-        # the held object's narrow axis keeps its angle to the closing axis while it turns with the hand
-        turn = -yaw_error(s.closing_axis(), horizontal[int(np.argmin(extent))])
-        c, si = np.cos(turn), np.sin(turn)
-        return np.array([c * along[0] - si * along[1], si * along[0] + c * along[1], 0.0])
-
     def _held(self) -> bool:
         left, right = self.scene.touching(self.goal.obj)
         return left and right and self.scene.opening() > CLOSED_OPENING
@@ -431,8 +381,8 @@ class LiberoExpert:
                     self.below = eef[2] - lo[2]  # grip site over the held object's underside
                     self.obj_z0 = s.pos(self.goal.obj)[2]
                     self.lost = 0
-                    self.slot = self._slot()
-                    self.fit = self._fit_axis()
+                    self.slot = slot_offset(s, self.goal, self.goals)
+                    self.fit = fit_axis(s, self.goal)
                     dest, _ = s.goal_point(self.goal)
                     dest = dest + self.slot
                     top = s.top_along(
