@@ -41,6 +41,7 @@ import numpy as np
 from capfloor.tasksets.libero.expert.articulated import ArticulatedSkill
 from capfloor.tasksets.libero.expert.clear import CLEAR_PRESS, clearing_destination, escape_point
 from capfloor.tasksets.libero.expert.insert import InsertSkill, needs_insert
+from capfloor.tasksets.libero.expert.phases import PhaseMachine
 from capfloor.tasksets.libero.expert.placement import fit_axis, slot_offset
 from capfloor.tasksets.libero.expert.planner import ARTICULATED_GOALS, SUPPORTED_GOALS, plan_goals
 from capfloor.tasksets.libero.expert.push import PushSkill, needs_push
@@ -94,6 +95,10 @@ NOISE_SCALE = {
 }
 _DOWN = np.array([0.0, 0.0, -1.0])
 
+# A step of pick and place: the grip-site target, the wanted closing axis (None: keep) and the gripper
+# command (-1 open, +1 close).
+Command = tuple[np.ndarray, np.ndarray | None, float]
+
 
 def _clip_norm(v: np.ndarray, limit: float = 1.0) -> np.ndarray:
     n = float(np.linalg.norm(v))
@@ -111,7 +116,7 @@ def _rotate_onto(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.eye(3) + k + k @ k / (1.0 + c)
 
 
-class LiberoExpert:
+class LiberoExpert(PhaseMachine):
     """Scripted pick-and-place policy for a LIBERO env (see the module docstring).
 
     Args:
@@ -236,11 +241,6 @@ class LiberoExpert:
         self.attempt += 1
         self._enter("back_off")
 
-    def _enter(self, phase: str) -> None:
-        self.phase = phase
-        self.count = 0
-        self.history.append(phase)
-
     def _grasp_point(self) -> np.ndarray:
         s = self.scene
         return s.pos(self.goal.obj) + s.mat(self.goal.obj) @ self.grasp.point + self.jitter
@@ -286,198 +286,261 @@ class LiberoExpert:
 
     # --- the phase machine ---
 
-    def _plan(self) -> tuple[np.ndarray, np.ndarray | None, float]:
+    def _plan(self) -> Command:
         """Advance the phases; return the grip-site target, the wanted closing axis (None: keep) and the
         gripper command (-1 open, +1 close)."""
-        s = self.scene
-        eef = s.eef()
         if self.skill is not None:
             return self._plan_skill()
-        for _ in range(12):  # phase changes within one step (bounded: each branch either returns or moves on)
-            self.count += 1
-            c = self.count
-            if self.phase == "recover":  # towards the start pose, turning the hand down on the way
-                down = float(s.eef_mat()[:, 2] @ _DOWN) > np.cos(YAW_TOL)
-                if down and abs(yaw_error(s.closing_axis(), self._grasp_axis())) < 2 * YAW_TOL:
-                    self._set_pick_z()
-                    self._enter("rise")
-                    continue
-                if np.linalg.norm(eef - self.home) < 0.04 or c > 50:
-                    self._enter("turn")
-                    continue
-                pitched = float(s.eef_mat()[:, 2] @ _DOWN) > np.cos(YAW_AFTER)
-                return self.home, self._grasp_axis() if pitched else s.closing_axis(), self._shape()
-            if self.phase == "turn":  # ...and turns it down there
-                down = float(s.eef_mat()[:, 2] @ _DOWN) > np.cos(YAW_TOL)
-                if (down and abs(yaw_error(s.closing_axis(), self._grasp_axis())) < 2 * YAW_TOL) or c > 40:
-                    self._set_pick_z()
-                    self._enter("rise")
-                    continue
-                return self.home, self._grasp_axis(), self._shape()
-            if self.phase == "rise":
-                if eef[2] >= self.pick_z - 0.02 or c > 40:
-                    self._enter("over")
-                    continue
-                return np.array([eef[0], eef[1], self.pick_z]), self._grasp_axis(), self._shape()
-            if self.phase == "over":
-                grasp = self._reach_point()
-                yaw = abs(yaw_error(s.closing_axis(), self._grasp_axis()))
-                # after a drawer's front grasp the hand turns back to pointing down before it descends
-                down = float(s.eef_mat()[:, 2] @ _DOWN) > np.cos(YAW_TOL)
-                if (np.linalg.norm(eef[:2] - grasp[:2]) < 0.01 and yaw < YAW_TOL and down) or c > 80:
-                    self._enter("descend" if self.grasp.entry is None else "lower_in")
-                    continue
-                return np.array([grasp[0], grasp[1], self.pick_z]), self._grasp_axis(), self._shape()
-            if self.phase == "lower_in":  # a grasp under an overhang: down beside it, out of the rim
-                entry = self._entry_point()
-                if np.linalg.norm(eef - entry) < POS_TOL or c > 50:
-                    self._enter("slide")
-                    continue
-                target = entry.copy()
-                if np.linalg.norm(eef[:2] - entry[:2]) > DESCEND_XY_TOL:
-                    target[2] = max(eef[2], entry[2])
-                return target, self._grasp_axis(), self._shape()
-            if self.phase == "slide":  # ...in over the rim, fingertips just above it
-                over = self._grasp_point()
-                over[2] = self._entry_point()[2]
-                if np.linalg.norm(eef - over) < POS_TOL or c > 40:
-                    self._enter("descend")
-                    continue
-                return over, self._grasp_axis(), self._shape()
-            if self.phase == "descend":
-                grasp = self._grasp_point()
-                if np.linalg.norm(eef[:2] - grasp[:2]) > 0.03:
-                    self._enter("over")
-                    continue
-                over = np.linalg.norm(eef[:2] - grasp[:2]) <= self.descend_tol
-                if c == 1 or not over:
-                    self.descend_from, self.descend_count = eef[2], 0  # window restarts while paused
-                self.descend_count += 1
-                stalled = False
-                if self.descend_count > 5:  # blocked on the way down
-                    stalled = self.descend_from - eef[2] < 0.002
-                    self.descend_from, self.descend_count = eef[2], 0
-                if stalled and eef[2] - grasp[2] > 0.015:
-                    self._fail()
-                    continue
-                if np.linalg.norm(eef - grasp) < POS_TOL or stalled or c > 50:
-                    self.close_at = eef.copy()
-                    self._enter("close")
-                    continue
-                # The arm drifts sideways when it drops fast: pause the descent until it is back over
-                # the grasp point (close to a rim or a drawer wall a centimetre matters).
-                target = grasp.copy()
-                if not over:
-                    target[2] = max(eef[2], grasp[2])
-                return target, self._grasp_axis(), self._shape()
-            if self.phase == "close":
-                if c > CLOSE_STEPS:
-                    if not self._held():
-                        self._fail()
-                        continue
-                    self.grasp_eef = eef.copy()
-                    self.offset = s.pos(self.goal.obj) - eef  # held object's centre relative to the grip site
-                    lo, _ = s.box(self.goal.obj)
-                    self.below = eef[2] - lo[2]  # grip site over the held object's underside
-                    self.obj_z0 = s.pos(self.goal.obj)[2]
-                    self.lost = 0
-                    self.slot = slot_offset(s, self.goal, self.goals)
-                    self.fit = fit_axis(s, self.goal)
-                    dest, _ = s.goal_point(self.goal)
-                    dest = dest + self.slot
-                    top = s.top_along(
-                        s.pos(self.goal.obj), dest, exclude=(self.goal.obj,), half_width=CORRIDOR
-                    )
-                    carry = max(top + CLEARANCE + self.below, eef[2] + 0.08) + self.travel_extra
-                    self.carry_z = min(carry, eef[2] + TRAVEL_CAP)
-                    # something hanging over it (an opened drawer): slide it out from under first
-                    escape = escape_point(s, self.goal.obj, self.carry_z - eef[2])
-                    self.escape, self.escape_rise = escape if escape is not None else (None, 0.0)
-                    self._enter("lift")
-                    continue
-                return self.close_at, None, 1.0
-            if self.phase == "lift" and self.escape is not None:  # out from under, just off the table
-                target = np.array([*(eef[:2] + self.escape - s.pos(self.goal.obj)[:2]), 0.0])
-                target[2] = self.grasp_eef[2] + self.escape_rise
-                if np.linalg.norm(s.pos(self.goal.obj)[:2] - self.escape) < POS_TOL or c > 40:
-                    self.escape = None
-                    self.grasp_eef = eef.copy()
-                    self.obj_z0 = s.pos(self.goal.obj)[2]
-                    self.count = 0
-                    continue
-                if self._lost():
-                    self._fail()
-                    continue
-                return target, None, 1.0
-            if self.phase == "lift":
-                rose = eef[2] - self.grasp_eef[2]
-                slipping = rose > 0.03 and (s.pos(self.goal.obj)[2] - self.obj_z0) < 0.5 * rose
-                if slipping or self._lost():
-                    self._fail()
-                    continue
-                if eef[2] >= self.carry_z - 0.015 or c > 60:
-                    self._enter("carry")
-                    continue
-                return np.array([self.grasp_eef[0], self.grasp_eef[1], self.carry_z]), None, 1.0
-            if self.phase in ("carry", "lower"):
-                if self._lost():
-                    self._fail()
-                    continue
-                dest, release = s.goal_point(self.goal)
-                if self.fit is not None:  # the footprint's centre (it turns with the hand) on the region's
-                    self.slot[:2] = s.pos(self.goal.obj)[:2] - s.footprint(self.goal.obj)[2]
-                dest = dest + self.slot
-                offset = s.pos(self.goal.obj) - eef
-                target_xy = dest[:2] - offset[:2]
-                if self.phase == "carry":
-                    turned = self.fit is None or abs(yaw_error(s.closing_axis(), self.fit)) < FIT_TOL
-                    if (np.linalg.norm(eef[:2] - target_xy) < 0.008 and turned) or c > 90:
-                        self._enter("lower")
-                        continue
-                    return np.array([target_xy[0], target_xy[1], self.carry_z]), self.fit, 1.0
-                lo, _ = s.box(self.goal.obj)
-                target = np.array([target_xy[0], target_xy[1], eef[2] + release - lo[2]])
-                if c % 5 == 1:
-                    stalled = c > 1 and self.lower_from - eef[2] < 0.002  # set down on something
-                    self.lower_from = eef[2]
-                else:
-                    stalled = False
-                if abs(lo[2] - release) < POS_TOL or stalled or c > 50:
-                    self.release_eef = eef.copy()
-                    self._enter("open")
-                    continue
-                return target, self.fit, 1.0
-            if self.phase == "open":
-                if c > OPEN_STEPS:
-                    self._enter("retreat")
-                    continue
-                return self.release_eef, None, -1.0
-            if self.phase == "retreat":
-                up = self.release_eef[2] + 0.08
-                if (eef[2] >= up - 0.015 and c > SETTLE_STEPS) or c > 50:
-                    # Still here: either this predicate holds and another does not (a two-object goal:
-                    # go on to the first that does not), or it did not hold (the object bounced off):
-                    # pick the same object up again.
-                    following = self._next_goal() if s.holds(self.goal) else None
-                    if following is not None:
-                        self._take(following)
-                        if self.skill is not None:
-                            return self._plan()
-                    else:
-                        self.attempt += 1
-                        self._start_attempt()
-                    continue
-                return np.array([self.release_eef[0], self.release_eef[1], up]), None, -1.0
-            if self.phase == "back_off":
-                if c > OPEN_STEPS + 12:
-                    self._start_attempt()
-                    continue
-                target = eef.copy() if c <= OPEN_STEPS else np.array([eef[0], eef[1], eef[2] + 0.05])
-                return target, None, -1.0
-            raise AssertionError(f"unknown phase {self.phase}")
-        return eef, None, -1.0
+        eef = self.scene.eef()
+        # phase changes within one step (bounded: each phase either returns or moves on)
+        return self._advance(12, (eef, None, -1.0), eef)
 
-    def _plan_skill(self) -> tuple[np.ndarray, np.ndarray | None, float]:
+    def _pointing_down(self, tol: float) -> bool:
+        return float(self.scene.eef_mat()[:, 2] @ _DOWN) > np.cos(tol)
+
+    def _turned_to_grasp(self) -> bool:
+        """The hand points down, its closing axis along the grasp's."""
+        yaw = yaw_error(self.scene.closing_axis(), self._grasp_axis())
+        return self._pointing_down(YAW_TOL) and abs(yaw) < 2 * YAW_TOL
+
+    def _recover(self, eef: np.ndarray) -> Command | None:
+        """Towards the start pose, turning the hand down on the way."""
+        if self._turned_to_grasp():
+            self._set_pick_z()
+            self._enter("rise")
+            return None
+        if np.linalg.norm(eef - self.home) < 0.04 or self.count > 50:
+            self._enter("turn")
+            return None
+        pitched = self._pointing_down(YAW_AFTER)
+        return self.home, self._grasp_axis() if pitched else self.scene.closing_axis(), self._shape()
+
+    def _turn(self, eef: np.ndarray) -> Command | None:
+        """...and turns it down there."""
+        if self._turned_to_grasp() or self.count > 40:
+            self._set_pick_z()
+            self._enter("rise")
+            return None
+        return self.home, self._grasp_axis(), self._shape()
+
+    def _rise(self, eef: np.ndarray) -> Command | None:
+        if eef[2] >= self.pick_z - 0.02 or self.count > 40:
+            self._enter("over")
+            return None
+        return np.array([eef[0], eef[1], self.pick_z]), self._grasp_axis(), self._shape()
+
+    def _over(self, eef: np.ndarray) -> Command | None:
+        grasp = self._reach_point()
+        yaw = abs(yaw_error(self.scene.closing_axis(), self._grasp_axis()))
+        # after a drawer's front grasp the hand turns back to pointing down before it descends
+        down = self._pointing_down(YAW_TOL)
+        if (np.linalg.norm(eef[:2] - grasp[:2]) < 0.01 and yaw < YAW_TOL and down) or self.count > 80:
+            self._enter("descend" if self.grasp.entry is None else "lower_in")
+            return None
+        return np.array([grasp[0], grasp[1], self.pick_z]), self._grasp_axis(), self._shape()
+
+    def _lower_in(self, eef: np.ndarray) -> Command | None:
+        """A grasp under an overhang: down beside it, out of the rim."""
+        entry = self._entry_point()
+        if np.linalg.norm(eef - entry) < POS_TOL or self.count > 50:
+            self._enter("slide")
+            return None
+        target = entry.copy()
+        if np.linalg.norm(eef[:2] - entry[:2]) > DESCEND_XY_TOL:
+            target[2] = max(eef[2], entry[2])
+        return target, self._grasp_axis(), self._shape()
+
+    def _slide(self, eef: np.ndarray) -> Command | None:
+        """...in over the rim, fingertips just above it."""
+        over = self._grasp_point()
+        over[2] = self._entry_point()[2]
+        if np.linalg.norm(eef - over) < POS_TOL or self.count > 40:
+            self._enter("descend")
+            return None
+        return over, self._grasp_axis(), self._shape()
+
+    def _descend(self, eef: np.ndarray) -> Command | None:
+        c = self.count
+        grasp = self._grasp_point()
+        if np.linalg.norm(eef[:2] - grasp[:2]) > 0.03:
+            self._enter("over")
+            return None
+        over = np.linalg.norm(eef[:2] - grasp[:2]) <= self.descend_tol
+        if c == 1 or not over:
+            self.descend_from, self.descend_count = eef[2], 0  # window restarts while paused
+        self.descend_count += 1
+        stalled = False
+        if self.descend_count > 5:  # blocked on the way down
+            stalled = self.descend_from - eef[2] < 0.002
+            self.descend_from, self.descend_count = eef[2], 0
+        if stalled and eef[2] - grasp[2] > 0.015:
+            self._fail()
+            return None
+        if np.linalg.norm(eef - grasp) < POS_TOL or stalled or c > 50:
+            self.close_at = eef.copy()
+            self._enter("close")
+            return None
+        # The arm drifts sideways when it drops fast: pause the descent until it is back over
+        # the grasp point (close to a rim or a drawer wall a centimetre matters).
+        target = grasp.copy()
+        if not over:
+            target[2] = max(eef[2], grasp[2])
+        return target, self._grasp_axis(), self._shape()
+
+    def _close(self, eef: np.ndarray) -> Command | None:
+        if self.count <= CLOSE_STEPS:
+            return self.close_at, None, 1.0
+        if not self._held():
+            self._fail()
+            return None
+        self._grasped(eef)
+        self._enter("lift")
+        return None
+
+    def _grasped(self, eef: np.ndarray) -> None:
+        """Note where the held object sits in the hand, and plan its carry: the slot and the turn it
+        goes to the goal with, the travel height over the corridor there, and a slide out from under
+        anything hanging over it."""
+        s, obj = self.scene, self.goal.obj
+        self.grasp_eef = eef.copy()
+        self.offset = s.pos(obj) - eef  # held object's centre relative to the grip site
+        lo, _ = s.box(obj)
+        self.below = eef[2] - lo[2]  # grip site over the held object's underside
+        self.obj_z0 = s.pos(obj)[2]
+        self.lost = 0
+        self.slot = slot_offset(s, self.goal, self.goals)
+        self.fit = fit_axis(s, self.goal)
+        dest, _ = s.goal_point(self.goal)
+        dest = dest + self.slot
+        top = s.top_along(s.pos(obj), dest, exclude=(obj,), half_width=CORRIDOR)
+        carry = max(top + CLEARANCE + self.below, eef[2] + 0.08) + self.travel_extra
+        self.carry_z = min(carry, eef[2] + TRAVEL_CAP)
+        # something hanging over it (an opened drawer): slide it out from under first
+        escape = escape_point(s, obj, self.carry_z - eef[2])
+        self.escape, self.escape_rise = escape if escape is not None else (None, 0.0)
+
+    def _lift(self, eef: np.ndarray) -> Command | None:
+        if self.escape is not None:
+            return self._slide_out(eef)
+        s = self.scene
+        rose = eef[2] - self.grasp_eef[2]
+        slipping = rose > 0.03 and (s.pos(self.goal.obj)[2] - self.obj_z0) < 0.5 * rose
+        if slipping or self._lost():
+            self._fail()
+            return None
+        if eef[2] >= self.carry_z - 0.015 or self.count > 60:
+            self._enter("carry")
+            return None
+        return np.array([self.grasp_eef[0], self.grasp_eef[1], self.carry_z]), None, 1.0
+
+    def _slide_out(self, eef: np.ndarray) -> Command | None:
+        """The lift's start under an overhang: out from under it, just off the table; then the lift
+        starts over."""
+        pos = self.scene.pos(self.goal.obj)
+        target = np.array([*(eef[:2] + self.escape - pos[:2]), 0.0])
+        target[2] = self.grasp_eef[2] + self.escape_rise
+        if np.linalg.norm(pos[:2] - self.escape) < POS_TOL or self.count > 40:
+            self.escape = None
+            self.grasp_eef = eef.copy()
+            self.obj_z0 = pos[2]
+            self.count = 0
+            return None
+        if self._lost():
+            self._fail()
+            return None
+        return target, None, 1.0
+
+    def _goal_xy(self, eef: np.ndarray) -> tuple[np.ndarray, float]:
+        """Where the grip site goes over the goal ``(2,)`` (the held object's centre over its slot),
+        and the height the object's underside is released at."""
+        s, obj = self.scene, self.goal.obj
+        dest, release = s.goal_point(self.goal)
+        if self.fit is not None:  # the footprint's centre (it turns with the hand) on the region's
+            self.slot[:2] = s.pos(obj)[:2] - s.footprint(obj)[2]
+        dest = dest + self.slot
+        offset = s.pos(obj) - eef
+        return dest[:2] - offset[:2], release
+
+    def _carry(self, eef: np.ndarray) -> Command | None:
+        if self._lost():
+            self._fail()
+            return None
+        target_xy, _ = self._goal_xy(eef)
+        turned = self.fit is None or abs(yaw_error(self.scene.closing_axis(), self.fit)) < FIT_TOL
+        if (np.linalg.norm(eef[:2] - target_xy) < 0.008 and turned) or self.count > 90:
+            self._enter("lower")
+            return None
+        return np.array([target_xy[0], target_xy[1], self.carry_z]), self.fit, 1.0
+
+    def _lower(self, eef: np.ndarray) -> Command | None:
+        if self._lost():
+            self._fail()
+            return None
+        c = self.count
+        target_xy, release = self._goal_xy(eef)
+        lo, _ = self.scene.box(self.goal.obj)
+        target = np.array([target_xy[0], target_xy[1], eef[2] + release - lo[2]])
+        if c % 5 == 1:
+            stalled = c > 1 and self.lower_from - eef[2] < 0.002  # set down on something
+            self.lower_from = eef[2]
+        else:
+            stalled = False
+        if abs(lo[2] - release) < POS_TOL or stalled or c > 50:
+            self.release_eef = eef.copy()
+            self._enter("open")
+            return None
+        return target, self.fit, 1.0
+
+    def _open(self, eef: np.ndarray) -> Command | None:
+        if self.count > OPEN_STEPS:
+            self._enter("retreat")
+            return None
+        return self.release_eef, None, -1.0
+
+    def _retreat(self, eef: np.ndarray) -> Command | None:
+        up = self.release_eef[2] + 0.08
+        if (eef[2] >= up - 0.015 and self.count > SETTLE_STEPS) or self.count > 50:
+            # Still here: either this predicate holds and another does not (a two-object goal:
+            # go on to the first that does not), or it did not hold (the object bounced off):
+            # pick the same object up again.
+            following = self._next_goal() if self.scene.holds(self.goal) else None
+            if following is not None:
+                self._take(following)
+                if self.skill is not None:
+                    return self._plan()
+            else:
+                self.attempt += 1
+                self._start_attempt()
+            return None
+        return np.array([self.release_eef[0], self.release_eef[1], up]), None, -1.0
+
+    def _back_off(self, eef: np.ndarray) -> Command | None:
+        """After a failed attempt: open, rise, and pick again."""
+        c = self.count
+        if c > OPEN_STEPS + 12:
+            self._start_attempt()
+            return None
+        target = eef.copy() if c <= OPEN_STEPS else np.array([eef[0], eef[1], eef[2] + 0.05])
+        return target, None, -1.0
+
+    PHASES = {
+        "recover": _recover,
+        "turn": _turn,
+        "rise": _rise,
+        "over": _over,
+        "lower_in": _lower_in,
+        "slide": _slide,
+        "descend": _descend,
+        "close": _close,
+        "lift": _lift,
+        "carry": _carry,
+        "lower": _lower,
+        "open": _open,
+        "retreat": _retreat,
+        "back_off": _back_off,
+    }
+
+    def _plan_skill(self) -> Command:
         """The skill's step; once it has backed away, the next subgoal's."""
         if self.skill.finished:
             following = self._next_goal()
