@@ -31,6 +31,39 @@ def test_yaw_error_treats_the_two_finger_directions_alike():
     assert scene_module.yaw_error(-x, np.array([1.0, -1.0, 0.0]) / np.sqrt(2)) == pytest.approx(-np.pi / 4)
 
 
+def test_a_phase_machine_steps_each_phase_it_moves_to_within_one_step():
+    phases = importlib.import_module("capfloor.tasksets.libero.expert.phases")
+
+    class Counter(phases.PhaseMachine):
+        """Waits two steps in "wait", then moves to "go", which answers at once; "loop" never answers."""
+
+        def _wait(self, tag):
+            if self.count > 2:
+                self._enter("go")
+                return None
+            return "waiting", tag
+
+        def _go(self, tag):
+            return "going", tag, self.count
+
+        def _loop(self, tag):
+            self._enter("loop")
+
+        PHASES = {"wait": _wait, "go": _go, "loop": _loop}
+
+    machine = Counter()
+    machine.history = []
+    machine._enter("wait")
+    steps = [machine._advance(4, None, k) for k in range(3)]
+    assert steps == [("waiting", 0), ("waiting", 1), ("going", 2, 1)]  # "go" stepped in the third step
+    assert machine.history == ["wait", "go"]
+    machine._enter("loop")
+    assert machine._advance(3, "idle", 0) == "idle" and machine.history[-4:] == ["loop"] * 4
+    machine._enter("nowhere")
+    with pytest.raises(AssertionError, match="unknown phase nowhere"):
+        machine._advance(1, None)
+
+
 def _run(env, expert, task) -> tuple[bool, int]:
     expert.reset()
     for step in range(1, task.max_steps + 1):
