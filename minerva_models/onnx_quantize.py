@@ -362,28 +362,13 @@ def quantize_export(
 ) -> Path:
     """Write the int8 version of the fp32 export ``src`` into ``out`` (replacing it); see the module
     docstring. ``seed``: the flow head's calibration noise. Returns ``out``."""
-    import onnx
-    import onnxruntime
-
-    from minerva_models.config import MinervaConfig
     from minerva_models.onnx_policy import MANIFEST
 
     settings = settings or QuantizeSettings()
     src, out = Path(src), Path(out)
-    try:
-        manifest = json.loads((src / MANIFEST).read_text())
-    except (OSError, ValueError) as exc:
-        raise MinervaError(f"{str(src)!r} is not an ONNX export ({exc}; export with --format onnx)") from None
-    if "quantization" in manifest:
-        raise MinervaError(f"{str(src)!r} is already quantized (quantize the fp32 export)")
-    cfg = MinervaConfig.from_dict(manifest["config"])
-    size = int(manifest.get("input_size", cfg.image_size))
-    calibration.check(cfg, size)
+    manifest, cfg = _fp32_manifest(src)
+    calibration.check(cfg, int(manifest.get("input_size", cfg.image_size)))
     graphs = manifest["graphs"]
-    n, t = len(calibration), cfg.n_obs_steps
-    frames = calibration.images.reshape(n * t, *calibration.images.shape[2:])  # (N*T, V, 3, S, S)
-    frame_tasks = np.repeat(calibration.task_index, t)  # (N*T,)
-    records: dict[str, Any] = {}
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=".quantize-", dir=out.parent))
     work = Path(tempfile.mkdtemp(prefix="minerva-quantize-"))
@@ -392,56 +377,9 @@ def quantize_export(
             for key in ("file", "task_tables"):
                 if key in graph:
                     shutil.copy2(src / graph[key], tmp / graph[key])
-        frame_batches = _batches(n * t, settings.batch)
-        encode_feeds = [{"images": frames[s], "task_index": frame_tasks[s]} for s in frame_batches]
-        features = _fp32_outputs(src, graphs["encode"], encode_feeds)  # (N*T, V, F)
-        features = features.reshape(n, t, *features.shape[1:])
-        chunk_feeds = []
-        rng = np.random.default_rng(seed)
-        for s in _batches(n, settings.batch):
-            feed = {
-                "features": features[s],
-                "state": calibration.state[s],
-                "task_index": calibration.task_index[s],
-            }
-            if cfg.head == "flow":
-                shape = (len(feed["features"]), cfg.chunk_size, cfg.action_dim)
-                feed["noise"] = (rng.standard_normal(shape) * cfg.noise_temperature).astype(np.float32)
-                feed["inpaint_target"] = feed["inpaint_weight"] = np.zeros(shape, np.float32)
-            chunk_feeds.append(feed)
-        for name, feeds in (("encode", encode_feeds), ("chunk", chunk_feeds)):
-            path = src / graphs[name]["file"]
-            exclude = []
-            if name == "chunk" and settings.head_output_fp32:
-                exclude = head_output_nodes(onnx.load(str(path)))
-            ranges = _calibrate(path, _Feeds(feeds), work)
-            records[name] = {"fp32_nodes": list(exclude)}
-            if name == "chunk" and settings.sensitive_fp32:
-                kept, measured = _sensitive_nodes(path, feeds, ranges, settings, exclude, work)
-                exclude = exclude + kept
-                records[name] = {"fp32_nodes": exclude, "sensitivity": measured}
-            _quantize(path, tmp / graphs[name]["file"], ranges, settings, exclude, work)
-        if "encode_task" in graphs:
-            records["encode_task"] = _quantize_task_graph(
-                src, graphs["encode_task"], tmp, frames, frame_tasks, settings, work
-            )
-        manifest["quantization"] = {
-            "precision": "int8",
-            "format": "QDQ",
-            "calibration": {
-                "method": "MinMax",
-                "windows": n,
-                "frames": n * t,
-                "tasks": int(len(np.unique(calibration.task_index))),
-                "source": calibration.source,
-                "flow_noise_seed": seed if cfg.head == "flow" else None,
-            },
-            "settings": settings.to_dict(),
-            "quantized_ops": list(QUANTIZED_OPS),
-            "fp32_ops": "every op but " + ", ".join(QUANTIZED_OPS),
-            "graphs": records,
-            "onnxruntime": onnxruntime.__version__,
-        }
+        feeds = _calibration_feeds(src, graphs, cfg, calibration, settings, seed)
+        records = _quantize_graphs(src, graphs, feeds, settings, tmp, work)
+        manifest["quantization"] = _quantization_record(cfg, calibration, settings, records, seed)
         (tmp / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
         if out.exists():
             shutil.rmtree(out)
@@ -451,3 +389,110 @@ def quantize_export(
         if tmp.exists():
             shutil.rmtree(tmp)
     return out
+
+
+def _fp32_manifest(src: Path) -> tuple[dict[str, Any], Any]:
+    """The fp32 export's manifest and its :class:`MinervaConfig`; a one-line error for anything else."""
+    from minerva_models.config import MinervaConfig
+    from minerva_models.onnx_policy import MANIFEST
+
+    try:
+        manifest = json.loads((src / MANIFEST).read_text())
+    except (OSError, ValueError) as exc:
+        raise MinervaError(f"{str(src)!r} is not an ONNX export ({exc}; export with --format onnx)") from None
+    if "quantization" in manifest:
+        raise MinervaError(f"{str(src)!r} is already quantized (quantize the fp32 export)")
+    return manifest, MinervaConfig.from_dict(manifest["config"])
+
+
+@dataclass
+class _CalibrationFeeds:
+    """The calibration set as each graph takes it: ``encode`` and ``chunk`` feed batches, and the
+    frames (N*T, V, 3, S, S) with their task ids (N*T,) for ``encode_task``."""
+
+    encode: list[dict[str, np.ndarray]]
+    chunk: list[dict[str, np.ndarray]]
+    frames: np.ndarray
+    frame_tasks: np.ndarray
+
+
+def _calibration_feeds(
+    src: Path, graphs: dict, cfg, calibration: CalibrationSet, settings: QuantizeSettings, seed: int
+) -> _CalibrationFeeds:
+    """The encoder's feeds are the calibration frames; the chunk graph's are the fp32 encoder's features
+    of them, with their raw states and task ids (flow: initial noise, inpainting weight 0)."""
+    n, t = len(calibration), cfg.n_obs_steps
+    frames = calibration.images.reshape(n * t, *calibration.images.shape[2:])  # (N*T, V, 3, S, S)
+    frame_tasks = np.repeat(calibration.task_index, t)  # (N*T,)
+    encode_feeds = [
+        {"images": frames[s], "task_index": frame_tasks[s]} for s in _batches(n * t, settings.batch)
+    ]
+    features = _fp32_outputs(src, graphs["encode"], encode_feeds)  # (N*T, V, F)
+    features = features.reshape(n, t, *features.shape[1:])  # (N, T, V, F)
+    chunk_feeds = []
+    rng = np.random.default_rng(seed)
+    for s in _batches(n, settings.batch):
+        feed = {
+            "features": features[s],
+            "state": calibration.state[s],
+            "task_index": calibration.task_index[s],
+        }
+        if cfg.head == "flow":
+            shape = (len(feed["features"]), cfg.chunk_size, cfg.action_dim)
+            feed["noise"] = (rng.standard_normal(shape) * cfg.noise_temperature).astype(np.float32)
+            feed["inpaint_target"] = feed["inpaint_weight"] = np.zeros(shape, np.float32)
+        chunk_feeds.append(feed)
+    return _CalibrationFeeds(encode_feeds, chunk_feeds, frames, frame_tasks)
+
+
+def _quantize_graphs(
+    src: Path, graphs: dict, feeds: _CalibrationFeeds, settings: QuantizeSettings, dst: Path, work: Path
+) -> dict[str, Any]:
+    """Calibrate and quantize every graph of ``src`` into ``dst``; returns each graph's record (which
+    nodes stayed fp32, and the head's measured sensitivity)."""
+    import onnx
+
+    records: dict[str, Any] = {}
+    for name, graph_feeds in (("encode", feeds.encode), ("chunk", feeds.chunk)):
+        path = src / graphs[name]["file"]
+        exclude = []
+        if name == "chunk" and settings.head_output_fp32:
+            exclude = head_output_nodes(onnx.load(str(path)))
+        ranges = _calibrate(path, _Feeds(graph_feeds), work)
+        records[name] = {"fp32_nodes": list(exclude)}
+        if name == "chunk" and settings.sensitive_fp32:
+            kept, measured = _sensitive_nodes(path, graph_feeds, ranges, settings, exclude, work)
+            exclude = exclude + kept
+            records[name] = {"fp32_nodes": exclude, "sensitivity": measured}
+        _quantize(path, dst / graphs[name]["file"], ranges, settings, exclude, work)
+    if "encode_task" in graphs:
+        records["encode_task"] = _quantize_task_graph(
+            src, graphs["encode_task"], dst, feeds.frames, feeds.frame_tasks, settings, work
+        )
+    return records
+
+
+def _quantization_record(
+    cfg, calibration: CalibrationSet, settings: QuantizeSettings, records: dict[str, Any], seed: int
+) -> dict[str, Any]:
+    """The int8 manifest's ``quantization``: the calibration set, the settings and each graph's record."""
+    import onnxruntime
+
+    n = len(calibration)
+    return {
+        "precision": "int8",
+        "format": "QDQ",
+        "calibration": {
+            "method": "MinMax",
+            "windows": n,
+            "frames": n * cfg.n_obs_steps,
+            "tasks": int(len(np.unique(calibration.task_index))),
+            "source": calibration.source,
+            "flow_noise_seed": seed if cfg.head == "flow" else None,
+        },
+        "settings": settings.to_dict(),
+        "quantized_ops": list(QUANTIZED_OPS),
+        "fp32_ops": "every op but " + ", ".join(QUANTIZED_OPS),
+        "graphs": records,
+        "onnxruntime": onnxruntime.__version__,
+    }
