@@ -49,7 +49,9 @@ QuantizeLinear (2.4 ms): 5.6 ms of kernels against 3.5.
 
 from __future__ import annotations
 
+import contextlib
 import json
+import logging
 import shutil
 import tempfile
 from dataclasses import asdict, dataclass
@@ -278,19 +280,39 @@ def _quantize(model, out: Path, ranges, settings: QuantizeSettings, exclude: lis
 
     cache = work / f"{out.stem}.ranges.json"
     save_tensors_data(ranges, cache)
-    quantize_static(
-        model,
-        out,
-        calibration_data_reader=None,  # the ranges come from the cache written above
-        quant_format=QuantFormat.QDQ,
-        op_types_to_quantize=list(QUANTIZED_OPS),
-        per_channel=settings.per_channel,
-        activation_type=getattr(QuantType, _TYPES[settings.activation_type]),
-        weight_type=getattr(QuantType, _TYPES[settings.weight_type]),
-        nodes_to_exclude=exclude,
-        calibrate_method=CalibrationMethod.MinMax,
-        calibration_cache_path=cache,
-    )
+    with _without_preprocessing_advice():
+        quantize_static(
+            model,
+            out,
+            calibration_data_reader=None,  # the ranges come from the cache written above
+            quant_format=QuantFormat.QDQ,
+            op_types_to_quantize=list(QUANTIZED_OPS),
+            per_channel=settings.per_channel,
+            activation_type=getattr(QuantType, _TYPES[settings.activation_type]),
+            weight_type=getattr(QuantType, _TYPES[settings.weight_type]),
+            nodes_to_exclude=exclude,
+            calibrate_method=CalibrationMethod.MinMax,
+            calibration_cache_path=cache,
+        )
+
+
+class _PreprocessingAdvice(logging.Filter):
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not str(record.msg).startswith("Please consider")
+
+
+@contextlib.contextmanager
+def _without_preprocessing_advice():
+    """``quantize_static`` logs two root-logger warnings per graph advising ONNX Runtime's
+    pre-processing (shape inference and graph optimisation), 88 lines for a 20-task tabletop export. The
+    exported graphs carry their shapes, and sessions optimise them on load, so the advice is dropped
+    while it runs."""
+    advice = _PreprocessingAdvice()
+    logging.getLogger().addFilter(advice)
+    try:
+        yield
+    finally:
+        logging.getLogger().removeFilter(advice)
 
 
 def _with_initializers(model, values: dict[str, np.ndarray]):
