@@ -227,11 +227,7 @@ def export_onnx_policy(
     ``task_graph``: also write ``encode_task.onnx`` and its table (see :func:`_task_graph`), the
     faster encoder that :class:`OnnxPolicy` runs when a batch holds one task (1.4x at one thread on
     the 0.54M; ``benchmarks/latency.py``)."""
-    import numpy as np
-    import torch
-
-    from minerva_models.onnx_policy import MANIFEST, MANIFEST_VERSION
-    from minerva_models.policy import ACTION, OBS_STATE
+    from minerva_models.onnx_policy import MANIFEST
 
     extra = dict(extra or {})
     cfg = policy.config
@@ -242,18 +238,7 @@ def export_onnx_policy(
     tmp = Path(tempfile.mkdtemp(prefix=".export-", dir=out.parent))
     try:
         encode, chunk = _graphs(policy)
-        b = 2  # traced batch; the batch axis is dynamic
-        t, v, f = cfg.n_obs_steps, cfg.n_views, cfg.view_feature_dim
-        images = torch.randint(0, 256, (b, v, 3, size, size), dtype=torch.uint8)
-        task = torch.zeros(b, dtype=torch.long)
-        feats = torch.randn(b, t, v, f)
-        state = torch.randn(b, t, cfg.state_dim)
-        x0 = torch.randn(b, cfg.chunk_size, cfg.action_dim)
-        chunk_in = ["features", "state", "task_index"]
-        chunk_args: tuple = (feats, state, task)
-        if cfg.head == "flow":  # RTC's inpainting is part of the one flow graph (weight 0: plain sampling)
-            chunk_in += ["noise", "inpaint_target", "inpaint_weight"]
-            chunk_args += (x0, x0.clone(), torch.rand_like(x0))
+        images, task, chunk_in, chunk_args = _trace_inputs(cfg, size)
         graphs = {
             "encode": {"file": "encode.onnx", "inputs": ["images", "task_index"], "outputs": ["features"]},
             "chunk": {"file": "chunk.onnx", "inputs": chunk_in, "outputs": ["action", "action_normalized"]},
@@ -261,39 +246,8 @@ def export_onnx_policy(
         _export_graph(encode, (images, task), graphs["encode"], tmp)
         _export_graph(chunk, chunk_args, graphs["chunk"], tmp)
         if task_graph:
-            folded, tables = _task_graph(policy)
-            graphs["encode_task"] = {
-                "file": "encode_task.onnx",
-                "inputs": ["images"],
-                "outputs": ["features"],
-                "task_tables": "encode_task.npz",
-            }
-            task0 = {name: table[0] for name, table in tables.items()}
-            graph = {**graphs["encode_task"], "inputs": ["images", *tables]}
-            weights = [torch.from_numpy(v) for v in task0.values()]
-            # forward(images, folded): the batch axis of the images only; the weights' shapes are fixed
-            batch = torch.export.Dim("batch", min=1, max=4096)
-            shapes = {"images": {0: batch}, "folded": [None] * len(weights)}
-            _export_graph(folded, (images, weights), graph, tmp, dynamic_shapes=shapes)
-            _inputs_to_initializers(tmp / graph["file"], task0)
-            np.savez(tmp / graphs["encode_task"]["task_tables"], **tables)
-        manifest = {
-            "format": "minerva-onnx",
-            "manifest_version": MANIFEST_VERSION,
-            "opset": ONNX_OPSET,
-            "config": cfg.to_dict(),
-            "views": list(cfg.views),
-            "image_size": cfg.image_size,
-            "input_size": size,
-            "state_names": _feature_names(extra, OBS_STATE, cfg.state_dim, "state"),
-            "action_names": _feature_names(extra, ACTION, cfg.action_dim, "action"),
-            "normalization": policy.get_normalization(),
-            "tasks": {str(int(k)): str(val) for k, val in (task_map or {}).items()},
-            "graphs": graphs,
-            "checkpoint_extra": extra,
-            "weights_sha256": weights_sha256,
-            "torch": torch.__version__,
-        }
+            graphs["encode_task"] = _export_task_graph(policy, images, tmp)
+        manifest = _manifest(policy, size, graphs, task_map, extra, weights_sha256)
         (tmp / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
         if out.exists():
             shutil.rmtree(out)
@@ -302,6 +256,86 @@ def export_onnx_policy(
         if tmp.exists():
             shutil.rmtree(tmp)
     return out
+
+
+def _trace_inputs(cfg, size: int) -> tuple[Any, Any, list[str], tuple]:
+    """Example inputs to trace with (batch 2; the batch axis is dynamic): uint8 frames (2, V, 3, S, S),
+    task ids (2,), and the chunk graph's input names and arguments (flow: with RTC's inpainting, which
+    is part of the one flow graph; weight 0 is plain sampling)."""
+    import torch
+
+    b = 2
+    t, v, f = cfg.n_obs_steps, cfg.n_views, cfg.view_feature_dim
+    images = torch.randint(0, 256, (b, v, 3, size, size), dtype=torch.uint8)
+    task = torch.zeros(b, dtype=torch.long)
+    feats = torch.randn(b, t, v, f)
+    state = torch.randn(b, t, cfg.state_dim)
+    x0 = torch.randn(b, cfg.chunk_size, cfg.action_dim)
+    chunk_in = ["features", "state", "task_index"]
+    chunk_args: tuple = (feats, state, task)
+    if cfg.head == "flow":
+        chunk_in += ["noise", "inpaint_target", "inpaint_weight"]
+        chunk_args += (x0, x0.clone(), torch.rand_like(x0))
+    return images, task, chunk_in, chunk_args
+
+
+def _export_task_graph(policy, images, directory: Path) -> dict[str, Any]:
+    """Write ``encode_task.onnx`` (task 0's folded weights as initialisers) and every task's table
+    ``encode_task.npz`` into ``directory`` (see :func:`_task_graph`); returns the manifest's entry."""
+    import numpy as np
+    import torch
+
+    folded, tables = _task_graph(policy)
+    entry = {
+        "file": "encode_task.onnx",
+        "inputs": ["images"],
+        "outputs": ["features"],
+        "task_tables": "encode_task.npz",
+    }
+    task0 = {name: table[0] for name, table in tables.items()}
+    graph = {**entry, "inputs": ["images", *tables]}
+    weights = [torch.from_numpy(v) for v in task0.values()]
+    # forward(images, folded): the batch axis of the images only; the weights' shapes are fixed
+    batch = torch.export.Dim("batch", min=1, max=4096)
+    shapes = {"images": {0: batch}, "folded": [None] * len(weights)}
+    _export_graph(folded, (images, weights), graph, directory, dynamic_shapes=shapes)
+    _inputs_to_initializers(directory / graph["file"], task0)
+    np.savez(directory / entry["task_tables"], **tables)
+    return entry
+
+
+def _manifest(
+    policy,
+    size: int,
+    graphs: dict[str, Any],
+    task_map: dict[int, str] | None,
+    extra: dict[str, Any],
+    weights_sha256: str | None,
+) -> dict[str, Any]:
+    """``manifest.json``: what :class:`OnnxPolicy` needs to run the graphs, and where they came from."""
+    import torch
+
+    from minerva_models.onnx_policy import MANIFEST_VERSION
+    from minerva_models.policy import ACTION, OBS_STATE
+
+    cfg = policy.config
+    return {
+        "format": "minerva-onnx",
+        "manifest_version": MANIFEST_VERSION,
+        "opset": ONNX_OPSET,
+        "config": cfg.to_dict(),
+        "views": list(cfg.views),
+        "image_size": cfg.image_size,
+        "input_size": size,
+        "state_names": _feature_names(extra, OBS_STATE, cfg.state_dim, "state"),
+        "action_names": _feature_names(extra, ACTION, cfg.action_dim, "action"),
+        "normalization": policy.get_normalization(),
+        "tasks": {str(int(k)): str(val) for k, val in (task_map or {}).items()},
+        "graphs": graphs,
+        "checkpoint_extra": extra,
+        "weights_sha256": weights_sha256,
+        "torch": torch.__version__,
+    }
 
 
 def weights_digest(checkpoint: Path) -> str:
