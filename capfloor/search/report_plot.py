@@ -106,69 +106,91 @@ def plot_scaling(rep: Any, path: Path) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import matplotlib.ticker
 
     cands = [c for c in rep.candidates if c["success"] is not None]
     main = rep.floor["budget"] if rep.floor is not None else min((c["budget"] for c in cands), default=1.0)
     fig, ax = plt.subplots(figsize=(7.6, 4.2), dpi=150)
     if cands:
-        p = np.array([c["params"] for c in cands], dtype=float)
         suites, headers = suite_columns(cands)
         at_main = sorted((c for c in cands if _same_budget(c["budget"], main)), key=lambda c: c["params"])
         if len(suites) > 1:
-            for i, (su, label) in enumerate(zip(suites, headers, strict=True)):
-                pts = [(c["params"], 100 * c["per_suite"][su]) for c in at_main if su in c["per_suite"]]
-                if pts:
-                    ax.plot(*zip(*pts, strict=True), lw=0.9, alpha=0.45, color=f"C{i + 1}", label=label)
-        # One line of seed means per training budget: the floor's in black, the others dashed in colour.
-        budgets = sorted({c["budget"] for c in cands}, key=lambda b: (not _same_budget(b, main), b))
-        for j, b in enumerate(budgets):
-            cs = sorted((c for c in cands if _same_budget(c["budget"], b)), key=lambda c: c["params"])
-            color = "k" if j == 0 else f"C{len(suites) + j}"
-            _plot_seeds(ax, cs, "0.35" if j == 0 else color, labelled=j == 0)
-            bp = np.array([c["params"] for c in cs], dtype=float)
-            bs = np.array([c["seed_mean"] for c in cs]) * 100
-            blo = np.array([c["seed_interval"][0] for c in cs]) * 100
-            bhi = np.array([c["seed_interval"][1] for c in cs]) * 100
-            steps = cs[0]["steps"]
-            at = f"{steps:,} steps" if steps is not None else f"{b:g}x budget"
-            ax.errorbar(
-                bp,
-                bs,
-                yerr=np.vstack([np.maximum(bs - blo, 0), np.maximum(bhi - bs, 0)]),  # (2, n)
-                color=color,
-                marker="o" if j == 0 else "s",
-                ms=5,
-                ls="-" if j == 0 else "--",
-                lw=1.6,
-                capsize=3,
-                label=f"seed mean [95% CI], {at}",
-                zorder=4,
-            )
-        if rep.fit is not None:
-            fit = CurveFit(**rep.fit)
-            xs = np.logspace(math.log10(p.min()) - 0.1, math.log10(p.max()) + 0.1, 200)
-            ax.plot(xs, 100 * fit(xs), ls="--", color="0.45", lw=1, label="logistic fit to seed means")
-        if rep.floor is not None:
-            f = rep.floor
-            ax.plot(
-                [f["params"]],
-                [100 * f["seed_mean"]],
-                marker="*",
-                ms=16,
-                color="gold",
-                mec="k",
-                zorder=5,
-                label=f"floor {fmt_params(f['params'])}",
-            )
-        if rep.bracket is not None:
-            ax.axvspan(
-                rep.bracket["fail_params"],
-                rep.bracket["floor_params"],
-                color="C3",
-                alpha=0.08,
-                label="bracket",
-            )
+            _plot_suites(ax, at_main, suites, headers)
+        _plot_budgets(ax, cands, main, len(suites))
+        _plot_floor(ax, rep, np.array([c["params"] for c in cands], dtype=float))
+    _label_axes(ax, rep)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def _plot_suites(ax: Any, at_main: list[dict[str, Any]], suites: list[str], headers: list[str]) -> None:
+    """Each suite's success over the sizes of the floor's budget, a faint line per suite."""
+    for i, (su, label) in enumerate(zip(suites, headers, strict=True)):
+        pts = [(c["params"], 100 * c["per_suite"][su]) for c in at_main if su in c["per_suite"]]
+        if pts:
+            ax.plot(*zip(*pts, strict=True), lw=0.9, alpha=0.45, color=f"C{i + 1}", label=label)
+
+
+def _plot_budgets(ax: Any, cands: list[dict[str, Any]], main: float, n_suites: int) -> None:
+    """One line of seed means per training budget: the floor's in black, the others dashed in colour."""
+    budgets = sorted({c["budget"] for c in cands}, key=lambda b: (not _same_budget(b, main), b))
+    for j, b in enumerate(budgets):
+        cs = sorted((c for c in cands if _same_budget(c["budget"], b)), key=lambda c: c["params"])
+        color = "k" if j == 0 else f"C{n_suites + j}"
+        _plot_seeds(ax, cs, "0.35" if j == 0 else color, labelled=j == 0)
+        bp = np.array([c["params"] for c in cs], dtype=float)
+        bs = np.array([c["seed_mean"] for c in cs]) * 100
+        blo = np.array([c["seed_interval"][0] for c in cs]) * 100
+        bhi = np.array([c["seed_interval"][1] for c in cs]) * 100
+        steps = cs[0]["steps"]
+        at = f"{steps:,} steps" if steps is not None else f"{b:g}x budget"
+        ax.errorbar(
+            bp,
+            bs,
+            yerr=np.vstack([np.maximum(bs - blo, 0), np.maximum(bhi - bs, 0)]),  # (2, n)
+            color=color,
+            marker="o" if j == 0 else "s",
+            ms=5,
+            ls="-" if j == 0 else "--",
+            lw=1.6,
+            capsize=3,
+            label=f"seed mean [95% CI], {at}",
+            zorder=4,
+        )
+
+
+def _plot_floor(ax: Any, rep: Any, p: np.ndarray) -> None:
+    """The reading aids over the sizes ``p``: the logistic fit, the floor's star and the bracket."""
+    if rep.fit is not None:
+        fit = CurveFit(**rep.fit)
+        xs = np.logspace(math.log10(p.min()) - 0.1, math.log10(p.max()) + 0.1, 200)
+        ax.plot(xs, 100 * fit(xs), ls="--", color="0.45", lw=1, label="logistic fit to seed means")
+    if rep.floor is not None:
+        f = rep.floor
+        ax.plot(
+            [f["params"]],
+            [100 * f["seed_mean"]],
+            marker="*",
+            ms=16,
+            color="gold",
+            mec="k",
+            zorder=5,
+            label=f"floor {fmt_params(f['params'])}",
+        )
+    if rep.bracket is not None:
+        ax.axvspan(
+            rep.bracket["fail_params"],
+            rep.bracket["floor_params"],
+            color="C3",
+            alpha=0.08,
+            label="bracket",
+        )
+
+
+def _label_axes(ax: Any, rep: Any) -> None:
+    """The target line, the log axis in millions of parameters, the title and the legend."""
+    import matplotlib.ticker
+
     ax.axhline(100 * rep.target, color="C3", ls=":", lw=1.2, label=f"target {100 * rep.target:.0f}%")
     ax.set_xscale("log")
     ax.xaxis.set_major_locator(matplotlib.ticker.LogLocator(subs=(1.0, 2.0, 5.0)))
@@ -190,9 +212,6 @@ def plot_scaling(rep: Any, path: Path) -> None:
         bbox_to_anchor=(1.01, 1.0),
         frameon=False,
     )
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
 
 
 def _plot_seeds(ax: Any, cands: list[dict[str, Any]], color: str, labelled: bool) -> None:
