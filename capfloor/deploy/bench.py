@@ -450,6 +450,36 @@ def _int8_export_is_current(checkpoint_dir: Path, int8_dir: Path, source: Path, 
     return calib.get("source") == str(source) and calib.get("windows") == windows
 
 
+def _floor_exports(
+    checkpoint_dir: Path,
+    out_dir: Path,
+    quantize: str | None,
+    calib_demos: str | Path | None,
+    calib_frames: int,
+) -> tuple[Path, Path | None]:
+    """The floor's fp32 export ``out_dir/onnx`` and (``quantize="int8"``) its int8 one
+    ``out_dir/onnx-int8``, each made only where no export of the same weights (and calibration) is
+    there; returns both dirs (None for int8 when not asked)."""
+    from capfloor.deploy.onnx import export_onnx, onnx_export_is_current
+
+    onnx_dir = out_dir / "onnx"
+    int8_dir = out_dir / f"{onnx_dir.name}-int8"  # where the onnx-int8 runtime looks for it
+    calibration = None
+    if quantize == "int8":  # the demos are read (or refused) before the slow export
+        from capfloor.deploy.quantize import calibration_from_demos
+
+        calibration = calibration_from_demos(checkpoint_dir, calib_demos, calib_frames)
+    if not onnx_export_is_current(checkpoint_dir, onnx_dir):  # a report run again does not re-export
+        export_onnx(checkpoint_dir, onnx_dir)
+    if calibration is None:
+        return onnx_dir, None
+    if not _int8_export_is_current(checkpoint_dir, int8_dir, Path(calibration.source), len(calibration)):
+        from minerva_models.onnx_quantize import quantize_export
+
+        quantize_export(onnx_dir, int8_dir, calibration)
+    return onnx_dir, int8_dir
+
+
 def floor_latency(
     checkpoint_dir: str | Path,
     out_dir: str | Path,
@@ -476,8 +506,6 @@ def floor_latency(
     and ``"int8_vs_fp32"`` ({str(threads): int8 ms / onnx ms}). A process that imported torch before
     keeps its OpenMP wait policy.
     """
-    from capfloor.deploy.onnx import export_onnx, onnx_export_is_current
-
     if quantize not in (None, "int8"):
         raise CapfloorError(f"quantize={quantize!r} (int8, or None for fp32 only)")
     tuned = tune_process()
@@ -486,22 +514,8 @@ def floor_latency(
     checkpoint_dir, out_dir = Path(checkpoint_dir), Path(out_dir)
     if not checkpoint_dir.is_dir():
         raise CapfloorError(f"floor checkpoint {str(checkpoint_dir)!r} is not a directory (train it first)")
-    onnx_dir = out_dir / "onnx"
-    int8_dir = out_dir / f"{onnx_dir.name}-int8"  # where the onnx-int8 runtime looks for it
-    calibration = None
-    if quantize == "int8":  # the demos are read (or refused) before the slow export
-        from capfloor.deploy.quantize import calibration_from_demos
-
-        calibration = calibration_from_demos(checkpoint_dir, calib_demos, calib_frames)
-    if not onnx_export_is_current(checkpoint_dir, onnx_dir):  # a report run again does not re-export
-        export_onnx(checkpoint_dir, onnx_dir)
-    if calibration is not None and not _int8_export_is_current(
-        checkpoint_dir, int8_dir, Path(calibration.source), len(calibration)
-    ):
-        from minerva_models.onnx_quantize import quantize_export
-
-        quantize_export(onnx_dir, int8_dir, calibration)
-    runtimes = ("torch", "onnx") + (("onnx-int8",) if calibration is not None else ())
+    onnx_dir, int8_dir = _floor_exports(checkpoint_dir, out_dir, quantize, calib_demos, calib_frames)
+    runtimes = ("torch", "onnx") + (("onnx-int8",) if int8_dir is not None else ())
     policy, _ = load_checkpoint(checkpoint_dir)
     # both runtimes see frames at the camera's resolution (the export's input size)
     frame_size = json.loads((onnx_dir / "manifest.json").read_text())["input_size"]
@@ -535,7 +549,7 @@ def floor_latency(
         "load_avg_after": round(os.getloadavg()[0], 2),
         "omp_wait_policy": tuned["omp_wait_policy"],
     }
-    if calibration is not None:
+    if int8_dir is not None:
         out["onnx_int8_export"] = str(int8_dir)
         out["int8_calibration"] = json.loads((int8_dir / "manifest.json").read_text())["quantization"][
             "calibration"
