@@ -1,6 +1,7 @@
 """Latency of MINERVA presets per head, runtime and thread count; prints one JSON table.
 
-    python benchmarks/latency.py                       # 0.09M, 0.54M, 0.99M; l1, flow; 1 and 2 threads
+    python benchmarks/latency.py                       # every preset; l1, flow; 1 and 2 threads
+    python benchmarks/latency.py --runtimes onnx onnx-int8          # int8 against fp32, every preset
     python benchmarks/latency.py --presets minerva-0.5m --heads l1 --runtimes torch onnx --steps 200
 
 Each row is what ``capfloor bench <preset> --head <head> --runtime <runtime> --threads <n> --json``
@@ -21,8 +22,9 @@ Each row runs in a fresh process of its own (the export is shared): thread pools
 (torch's OpenMP workers, ONNX Runtime's pools) would otherwise still spin on the cores the next row
 needs; two threads were measured slower than one that way. Runtimes follow each other per (preset,
 head, threads), so their ratios compare rows taken minutes apart at most; the load average before and
-after each row is recorded beside it, and ``ratios`` gives torch ms / runtime ms per (preset, head,
-threads).
+after each row is recorded beside it. ``speedup_over_torch`` gives torch ms / runtime ms per (preset,
+head, threads), and ``int8_vs_fp32`` the ``onnx-int8`` step over the ``onnx`` step, in wall and in CPU
+time (the CPU ratio is the one to read on a loaded machine).
 """
 
 from __future__ import annotations
@@ -35,7 +37,6 @@ import sys
 import tempfile
 from pathlib import Path
 
-DEFAULT_PRESETS = ("minerva-0.09m", "minerva-0.5m", "minerva-1m")
 KEYS = (
     "ms_per_control_step",
     "ms_per_control_step_p10",
@@ -124,6 +125,44 @@ def _row(spec: dict) -> dict:
     return row
 
 
+def _measured_row(spec: dict) -> dict:
+    """One row in a fresh process of its own (module docstring), echoed to stderr as it ends."""
+    done = subprocess.run(
+        [sys.executable, __file__, "--row", json.dumps(spec)], capture_output=True, text=True, check=True
+    )
+    row = json.loads(done.stdout.strip().splitlines()[-1])
+    print(
+        f"{row['preset']} {row['head']} {row['runtime']} {row['threads']}t: "
+        f"{row['ms_per_control_step']:.2f} ms/step (cpu {row['cpu_ms_per_control_step']:.2f}, "
+        f"encode {row['ms_encode_newest_frame']:.2f}, head {row['ms_head']:.2f}; "
+        f"load {row['load_avg_before']})",
+        file=sys.stderr,
+    )
+    return row
+
+
+def ratios(rows: list[dict]) -> tuple[dict, dict]:
+    """``speedup_over_torch`` {preset/head/Nt: {runtime: torch ms / its ms}} and ``int8_vs_fp32``
+    {preset/head/Nt: {"wall": int8 ms / onnx ms, "cpu": the same in CPU time}}, where both ran."""
+    by_key: dict[str, dict[str, dict]] = {}
+    for row in rows:
+        by_key.setdefault(f"{row['preset']}/{row['head']}/{row['threads']}t", {})[row["runtime"]] = row
+    speedup, int8 = {}, {}
+    for key, rts in by_key.items():
+        if "torch" in rts:
+            torch_ms = rts["torch"]["ms_per_control_step"]
+            speedup[key] = {
+                rt: round(torch_ms / r["ms_per_control_step"], 3) for rt, r in rts.items() if rt != "torch"
+            }
+        if "onnx" in rts and "onnx-int8" in rts:
+            q, f = rts["onnx-int8"], rts["onnx"]
+            int8[key] = {
+                "wall": round(q["ms_per_control_step"] / f["ms_per_control_step"], 3),
+                "cpu": round(q["cpu_ms_per_control_step"] / f["cpu_ms_per_control_step"], 3),
+            }
+    return speedup, int8
+
+
 def main(argv: list[str] | None = None) -> dict:
     from capfloor.deploy.bench import tune_process
 
@@ -138,6 +177,7 @@ def main(argv: list[str] | None = None) -> dict:
 
     from capfloor.deploy.bench import RUNTIMES, resolve_policy
     from capfloor.deploy.onnx import export_onnx_policy
+    from minerva_models import PRESETS
 
     # this process only exports and waits: with OMP_WAIT_POLICY=ACTIVE a second OpenMP thread of its
     # own would spin through every row on a core the row needs
@@ -145,7 +185,7 @@ def main(argv: list[str] | None = None) -> dict:
 
     have_openvino = _register_runtimes()
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--presets", nargs="*", default=list(DEFAULT_PRESETS))
+    parser.add_argument("--presets", nargs="*", default=list(PRESETS), choices=list(PRESETS))
     parser.add_argument("--heads", nargs="*", default=["l1", "flow"], choices=["l1", "flow"])
     parser.add_argument(
         "--runtimes",
@@ -159,7 +199,7 @@ def main(argv: list[str] | None = None) -> dict:
     if unknown:
         parser.error(f"unknown runtimes {unknown} (have {list(RUNTIMES)})")
 
-    rows, ratios = [], {}
+    rows = []
     with tempfile.TemporaryDirectory(prefix="capfloor-latency-") as tmp:
         for name in args.presets:
             for head in args.heads:
@@ -168,31 +208,12 @@ def main(argv: list[str] | None = None) -> dict:
                     policy, _ = resolve_policy(name, head=head)
                     onnx_dir = str(export_onnx_policy(policy, Path(tmp) / f"{name}-{head}"))
                 for threads in args.threads:
-                    ms = {}
                     for runtime in args.runtimes:
                         spec = {"preset": name, "head": head, "runtime": runtime, "threads": threads}
-                        spec.update(steps=args.steps, onnx_dir=onnx_dir)
-                        done = subprocess.run(
-                            [sys.executable, __file__, "--row", json.dumps(spec)],
-                            capture_output=True,
-                            text=True,
-                            check=True,
-                        )
-                        row = json.loads(done.stdout.strip().splitlines()[-1])
-                        rows.append(row)
-                        ms[runtime] = row["ms_per_control_step"]
-                        print(
-                            f"{name} {head} {runtime} {threads}t: {row['ms_per_control_step']:.2f} ms/step "
-                            f"(cpu {row['cpu_ms_per_control_step']:.2f}, "
-                            f"encode {row['ms_encode_newest_frame']:.2f}, "
-                            f"head {row['ms_head']:.2f}; "
-                            f"load {row['load_avg_before']})",
-                            file=sys.stderr,
-                        )
-                    if "torch" in ms:
-                        key = f"{name}/{head}/{threads}t"
-                        ratios[key] = {rt: round(ms["torch"] / v, 3) for rt, v in ms.items() if rt != "torch"}
-    out = {"cpus": os.cpu_count(), "steps": args.steps, **tuned, "rows": rows, "speedup_over_torch": ratios}
+                        rows.append(_measured_row({**spec, "steps": args.steps, "onnx_dir": onnx_dir}))
+    speedup, int8 = ratios(rows)
+    out = {"cpus": os.cpu_count(), "steps": args.steps, **tuned, "rows": rows}
+    out.update(speedup_over_torch=speedup, int8_vs_fp32=int8)
     print(json.dumps(out))
     return out
 
