@@ -18,6 +18,7 @@ from capfloor.demos.record import default_demos_study, ensure_demos
 from capfloor.search.backend import make_backend
 from capfloor.search.bar import search_bar
 from capfloor.search.decision import FloorState, decide_floor
+from capfloor.search.floor_int8 import measure_floor_int8
 from capfloor.search.multiknob import decoupled_knobs, multiknob_state
 from capfloor.search.records import TrialRecord
 from capfloor.search.runner import Search
@@ -217,8 +218,16 @@ def run_search(
         # done or stopped with a best-so-far floor (trial budget spent): either way the run hands back
         # a checkpoint, so its deployment cost goes with it; a resumed search re-measures a new floor
         # (a backend that trains no checkpoints, the oracle's, has none to measure)
-        measure_floor_latency(search.records(), cfg, run_dir, quantize=quantize)
+        _measure_floor(search.records(), cfg, run_dir, quantize)
     return state
+
+
+def _measure_floor(records: list[TrialRecord], cfg: StudyConfig, run_dir: Path, quantize: str | None) -> None:
+    """The floor's latency and sizes; with ``quantize="int8"`` also its int8 closed-loop success."""
+    measure_floor_latency(records, cfg, run_dir, quantize=quantize)
+    if quantize == "int8":
+        ckpt = floor_checkpoint(records, cfg, run_dir)
+        measure_floor_int8(ckpt, cfg.eval.runtime, run_dir, workers=cfg.eval.workers)
 
 
 def _stored_quantize(study: Any, quantize: str | None) -> str | None:

@@ -82,6 +82,7 @@ class FloorReport:
     multiknob: dict[str, Any] | None = None  # MultiKnobState.summary(), where the space has decoupled knobs
     latency: dict[str, Any] | None = None  # capfloor.deploy.bench.floor_latency of the floor, once measured
     size: dict[str, Any] | None = None  # the floor's parameters and file sizes (:func:`floor_size`)
+    int8: dict[str, Any] | None = None  # capfloor.search.floor_int8: the floor's int8 closed-loop success
     rule: str = "seeds"  # decision.rule: how a size was decided
     seed_sd: dict[str, Any] | None = None
 
@@ -385,11 +386,14 @@ def report_run(run_dir: Path, storage: str | None = None, console: Any = None) -
     except CapfloorError:  # the study's simulator is not installed here: the status without the planner
         rep = build_report(cfg, records)
     from capfloor.search.entry import floor_checkpoint, floor_latency_of
+    from capfloor.search.floor_int8 import floor_int8_eval_of
 
     # shown only for the floor named now: a resumed search may have moved it since the measurement
     ckpt = floor_checkpoint(records, cfg, run_dir)
     rep.latency = floor_latency_of(run_dir, ckpt)
     rep.size = floor_size(rep, ckpt)
+    if (rep.size or {}).get("onnx_int8_bytes") is not None:  # the search's --quantize int8 is on
+        rep.int8 = floor_int8_eval_of(run_dir, ckpt)
     out = write_report(rep, run_dir)
     print_report(rep, console)
     if console is not None:

@@ -214,6 +214,7 @@ def to_markdown(rep: Any) -> str:
         *[f"- {line}" for line in (rep.multiknob or {}).get("lines", [])],
         *[f"- {line}" for line in _size_lines(rep)],
         *[f"- {line}" for line in _latency_lines(rep)],
+        *[f"- {line}" for line in _int8_lines(rep)],
         "",
         f"Status: {rep.status}. {rep.trainings} trainings, {rep.rollouts} rollouts. Each size is decided "
         f"on its training seeds (decision.rule: {rep.rule}); its 95% interval counts the spread between "
@@ -284,7 +285,7 @@ def print_report(rep: Any, console: Any = None) -> None:
         console.print(line, style="yellow" if ("WIDER" in line or "ABOVE" in line) else None)
     for line in (rep.multiknob or {}).get("lines", []):
         console.print(line, style="bold")
-    for line in _size_lines(rep) + _latency_lines(rep):
+    for line in _size_lines(rep) + _latency_lines(rep) + _int8_lines(rep):
         console.print(line)
 
 
@@ -338,3 +339,21 @@ def _latency_lines(rep: Any) -> list[str]:
             f"{calib.get('windows', '?')} windows of {calib.get('source', '?')}"
         )
     return lines
+
+
+def _rate_text(r: dict) -> str:
+    lo, hi = r["ci95"]
+    return f"{_pct(r['success'])}% [{_pct(lo)}-{_pct(hi)}] over {r['rollouts']:,} rollouts"
+
+
+def _int8_lines(rep: Any) -> list[str]:
+    """The floor's int8 closed-loop success beside its fp32 one (``capfloor search --quantize int8``)."""
+    cl = getattr(rep, "int8", None)
+    if not cl:
+        return []
+    int8, fp32 = cl["int8"], cl["fp32"]
+    line = f"int8 closed loop (ONNX Runtime int8): {_rate_text(int8)} (init states 0-{int8['inits'] - 1})"
+    if fp32 is None:
+        return [line + "; the search decided on it (eval.runtime: onnx-int8)"]
+    inits = "the same init states" if cl["same_inits"] else f"init states 0-{fp32['inits'] - 1}"
+    return [f"{line}; fp32 ({fp32['runtime']}, the search's evaluation): {_rate_text(fp32)} of {inits}"]

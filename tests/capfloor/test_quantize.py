@@ -254,11 +254,12 @@ def test_cli_export_int8_refuses_a_checkpoint_without_demos(int8_export, tmp_pat
     assert len(lines) == 1 and lines[0].startswith("error: ") and "--calib-demos DIR" in lines[0], done.stderr
 
 
-def test_a_search_with_quantize_int8_reports_the_floors_int8_size_and_latency(
+def test_a_search_with_quantize_int8_reports_the_floors_int8_size_latency_and_success(
     flow_int8, tmp_path, monkeypatch
 ):
     """``capfloor search --quantize int8``: the floor's measurement quantizes its export on the study's
-    own demos (``train.dataset``) and times it; the report gives its bytes beside the fp32 ones. The
+    own demos (``train.dataset``) and times it, and rolls the floor out as int8; the report gives its
+    bytes beside the fp32 ones and its int8 closed-loop success beside the search's fp32 one. The
     setting is stored in the study: a resumed search without it keeps it, ``none`` turns it off."""
     import functools
     import shutil
@@ -272,6 +273,8 @@ def test_a_search_with_quantize_int8_reports_the_floors_int8_size_and_latency(
     # the floor's timing at 2 steps and 16 calibration windows (the search's are 100 and 256)
     measure = functools.partial(entry.measure_floor_latency, steps=2, warmup=1, calib_frames=16)
     monkeypatch.setattr(entry, "measure_floor_latency", measure)
+    # and its int8 closed loop on one init state of each task (the search's: every init it evaluated)
+    monkeypatch.setattr(entry, "measure_floor_int8", functools.partial(entry.measure_floor_int8, max_inits=1))
     cfg = _oracle_study("int8", 0.95, seed=5, max_trainings=8)
     cfg.train["dataset"] = str(data.root)  # the study's demos: what the trial checkpoints trained on
     run, spec = tmp_path / "run", {"kind": "oracle", "oracle_seed": 5}
@@ -316,17 +319,39 @@ def test_a_search_with_quantize_int8_reports_the_floors_int8_size_and_latency(
     assert f"the fp32 ONNX step; calibrated on 16 windows of {data.root}" in md
     assert json.loads((run / "report" / "floor.json").read_text())["size"] == size
 
+    # the int8 closed loop: the floor's checkpoint rolled out by ONNX Runtime int8, beside the search's
+    # own evaluation of it (the oracle's counts in trials/KEY/eval.jsonl)
+    rows = [json.loads(line) for line in (floor_ckpt.parent.parent / "eval.jsonl").read_text().splitlines()]
+    k = sum(c[0] for row in rows for c in row["per_suite"].values())
+    n = sum(c[1] for row in rows for c in row["per_suite"].values())
+    closed = json.loads((run / "floor" / "int8_eval.json").read_text())
+    assert closed["int8"]["runtime"] == "onnx-int8" and closed["int8"]["inits"] == 1
+    assert closed["int8"]["rollouts"] == 2 and 0 <= closed["int8"]["successes"] <= 2  # two tasks, one init
+    assert (closed["fp32"]["successes"], closed["fp32"]["rollouts"]) == (k, n) and n > 2
+    assert closed["fp32"]["inits"] == max(row["inits"][1] for row in rows) and not closed["same_inits"]
+    assert rep.int8 == closed == json.loads((run / "report" / "floor.json").read_text())["int8"]
+    lo, hi = closed["int8"]["ci95"]
+    assert (
+        f"int8 closed loop (ONNX Runtime int8): {100 * closed['int8']['success']:.1f}% "
+        f"[{100 * lo:.1f}-{100 * hi:.1f}] over 2 rollouts (init states 0-0); fp32 (torch, the search's "
+        f"evaluation): {100 * k / n:.1f}%"
+    ) in md, md
+
     # measured again after the file is gone: the stored setting still asks for int8, whose export
     # of the same weights and demos is reused
     stamp = (int8 / MANIFEST).stat().st_mtime_ns
+    closed_stamp = (run / "floor" / "int8_eval.json").stat().st_mtime_ns
     latency.unlink()
     run_search(cfg, run_dir=run, backend_spec=spec, progress=False)
     assert "onnx-int8" in json.loads(latency.read_text())["ms_per_control_step"]
     assert (int8 / MANIFEST).stat().st_mtime_ns == stamp
+    assert (run / "floor" / "int8_eval.json").stat().st_mtime_ns == closed_stamp  # the same floor's
     latency.unlink()
     run_search(cfg, run_dir=run, backend_spec=spec, progress=False, quantize="none")
     assert set(json.loads(latency.read_text())["ms_per_control_step"]) == {"torch", "onnx"}
-    assert report_run(run).size["onnx_int8_bytes"] is None
+    again = report_run(run)
+    assert again.size["onnx_int8_bytes"] is None and again.int8 is None
+    assert "int8 closed loop" not in (run / "report" / "floor.md").read_text()
 
 
 def test_a_search_evaluates_its_trials_with_the_runtime_eval_runtime_names(flow_int8, tmp_path, monkeypatch):
