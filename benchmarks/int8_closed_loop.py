@@ -42,6 +42,7 @@ import argparse
 import json
 import math
 import shutil
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -100,10 +101,18 @@ def _rollouts(checkpoint: Path, args, runtime: str) -> tuple[dict[tuple[int, int
     from capfloor.evaluate import Evaluator
 
     start = time.perf_counter()
+
+    def report(done: int, total: int, successes: int) -> None:  # a line in the log every 50 rollouts
+        if done % 50 == 0 or done == total:
+            elapsed = time.perf_counter() - start
+            print(
+                f"{runtime}: {done}/{total} rollouts, {successes} successes, {elapsed:.0f} s", file=sys.stderr
+            )
+
     with Evaluator(
         checkpoint, args.tasks, args.workers, args.strategy, progress=False, runtime=runtime
     ) as ev:
-        result = ev.run(range(args.episodes))
+        result = ev.run(range(args.episodes), on_rollout=report)
     outcomes = {(e.task_id, e.init_index): bool(e.success) for e in result.episodes}
     return outcomes, result.task_names, round(time.perf_counter() - start, 1)
 
