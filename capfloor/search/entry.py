@@ -188,29 +188,8 @@ def run_search(
         if workers <= 1:
             state = search.work()
         else:
-            ctx = multiprocessing.get_context("spawn")
             gpus = _cuda_count() if backend_spec.get("kind") == "train_eval" else 0
-            procs = [
-                ctx.Process(
-                    target=_worker_entry,
-                    args=(storage, cfg.name, str(run_dir), i % gpus if gpus else None, workers),
-                )
-                for i in range(workers)
-            ]
-            for p in procs:
-                p.start()
-            try:
-                while any(p.is_alive() for p in procs):
-                    bar.refresh()
-                    time.sleep(1.0)
-            finally:
-                for p in procs:
-                    p.join(timeout=5)
-            bad = [p.exitcode for p in procs if p.exitcode not in (0, None)]
-            if bad:
-                raise CapfloorError(
-                    f"{len(bad)} worker process(es) exited with {bad} (rerun to resume the study)"
-                )
+            _run_local_workers(storage, cfg.name, run_dir, workers, gpus, bar)
             state = search.state()
         bar.refresh()
     if bench_floor:
@@ -219,6 +198,34 @@ def run_search(
         # (a backend that trains no checkpoints, the oracle's, has none to measure)
         _measure_floor(search.records(), cfg, run_dir, quantize)
     return state
+
+
+def _run_local_workers(storage: str | None, study: str, run_dir: Path, workers: int, gpus: int, bar) -> None:
+    """``workers`` spawned worker processes on the study (GPU ``i % gpus`` each, if any), refreshing
+    the bar until all exit.
+
+    Raises:
+        CapfloorError: a worker exited with an error (the study is kept: rerun to resume it).
+    """
+    ctx = multiprocessing.get_context("spawn")
+    procs = [
+        ctx.Process(
+            target=_worker_entry, args=(storage, study, str(run_dir), i % gpus if gpus else None, workers)
+        )
+        for i in range(workers)
+    ]
+    for p in procs:
+        p.start()
+    try:
+        while any(p.is_alive() for p in procs):
+            bar.refresh()
+            time.sleep(1.0)
+    finally:
+        for p in procs:
+            p.join(timeout=5)
+    bad = [p.exitcode for p in procs if p.exitcode not in (0, None)]
+    if bad:
+        raise CapfloorError(f"{len(bad)} worker process(es) exited with {bad} (rerun to resume the study)")
 
 
 def _measure_floor(records: list[TrialRecord], cfg: StudyConfig, run_dir: Path, quantize: str | None) -> None:
