@@ -110,6 +110,17 @@ def _release_egl_display() -> None:
     egl_context.EGL_DISPLAY = None
 
 
+def _black_sensor(frame: np.ndarray, modality: str):
+    """A robosuite sensor (a function of the observation cache with a ``__modality__``) returning
+    ``frame``."""
+
+    def sensor(obs_cache):
+        return frame
+
+    sensor.__modality__ = modality
+    return sensor
+
+
 class LiberoEnv:
     """One LIBERO task in the simulator, stepped with lerobot's evaluation protocol.
 
@@ -190,8 +201,9 @@ class LiberoEnv:
         np.random.seed(eval_seed(self.task, init_index))
         with quiet():
             env.reset()
-            raw = env.set_init_state(self._init_states[init_index])
-        return self._settle(raw)
+            with self._cameras_blank():  # its observation is replaced by the settle steps'
+                env.set_init_state(self._init_states[init_index])
+        return self._settle()
 
     def reset_demo(self, index: int) -> dict[str, np.ndarray]:
         """Reset to demo init state ``index``: objects and fixtures placed afresh in their bddl regions
@@ -241,19 +253,44 @@ class LiberoEnv:
         # LIBERO's placement samplers draw from numpy's global generator.
         np.random.seed(demo_seed(self.task, index, attempt))
         with quiet():
-            raw = env.reset()
-        return self._settle(raw)
+            env.reset()
+        return self._settle()
 
-    def _settle(self, raw: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    def _settle(self) -> dict[str, np.ndarray]:
         env = self.raw_env
         with quiet():
             self.reset_state = env.get_sim_state()
-            for _ in range(NUM_WAIT_STEPS):
-                raw, _, _, _ = env.step(np.asarray(NOOP_ACTION))
+            with self._cameras_blank():
+                for _ in range(NUM_WAIT_STEPS - 1):
+                    env.step(np.asarray(NOOP_ACTION))
+            raw, _, _, _ = env.step(np.asarray(NOOP_ACTION))
         for robot in env.robots:
             robot.controller.use_delta = True
         self._steps = 0
         return self._observation(raw)
+
+    @contextlib.contextmanager
+    def _cameras_blank(self):
+        """The cameras return a black frame instead of rendering, for the duration.
+
+        The frames of ``set_init_state`` and of all settle steps but the last are thrown away, and
+        rendering them was half of a reset (``benchmarks/libero_rollout.py``). Only the sensor is
+        swapped: the observables' sampling clocks run as before, so the next frame rendered is the one
+        the env would have returned anyway.
+        """
+        problem = self.raw_env.env
+        # robosuite's Observable has set_sensor() but no getter, and set_sensor() renders once to learn
+        # the frame's shape; the private attribute is read and written here only, for that reason.
+        cameras = [problem._observables[name] for name in CAMERAS.values() if name in problem._observables]
+        originals = [camera._sensor for camera in cameras]
+        black = np.zeros((self.resolution, self.resolution, 3), dtype=np.uint8)
+        try:
+            for camera, original in zip(cameras, originals, strict=True):
+                camera._sensor = _black_sensor(black, original.__modality__)
+            yield
+        finally:
+            for camera, original in zip(cameras, originals, strict=True):
+                camera._sensor = original
 
     def sim_state(self) -> np.ndarray:
         """The flattened MuJoCo state (time, qpos, qvel) now."""

@@ -174,6 +174,31 @@ def test_images_are_the_raw_cameras_rotated_180_degrees(object_env):
 
 
 @libero
+def test_reset_skips_the_frames_it_throws_away_and_returns_the_protocols_frames(object_env, monkeypatch):
+    from robosuite.utils.binding_utils import MjSim
+
+    _ = object_env.raw_env  # built (and its construction's renders done) before counting
+    renders = []
+    real_render = MjSim.render
+    monkeypatch.setattr(MjSim, "render", lambda *a, **k: renders.append(1) or real_render(*a, **k))
+    obs = object_env.reset(2)
+    skipping = len(renders)
+    # the protocol rendered every step: set_init_state, then NUM_WAIT_STEPS no-op steps
+    env = object_env.raw_env
+    np.random.seed(lib.eval_seed(object_env.task, 2))
+    env.reset()
+    env.set_init_state(object_env._init_states[2])
+    for _ in range(lib.NUM_WAIT_STEPS):
+        raw, _, _, _ = env.step(np.asarray(lib.NOOP_ACTION))
+    rendering_all = len(renders) - skipping
+    assert rendering_all - skipping == 2 * lib.NUM_WAIT_STEPS  # two cameras, ten frames skipped
+    for key, camera in ((IMAGE, "agentview_image"), (WRIST, "robot0_eye_in_hand_image")):
+        np.testing.assert_array_equal(obs[key], raw[camera][::-1, ::-1])
+        assert obs[key].any()
+    np.testing.assert_array_equal(obs[OBS_STATE], lib.libero_state(raw))
+
+
+@libero
 def test_state_is_eef_pos_axis_angle_and_finger_positions(object_env):
     from scipy.spatial.transform import Rotation
 
