@@ -25,12 +25,13 @@ Per renderer and resolution (``results[renderer][resolution]``):
     ``image_size``, the centre crop, the /255);
   - ``policy``: the rest of ``executor.act`` (encoder, head, ensembling, tensor conversions).
 
-  ``shares`` are the same parts as fractions of ``total``.
+  ``shares`` are the same parts as fractions of ``total``; ``renders_per_step`` counts camera renders.
 - ``reset_s``: seconds per ``env.reset(0)`` (robosuite's hard reset rebuilds the scene, then LIBERO's
   init state and the ten settle steps), split into ``render_context`` (a new MuJoCo render context,
   the scene's textures uploaded again), ``render`` (cameras drawn during the reset and settle steps),
-  ``physics`` and ``rest`` (model compile, placement, controller; the remainder). ``make_env_s``: the
-  first construction of the robosuite env, before any reset.
+  ``physics`` and ``rest`` (model compile, placement, controller; the remainder); ``renders`` counts
+  the camera renders of one reset. ``make_env_s``: the first construction of the robosuite env,
+  before any reset.
 - ``transfer``: what crosses a process boundary. The evaluator sends a ``(task, init)`` job to a
   spawned worker and gets one ``Episode`` back per rollout; nothing crosses per step. ``rollout_hop_s``
   is that round trip (a real spawn pool, ``imap_unordered`` with chunksize 1, the worker doing
@@ -127,7 +128,7 @@ def _instrument(clock: Clock) -> None:
     clock.wrap(binding_utils.MjSim, "render", "render")
     clock.wrap(binding_utils.MjSim, "step", "physics_step")
     clock.wrap(binding_utils.MjSim, "forward", "physics_forward")
-    clock.counted.add("physics_step")
+    clock.counted.update({"physics_step", "render"})
     clock.wrap(binding_utils.MjRenderContextOffscreen, "__init__", "render_context")
     clock.wrap(LiberoEnv, "_observation", "capfloor_obs")
     clock.wrap(minerva_policy, "preprocess_images", "policy_preprocess")
@@ -234,6 +235,7 @@ def _reset_parts(resets: list[dict]) -> dict[str, float]:
         np.mean([r.get("physics_step", 0.0) + r.get("physics_forward", 0.0) for r in resets])
     )
     mean["rest"] = mean["total"] - mean["render_context"] - mean["render"] - mean["physics"]
+    mean["renders"] = float(np.mean([r.get("render_calls", 0) for r in resets]))
     return mean
 
 
