@@ -267,8 +267,10 @@ def _measure(args, resolution: int, clock: Clock, frames_out: dict) -> dict:
         "model": {
             "preset": args.preset,
             "image_size": policy.config.image_size,
-            "crop": policy.config.crop_size,
+            "crop_size": policy.config.crop_size,
         },
+        "sim_steps_per_step": totals["step"].get("physics_step_calls", 0) / totals["step"]["n"],
+        "renders_per_step": totals["step"].get("render_calls", 0) / totals["step"]["n"],
         "env_steps_per_s": 1.0 / parts["total"],
         "per_step_s": parts,
         "shares": {k: parts[k] / parts["total"] for k in STEP_PARTS},
