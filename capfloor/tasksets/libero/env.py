@@ -1,21 +1,20 @@
 """One LIBERO task in the simulator (:class:`LiberoEnv`), stepped with lerobot's evaluation protocol,
 and its observations (both cameras, the 8-D state of :func:`libero_state`).
 
-Also the envs' lifetime: live envs are closed at exit before robosuite's EGL teardown, and the EGL
-display is released once no env is left (a process forked while it is open hangs on its first render).
+Also the envs' lifetime: live envs are closed at exit before robosuite's EGL teardown, and a camera
+env holds the process's EGL display (:mod:`capfloor.tasksets.egl_display`) until it closes.
 """
 
 from __future__ import annotations
 
 import atexit
 import contextlib
-import gc
-import sys
 import weakref
 
 import numpy as np
 
 from capfloor.common.errors import CapfloorError
+from capfloor.tasksets import egl_display
 from capfloor.tasksets.base import OBS_STATE, image_key
 from capfloor.tasksets.libero.init_states import (
     DEMO_DRAWS,
@@ -95,21 +94,6 @@ def _track(env: LiberoEnv) -> None:
     atexit.register(_close_live_envs)
 
 
-def _release_egl_display() -> None:
-    """Terminate robosuite's EGL display once no LIBERO env is left (it opens a new one when needed).
-
-    Mesa's software rasteriser keeps threads and locks behind an initialised display; a process
-    forked while it is open hangs on its first render (any MuJoCo renderer, not only LIBERO's).
-    """
-    egl_context = sys.modules.get("robosuite.renderers.context.egl_context")
-    if egl_context is None or getattr(egl_context, "EGL_DISPLAY", None) is None:
-        return
-    gc.collect()  # free the closed envs' render contexts while the display still exists
-    with contextlib.suppress(Exception):
-        egl_context.EGL.eglTerminate(egl_context.EGL_DISPLAY)
-    egl_context.EGL_DISPLAY = None
-
-
 def _black_sensor(frame: np.ndarray, modality: str):
     """A robosuite sensor (a function of the observation cache with a ``__modality__``) returning
     ``frame``."""
@@ -183,6 +167,8 @@ class LiberoEnv:
                         has_offscreen_renderer=False,
                         hard_reset=False,
                     )
+            if self.cameras:
+                egl_display.hold()
             _track(self)
         return self._env
 
@@ -347,5 +333,5 @@ class LiberoEnv:
             with quiet(), contextlib.suppress(Exception):
                 env.close()
             del env
-            if not _LIVE_ENVS:
-                _release_egl_display()
+            if self.cameras:
+                egl_display.release()

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from capfloor.common.errors import CapfloorError
+from capfloor.tasksets import egl_display
 
 __all__ = ["ObjectSpec", "PadSpec", "SceneSpec", "TabletopPhysics", "select_gl_backend"]
 
@@ -171,23 +172,29 @@ def _scene_xml(spec: SceneSpec, resolution: int) -> str:
 
 
 _SHARED_GL: dict[tuple[int, int], object] = {}
+_SHARED_USERS: dict[tuple[int, int], int] = {}
+
+
+def _gl_key() -> tuple[int, int]:
+    # Keyed by process too: a forked child must never draw through its parent's context.
+    return (os.getpid(), threading.get_ident())
 
 
 def _shared_gl_context():
-    """One OpenGL context per thread, shared by all envs in it.
+    """One OpenGL context per thread, shared by the envs in it while any of them is open.
 
     Several live contexts in one thread corrupt each other's renders under Mesa's EGL, and a
-    context per env costs a driver setup each; each env instead keeps its own ``MjrContext``.
-    Mesa is not fork-safe once it has rendered (a forked child hangs creating its context): start
-    worker processes with ``spawn``, as :mod:`capfloor.evaluate` does.
+    context per env costs a driver setup each; each env instead keeps its own ``MjrContext``. The
+    context holds the EGL display (:mod:`capfloor.tasksets.egl_display`) and is freed when the
+    thread's last env closes (:func:`_release_shared_gl`), which makes the process safe to fork.
     """
     import mujoco
 
-    # Keyed by process too: a forked child must never draw through its parent's context.
-    key = (os.getpid(), threading.get_ident())
+    key = _gl_key()
     ctx = _SHARED_GL.get(key)
     if ctx is None:
         backend = select_gl_backend()
+        egl_display.hold()
         try:
             # By backend, not mujoco.GLContext: that one is fixed when mujoco is first imported,
             # which may have happened before MUJOCO_GL was chosen.
@@ -200,6 +207,7 @@ def _shared_gl_context():
             ctx = GLContext(512, 512)
             ctx.make_current()
         except Exception as exc:  # noqa: BLE001 - GL failures come as many types; one line for the user
+            egl_display.release()
             raise CapfloorError(
                 f"cannot create a MUJOCO_GL={backend} rendering context: {exc} "
                 "(install libegl1 + libgl1-mesa-dri for egl, or libosmesa6 and set MUJOCO_GL=osmesa)"
@@ -208,7 +216,21 @@ def _shared_gl_context():
         if sum(k[0] == key[0] for k in _SHARED_GL) == 1:
             # Runs before mujoco's own atexit eglTerminate (LIFO), so teardown prints nothing.
             atexit.register(_free_shared_gl)
+    _SHARED_USERS[key] = _SHARED_USERS.get(key, 0) + 1
     return ctx
+
+
+def _release_shared_gl(key: tuple[int, int]) -> None:
+    """One env of thread ``key`` closed; the thread's last frees the shared context and the display."""
+    users = _SHARED_USERS.get(key, 0) - 1
+    if users > 0:
+        _SHARED_USERS[key] = users
+        return
+    _SHARED_USERS.pop(key, None)
+    ctx = _SHARED_GL.pop(key, None)
+    if ctx is not None:
+        ctx.free()
+        egl_display.release()
 
 
 def _free_shared_gl() -> None:
@@ -220,6 +242,7 @@ def _free_shared_gl() -> None:
         except Exception:  # noqa: BLE001 - best effort at interpreter exit
             pass
     _SHARED_GL.clear()
+    _SHARED_USERS.clear()
 
 
 def _yaw_quat(yaw: float) -> np.ndarray:
@@ -291,9 +314,12 @@ class TabletopPhysics:
 
     def close(self) -> None:
         if self._ctx is not None:
-            if _SHARED_GL.get((os.getpid(), threading.get_ident())) is self._ctx:
+            key = _gl_key()
+            if _SHARED_GL.get(key) is self._ctx:
                 self._ctx.make_current()
                 self._con.free()
+                _release_shared_gl(key)
+            # Closed from another thread (the garbage collector's): the context stays until exit.
             self._ctx = None
 
     def __del__(self):

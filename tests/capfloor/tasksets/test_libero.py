@@ -8,13 +8,15 @@ module's run time near two minutes on two shared cores.
 from __future__ import annotations
 
 import dataclasses
+import gc
 import importlib.util
 
 import numpy as np
 import pytest
+from _fork_render import render_in_forked_child
 
 from capfloor.common.errors import CapfloorError
-from capfloor.tasksets import get_taskset, taskset_names
+from capfloor.tasksets import egl_display, get_taskset, taskset_names
 from capfloor.tasksets.base import OBS_STATE, image_key
 
 taskset_names()  # register the built-in task sets in their own order before importing libero directly
@@ -365,44 +367,41 @@ def test_checkpoint_round_trips_through_capfloor_eval(tmp_path, monkeypatch):
     assert episode["success"] is False and episode["length"] == 40  # an untrained policy runs out of time
 
 
-def _render_in_child(queue):
-    import mujoco
-
-    model = mujoco.MjModel.from_xml_string(
-        "<mujoco><worldbody><light pos='0 0 1'/><geom type='box' size='.1 .1 .1' rgba='1 0 0 1'/>"
-        "</worldbody></mujoco>"
-    )
-    with mujoco.Renderer(model, 32, 32) as renderer:
-        data = mujoco.MjData(model)
-        mujoco.mj_forward(model, data)
-        renderer.update_scene(data)
-        queue.put(float(renderer.render().mean()))
-
-
 @libero
 def test_pro_language_suite_and_fork_safety_after_close():
-    import multiprocessing as mp
-    import queue
-
     ts = get_taskset("libero_object_lan")
     env = ts.make_env(ts.tasks[0], resolution=64)
     assert env.language_instruction == ts.tasks[0].prompt == "grab alphabet soup and put it into basket"
     assert ts.task_id_for_instruction(env.language_instruction) == 0
     env.reset(0)
     lib_env._close_live_envs()  # this and the module's shared env: no LIBERO env is left open
-    # With every LIBERO env closed, a forked process renders (an open EGL display would hang it).
-    ctx = mp.get_context("fork")
-    results = ctx.Queue()
-    child = ctx.Process(target=_render_in_child, args=(results,))
-    child.start()
+    gc.collect()  # tabletop envs other tests dropped without closing
+    assert egl_display.holders() == 0
+    # With every env closed the display was reset, so a forked process renders.
+    assert render_in_forked_child() > 0
+
+
+@libero
+def test_tabletop_and_libero_envs_in_turn_share_one_display():
+    """Closing a LIBERO env no longer terminates the EGL display under tabletop (mujoco.egl and
+    robosuite open the same one): tabletop rendered after it, and a forked child did not (it got
+    EGL_NOT_INITIALIZED), which made the fork test above depend on the test order."""
+    gc.collect()
+    tabletop = get_taskset("tabletop")
+    first = tabletop.make_env(tabletop.tasks[0])
+    frame = first.reset(0)[IMAGE]
+    first.close()
+    ts = get_taskset("libero_object")
+    env = ts.make_env(ts.tasks[0], resolution=64)
+    env.reset(0)
+    env.close()
+    assert egl_display.holders() == 0
+    again = tabletop.make_env(tabletop.tasks[0])
     try:
-        assert results.get(timeout=60) > 0
-    except queue.Empty:
-        pytest.fail("a process forked after the LIBERO envs were closed could not render")
+        np.testing.assert_array_equal(again.reset(0)[IMAGE], frame)
     finally:
-        child.join(5)
-        if child.is_alive():
-            child.kill()
+        again.close()
+    assert render_in_forked_child() > 0
 
 
 @libero

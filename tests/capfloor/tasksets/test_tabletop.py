@@ -4,14 +4,16 @@ predicates, the scripted expert, and one-line errors for bad names."""
 from __future__ import annotations
 
 import dataclasses
+import gc
 import subprocess
 import sys
 
 import numpy as np
 import pytest
+from _fork_render import render_in_forked_child
 
 from capfloor.common.errors import CapfloorError
-from capfloor.tasksets import get_taskset, taskset_names
+from capfloor.tasksets import egl_display, get_taskset, taskset_names
 from capfloor.tasksets.base import OBS_STATE, image_key
 from capfloor.tasksets.tabletop.expert import run_expert_episode
 from capfloor.tasksets.tabletop.taskset import (
@@ -98,6 +100,26 @@ def test_several_live_envs_render_independently(tabletop):
     finally:
         for e in envs:
             e.close()
+
+
+def test_a_process_whose_envs_closed_forks_a_child_that_renders(tabletop):
+    """The thread's GL context and the EGL display's Mesa threads go with the last env, so a child
+    forked afterwards renders (one forked while they lived hung on its first render)."""
+    gc.collect()  # envs other tests dropped without closing
+    held = egl_display.holders()
+    envs = [tabletop.make_env(tabletop.tasks[i]) for i in (0, 5)]
+    first = envs[0].reset(0)[IMAGE]
+    envs[1].reset(0)
+    envs[0].close()
+    assert egl_display.holders() == held + 1  # the other env still renders
+    envs[1].close()
+    assert egl_display.holders() == held == 0
+    assert render_in_forked_child() > 0
+    again = tabletop.make_env(tabletop.tasks[0])  # a fresh context on the reset display: the same frame
+    try:
+        np.testing.assert_array_equal(again.reset(0)[IMAGE], first)
+    finally:
+        again.close()
 
 
 def test_init_states_are_fixed_and_disjoint_between_eval_and_demo(tabletop):
