@@ -17,7 +17,7 @@ See :mod:`minerva_models.policy` for the batch layout and the parameter-count co
 from minerva_models.checkpoint import FORMAT_VERSION, CheckpointInfo, load_checkpoint, save_checkpoint
 from minerva_models.config import MinervaConfig
 from minerva_models.errors import MinervaError
-from minerva_models.executors import EXECUTORS, STRATEGY_OPTIONS, Executor, TemporalEnsembler, make_executor
+from minerva_models.executors import EXECUTORS, Executor, TemporalEnsembler, make_executor
 from minerva_models.policy import MinervaPolicy, count_parameters
 from minerva_models.presets import PRESET_PARAMS, PRESETS, config_from_mapping, get_preset, scale_config
 
@@ -36,7 +36,6 @@ __all__ = [
     "FORMAT_VERSION",
     "make_executor",
     "EXECUTORS",
-    "STRATEGY_OPTIONS",
     "Executor",
     "TemporalEnsembler",
     "count_parameters",

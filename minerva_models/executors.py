@@ -45,10 +45,10 @@ import torch
 
 from minerva_models.errors import MinervaError
 from minerva_models.policy import OBS_STATE, MinervaPolicy
+from minerva_models.registry import Registry
 
 __all__ = [
     "EXECUTORS",
-    "STRATEGY_OPTIONS",
     "Executor",
     "TemporalEnsembler",
     "TemporalEnsemblingExecutor",
@@ -129,6 +129,9 @@ class Executor:
 
     name = "base"
     needs_flow = False
+    options: tuple[str, ...] = ("temperature",)
+    """The inference knobs the strategy takes, under its constructor's names (``temperature`` acts
+    on flow heads only)."""
 
     def __init__(
         self,
@@ -275,6 +278,7 @@ class TemporalEnsemblingExecutor(Executor):
     """Replan every step and average overlapping predictions (ACT temporal ensembling)."""
 
     name = "temporal_ensembling"
+    options = ("coeff", "temperature")
 
     def __init__(self, policy: MinervaPolicy, coeff: float = 0.01, **kwargs: Any):
         super().__init__(policy, **kwargs)
@@ -324,12 +328,14 @@ class ChunkingExecutor(_HorizonExecutor):
     """Plain chunking: execute the first ``horizon`` actions of each chunk, then replan."""
 
     name = "chunking"
+    options = ("horizon", "temperature")
 
 
 class BIDExecutor(_HorizonExecutor):
     """BID-style candidate selection (see the module docstring)."""
 
     name = "bid"
+    options = ("horizon", "n_candidates", "temperature")
     needs_flow = True
 
     def __init__(self, policy: MinervaPolicy, n_candidates: int = 16, decay: float = 0.5, **kwargs: Any):
@@ -385,6 +391,7 @@ class RTCExecutor(_HorizonExecutor):
     """RTC-style soft inpainting toward the previous chunk (see the module docstring)."""
 
     name = "rtc"
+    options = ("horizon", "temperature")
     needs_flow = True
 
     def __init__(self, policy: MinervaPolicy, delay: int = 0, guidance: float = 1.0, **kwargs: Any):
@@ -407,30 +414,19 @@ class RTCExecutor(_HorizonExecutor):
         return self._predict_normalized(inpaint=SoftInpaint(target, w))
 
 
-EXECUTORS: dict[str, type[Executor]] = {
-    "temporal_ensembling": TemporalEnsemblingExecutor,
-    "chunking": ChunkingExecutor,
-    "bid": BIDExecutor,
-    "rtc": RTCExecutor,
-}
-
-
-STRATEGY_OPTIONS: dict[str, tuple[str, ...]] = {
-    "temporal_ensembling": ("coeff", "temperature"),
-    "chunking": ("horizon", "temperature"),
-    "bid": ("horizon", "n_candidates", "temperature"),
-    "rtc": ("horizon", "temperature"),
-}
-"""The inference knobs each strategy takes (``temperature`` acts on flow heads only)."""
+EXECUTORS: Registry[type[Executor]] = Registry("executor")
+"""The strategies by name; ``EXECUTORS.register(name, cls)`` adds your own (an :class:`Executor`
+subclass declaring its ``options``)."""
+for _cls in (TemporalEnsemblingExecutor, ChunkingExecutor, BIDExecutor, RTCExecutor):
+    EXECUTORS.register(_cls.name, _cls)
 
 
 def make_executor(name: str, policy: MinervaPolicy, **kwargs: Any) -> Executor:
     """Build an execution strategy by name (``EXECUTORS``); kwargs go to its constructor
     (``horizon`` for chunking/bid/rtc, ``coeff`` for temporal ensembling, ``seed``, ``temperature``,
     ``incremental`` for all)."""
-    if name not in EXECUTORS:
-        raise MinervaError(f"unknown executor {name!r} (choose one of {', '.join(EXECUTORS)})")
+    cls = EXECUTORS.get(name)
     try:
-        return EXECUTORS[name](policy, **kwargs)
+        return cls(policy, **kwargs)
     except TypeError as exc:
         raise MinervaError(f"executor {name!r}: {exc} (see minerva_models.executors)") from None

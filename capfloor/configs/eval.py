@@ -49,7 +49,7 @@ class EvalOptions:
     permute_tasks: str | None = None
 
     def __post_init__(self) -> None:
-        from minerva_models import EXECUTORS, STRATEGY_OPTIONS
+        from minerva_models import EXECUTORS
 
         if self.strategy not in EXECUTORS:
             raise CapfloorError(f"unknown strategy {self.strategy!r} (valid: {', '.join(EXECUTORS)})")
@@ -60,10 +60,10 @@ class EvalOptions:
                     f"permute_tasks={self.permute_tasks!r} must be rotate, first or a seed >= 0"
                 )
             object.__setattr__(self, "permute_tasks", text)
-        allowed = STRATEGY_OPTIONS[self.strategy]
+        allowed = EXECUTORS.get(self.strategy).options
         for field_name, knob in self._KNOBS.items():
             if getattr(self, field_name) is not None and knob not in allowed:
-                users = [s for s, opts in STRATEGY_OPTIONS.items() if knob in opts]
+                users = [s for s in EXECUTORS if knob in EXECUTORS.get(s).options]
                 raise CapfloorError(
                     f"{field_name} does not apply to strategy {self.strategy!r} (it is a knob of "
                     f"{', '.join(users)})"

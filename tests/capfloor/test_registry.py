@@ -1,5 +1,6 @@
-"""One registry style: ``capfloor.common.registry.Registry`` behind task sets, search backends and
-export formats, each with its own thin ``register_*`` function and a one-line unknown-name error."""
+"""One registry style: ``minerva_models.registry.Registry`` behind the executors, and its subclass
+``capfloor.common.registry.Registry`` (raising CapfloorError) behind task sets, search backends and
+export formats, each with a one-line unknown-name error."""
 
 from __future__ import annotations
 

@@ -8,7 +8,7 @@ import torch
 from _minerva_tiny import STATS, tiny_config
 
 from minerva_models import EXECUTORS, MinervaError, MinervaPolicy, TemporalEnsembler, make_executor
-from minerva_models.executors import rtc_prefix_weights
+from minerva_models.executors import ChunkingExecutor, rtc_prefix_weights
 
 
 def _policy(head="flow", seed=0):
@@ -160,6 +160,26 @@ def test_chunking_replans_every_horizon_steps(monkeypatch):
     assert calls == [0, 3, 6]
     plan = policy.unnormalize_action(ex._plan)[0].numpy()
     np.testing.assert_allclose(acts[6], plan[0], rtol=1e-6)
+
+
+def test_an_executor_registered_by_name_is_built_like_the_built_in_ones(monkeypatch):
+    monkeypatch.setattr(EXECUTORS, "_entries", dict(EXECUTORS._entries))  # undone after the test
+
+    class EveryOther(ChunkingExecutor):
+        name = "every_other"
+
+        def __init__(self, policy, **kwargs):
+            super().__init__(policy, horizon=2, **kwargs)
+
+    EXECUTORS.register(EveryOther.name, EveryOther)
+    assert "every_other" in EXECUTORS and EXECUTORS.names()[-1] == "every_other"
+    ex = make_executor("every_other", _policy(), seed=0)
+    ex.reset(0)
+    assert isinstance(ex, EveryOther) and ex.act(_obs(0)).shape == (7,)
+    assert EXECUTORS.get("every_other").options == ("horizon", "temperature")  # inherited
+    with pytest.raises(MinervaError) as info:
+        make_executor("every_others", _policy())
+    assert str(info.value).startswith("unknown executor 'every_others' (valid: temporal_ensembling, ")
 
 
 def test_executor_errors():
