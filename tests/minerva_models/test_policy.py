@@ -249,19 +249,26 @@ def test_folded_inference_matches_unfolded_eval():
     policy = MinervaPolicy(cfg, seed=0)
     policy.compute_loss(tiny_batch(cfg))  # non-trivial BatchNorm running statistics
     policy.eval()
+    # Seeded: an unseeded draw made the weights, and the last check's margin, depend on the tests
+    # run before (the doubled stem moved the output by as little as 1.1e-3 over 200 global seeds,
+    # against the 1e-3 this test once demanded).
+    gen = torch.Generator().manual_seed(7)
     with torch.no_grad():
         for p in policy.parameters():
-            p.add_(torch.randn_like(p) * 0.1)
+            p.add_(torch.randn(p.shape, generator=gen) * 0.1)
     batch = tiny_batch(cfg, seed=1)
-    task = batch["task_index"]
+    images, task = batch["observation.images"], batch["task_index"]
     with torch.inference_mode():
-        folded = policy.encode_frames(batch["observation.images"], task)
+        folded = policy.encode_frames(images, task)
     with torch.no_grad():
-        unfolded = policy.encode_frames(batch["observation.images"], task)  # the plain path
+        unfolded = policy.encode_frames(images, task)  # the plain path
         assert torch.allclose(folded, unfolded, atol=1e-5)
         policy.encoder.stem[0].weight.mul_(2.0)
-    with torch.inference_mode():  # the fold is recomputed after the weights change
-        assert not torch.allclose(policy.encode_frames(batch["observation.images"], task), folded, atol=1e-3)
+        doubled = policy.encode_frames(images, task)
+    with torch.inference_mode():  # the fold is recomputed after the weights change: it follows the plain path
+        refolded = policy.encode_frames(images, task)
+    assert torch.allclose(refolded, doubled, atol=1e-5)
+    assert (doubled - folded).abs().max() > 100 * 1e-5  # a stale fold would have failed the line above
 
 
 def test_fold_batchnorm_false_runs_the_unfolded_ops_under_inference_mode():
