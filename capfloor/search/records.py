@@ -40,6 +40,7 @@ class TrialRecord:
     low: float | None = None
     high: float | None = None
     per_suite: dict[str, list[int]] = field(default_factory=dict)
+    per_task: dict[str, list[int]] = field(default_factory=dict)
     verdict: str | None = None
     rule: str | None = None
     worker: str | None = None

@@ -43,6 +43,7 @@ from capfloor.search.decision import FloorState, decide_floor, plan
 from capfloor.search.multiknob import decoupled_knobs, multiknob_state
 from capfloor.search.records import TrialRecord, same_budget
 from capfloor.search.report_plot import CurveFit, fit_curve, plot_scaling
+from capfloor.search.report_tasks import seed_mean_per_task, task_table
 from capfloor.search.report_text import print_report, to_markdown
 from capfloor.search.seeds import Group, assumed_seed_sd, seed_test
 from capfloor.search.statistics import measured_seed_sd
@@ -84,6 +85,7 @@ class FloorReport:
     size: dict[str, Any] | None = None  # the floor's parameters and file sizes (:func:`floor_size`)
     int8: dict[str, Any] | None = None  # capfloor.search.floor_int8: the floor's int8 closed-loop success
     rule: str = "seeds"  # decision.rule: how a size was decided
+    per_task: dict[str, Any] | None = None  # capfloor.search.report_tasks.task_table at the floor's budget
     seed_sd: dict[str, Any] | None = None
 
 
@@ -116,7 +118,8 @@ def _group_row(
     ``seed_mean``, ``seed_interval``, ``seed_sd_measured`` (None under two fully evaluated seeds),
     ``seed_sd_assumed`` and ``seed_sd_used`` (the assumed one updated with the study's seeds, which
     ``seed_interval`` and the decision use), ``pass_fraction``, ``decided``; ``pooled_success`` and
-    ``pooled_interval`` for comparison only. ``per_suite`` is each suite's mean over seeds.
+    ``pooled_interval`` for comparison only. ``per_suite`` and ``per_task`` are each suite's and each
+    task's mean over seeds.
     """
     # The interval at the SD the decision used: the assumed one updated with the study's seeds.
     assumed = assumed_seed_sd(cfg, g.records[0].steps)
@@ -153,6 +156,7 @@ def _group_row(
         "budget": g.budget,
         "steps": g.records[0].steps,
         "per_suite": {s: float(np.mean(v)) for s, v in suites.items()},
+        "per_task": seed_mean_per_task(g.records),
         "rollouts": n,
         "seeds": len(g.records),
         "confirmed": g.confirmed,
@@ -266,6 +270,7 @@ def build_report(
         multiknob=multiknob_state(records, cfg).summary() if decoupled_knobs(cfg.space) else None,
         rule=cfg.decision.rule,
         seed_sd=_seed_sd(cfg, state.groups, _steps_at(records, state.budget), state.budget),
+        per_task=task_table(at, cfg.target),
     )
 
 

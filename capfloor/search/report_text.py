@@ -15,6 +15,7 @@ from collections.abc import Callable
 from typing import Any
 
 from capfloor.search.report_plot import fmt_params, suite_columns
+from capfloor.search.report_tasks import task_table_markdown
 
 __all__ = ["print_report", "to_markdown"]
 
@@ -225,6 +226,7 @@ def to_markdown(rep: Any) -> str:
     ]
     for c in rep.candidates:
         lines.append("| " + " | ".join(cell(c) for _, cell in columns) + " |")
+    lines += ["", *task_table_markdown(rep.per_task, rep.target)]
     lines += ["", "![scaling](scaling.png)", ""]
     return "\n".join(lines)
 

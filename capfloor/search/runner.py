@@ -283,6 +283,7 @@ class Search:
         trial.set_user_attr("successes", counts.successes)
         trial.set_user_attr("rollouts", counts.rollouts)
         trial.set_user_attr("per_suite", counts.per_suite)
+        trial.set_user_attr("per_task", counts.per_task)
         trial.set_user_attr("verdict", verdict)
         trial.set_user_attr("rule", rule)
         constraint = verdict_constraint(success, verdict, self.cfg.target)
@@ -305,7 +306,7 @@ class Search:
             for line in log_path.read_text().splitlines():
                 if line.strip():
                     row = json.loads(line)
-                    done[tuple(row["inits"])] = Counts(row["per_suite"])
+                    done[tuple(row["inits"])] = Counts(row["per_suite"], row.get("per_task", {}))
         total = Counts()
         b = self.cfg.eval.batch_inits
         n_init = self.backend.n_init_states
@@ -330,10 +331,8 @@ class Search:
 
                     counts = run(inits, on_rollout=counted)
                     with open(log_path, "a") as fh:
-                        fh.write(
-                            json.dumps({"inits": [inits.start, inits.stop], "per_suite": counts.per_suite})
-                            + "\n"
-                        )
+                        batch = {"inits": [inits.start, inits.stop], "per_suite": counts.per_suite}
+                        fh.write(json.dumps({**batch, "per_task": counts.per_task}) + "\n")
                 total = total.merge(counts)
                 if sequential:
                     verdict = self.test.check(total.successes, total.rollouts)

@@ -49,17 +49,15 @@ __all__ = [
 
 @dataclass
 class Counts:
-    """Rollout successes per suite: ``{suite: [successes, rollouts]}``."""
+    """Rollout successes per suite, ``{suite: [successes, rollouts]}``, and per task where the
+    backend knows its tasks (``{task name: [successes, rollouts]}``; empty for the oracle)."""
 
     per_suite: dict[str, list[int]] = field(default_factory=dict)
+    per_task: dict[str, list[int]] = field(default_factory=dict)
 
     def merge(self, other: Counts) -> Counts:
-        out = {s: list(v) for s, v in self.per_suite.items()}
-        for suite, (k, n) in other.per_suite.items():
-            prev = out.setdefault(suite, [0, 0])
-            prev[0] += int(k)
-            prev[1] += int(n)
-        return Counts(out)
+        suites = _add_counts(self.per_suite, other.per_suite)
+        return Counts(suites, _add_counts(self.per_task, other.per_task))
 
     @property
     def successes(self) -> int:
@@ -74,6 +72,15 @@ class Counts:
         """Mean of the suite means (the paper's "average"); 0 without rollouts."""
         rates = [k / n for k, n in self.per_suite.values() if n]
         return float(np.mean(rates)) if rates else 0.0
+
+
+def _add_counts(a: dict[str, list[int]], b: dict[str, list[int]]) -> dict[str, list[int]]:
+    out = {key: list(v) for key, v in a.items()}
+    for key, (k, n) in b.items():
+        prev = out.setdefault(key, [0, 0])
+        prev[0] += int(k)
+        prev[1] += int(n)
+    return out
 
 
 def zone(target: float, indifference: float) -> tuple[float, float]:

@@ -122,6 +122,7 @@ def records_from_study(study: Any) -> list[TrialRecord]:
                 low=a.get("success_low"),
                 high=a.get("success_high"),
                 per_suite=a.get("per_suite", {}),
+                per_task=a.get("per_task", {}),
                 verdict=a.get("verdict"),
                 rule=a.get("rule"),
                 worker=a.get("worker"),

@@ -104,7 +104,10 @@ class TrainEvalBackend:
 
             def run(inits: range, on_rollout: Callable[[int, int, int], None] | None = None) -> Counts:
                 res = ev.run(init_indices=list(inits), on_rollout=on_rollout)
-                return Counts({s: [int(v["successes"]), int(v["n"])] for s, v in res.per_suite().items()})
+                return Counts(
+                    {s: [int(v["successes"]), int(v["n"])] for s, v in res.per_suite().items()},
+                    {v["name"]: [int(v["successes"]), int(v["n"])] for v in res.per_task().values()},
+                )
 
             yield run
 

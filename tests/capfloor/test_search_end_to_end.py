@@ -94,6 +94,15 @@ def test_end_to_end_search_is_killed_mid_training_and_resumes_to_the_same_result
     assert check["fail"]["steps"] == 20 and check["check"]["steps"] == 40
     assert check["fail"]["params"] == check["check"]["params"] == max(c["params"] for c in rep["candidates"])
     assert rep["trainings"] == len(trials)
+    # Each batch records its tasks' counts, and the report tabulates each task at every size.
+    per_task = first["per_task"]
+    assert len(per_task) == 2 and sum(n for _, n in per_task.values()) == sum(
+        n for _, n in first["per_suite"].values()
+    )
+    table = rep["per_task"]
+    assert {t["task"] for t in table["tasks"]} == set(per_task)
+    assert table["sizes"] == sorted({c["params"] for c in rep["candidates"] if c["budget"] == 1.0})
+    assert "Per-task success (%)" in (run_dir / "report" / "floor.md").read_text()
 
     # A third run finds the study finished: the same result, no new training.
     again = subprocess.run(_cmd(study, run_dir), env=_env(), capture_output=True, text=True, timeout=300)
