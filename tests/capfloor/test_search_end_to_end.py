@@ -2,13 +2,15 @@
 
 Two tabletop tasks, tens of training steps per candidate: ``capfloor search`` runs in a subprocess,
 is SIGTERMed in the middle of a training, and a second ``capfloor search`` resumes it to the end,
-budget check and report included.
+budget check and report included. The resume runs on "another machine": the study file, ``runs/`` and
+``data/`` are copied to another directory and the original deleted, as the README says to move a study.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -22,24 +24,16 @@ name: e2e
 tasks: _e2e:two_goal_tasks
 target: 0.5
 space: {{base: minerva-0.5m, width: [0.1, 0.4], anchors: [0.1, 0.4], overrides: {{head: l1}}}}
-train: {{dataset: {data}, steps: 20, batch_size: 8, lr: 3.0e-3, checkpoint_every: 5, log_every: 5}}
+train: {{dataset: data/e2e, steps: 20, batch_size: 8, lr: 3.0e-3, checkpoint_every: 5, log_every: 5}}
 demos: {{episodes_per_task: 1}}
 eval: {{batch_inits: 1, max_inits: 2, workers: 1}}
 decision: {{seeds: 1, indifference: 0.3, resolution: 2.0, max_trainings: 5}}
 """
 
 
-def _cmd(study: Path, run_dir: Path) -> list[str]:
-    return [
-        sys.executable,
-        "-c",
-        "from capfloor.cli import main; main()",
-        "search",
-        "--study",
-        str(study),
-        "--run-dir",
-        str(run_dir),
-    ]
+# Relative paths, run from the machine's directory (the README's commands).
+_CMD = [sys.executable, "-c", "from capfloor.cli import main; main()", "search", "--study", "e2e.yaml"]
+_CMD += ["--run-dir", "runs/e2e"]
 
 
 def _env() -> dict[str, str]:
@@ -53,12 +47,13 @@ def _training_midway(run_dir: Path, key: str) -> bool:
     return (train / "state" / "state.json").is_file() and not (train / "done.json").exists()
 
 
-def test_end_to_end_search_is_killed_mid_training_and_resumes_to_the_same_result(tmp_path):
-    study = tmp_path / "e2e.yaml"
-    study.write_text(STUDY.format(data=tmp_path / "data"))
-    run_dir = tmp_path / "run"
+def test_end_to_end_search_is_killed_mid_training_and_resumes_on_another_machine_to_the_same_result(tmp_path):
+    machine = tmp_path / "first"
+    machine.mkdir()
+    (machine / "e2e.yaml").write_text(STUDY.format())
+    run_dir = machine / "runs" / "e2e"
     proc = subprocess.Popen(
-        _cmd(study, run_dir), env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        _CMD, cwd=machine, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
     )
     deadline = time.time() + 400
     # The second training (the first finished and evaluated) is half-way: kill the search there.
@@ -72,7 +67,12 @@ def test_end_to_end_search_is_killed_mid_training_and_resumes_to_the_same_result
     assert not (run_dir / "report").exists()
     first = json.loads((run_dir / "trials" / "0000" / "eval.jsonl").read_text().splitlines()[0])
 
-    done = subprocess.run(_cmd(study, run_dir), env=_env(), capture_output=True, text=True, timeout=600)
+    # Another machine: the study file, runs/ and data/ copied, nothing left where they were.
+    machine = tmp_path / "second"
+    shutil.copytree(tmp_path / "first", machine)
+    shutil.rmtree(tmp_path / "first")
+    run_dir = machine / "runs" / "e2e"
+    done = subprocess.run(_CMD, cwd=machine, env=_env(), capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-2000:]
     assert "no floor: capacity-bound" in done.stdout or "no floor: budget-bound" in done.stdout
 
@@ -105,7 +105,7 @@ def test_end_to_end_search_is_killed_mid_training_and_resumes_to_the_same_result
     assert "Per-task success (%)" in (run_dir / "report" / "floor.md").read_text()
 
     # A third run finds the study finished: the same result, no new training.
-    again = subprocess.run(_cmd(study, run_dir), env=_env(), capture_output=True, text=True, timeout=300)
+    again = subprocess.run(_CMD, cwd=machine, env=_env(), capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr[-2000:]
     assert sorted((run_dir / "trials").iterdir()) == trials
     assert json.loads((run_dir / "report" / "floor.json").read_text()) == rep
