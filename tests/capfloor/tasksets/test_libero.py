@@ -386,6 +386,7 @@ def test_tabletop_and_libero_envs_in_turn_share_one_display():
     """Closing a LIBERO env no longer terminates the EGL display under tabletop (mujoco.egl and
     robosuite open the same one): tabletop rendered after it, and a forked child did not (it got
     EGL_NOT_INITIALIZED), which made the fork test above depend on the test order."""
+    lib_env._close_live_envs()  # the module's shared env, if a test before this one opened it
     gc.collect()
     tabletop = get_taskset("tabletop")
     first = tabletop.make_env(tabletop.tasks[0])
