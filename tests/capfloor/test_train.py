@@ -77,30 +77,37 @@ def test_short_training_lowers_the_loss(tiny_root, tmp_path):
     assert train(cfg, tmp_path / "run", progress=False) == checkpoint  # a finished run returns at once
 
 
-def test_resume_after_a_failure_continues_bit_identically(tiny_root, tmp_path, monkeypatch):
-    """An uninterrupted run and one stopped by a NaN at step 7 then resumed log the same losses."""
+def _nan_loss_at_call(monkeypatch, call: int):
+    """Make ``MinervaPolicy.compute_loss`` return a NaN loss at its ``call``-th call; returns the undo."""
     from minerva_models import MinervaPolicy
-
-    cfg = _config(tiny_root, head="flow")  # flow: the resume must restore the noise RNG too
-    train(cfg, tmp_path / "straight", progress=False)
 
     real = MinervaPolicy.compute_loss
     calls = {"n": 0}
 
-    def nan_at_step_7(self, batch, **kwargs):
+    def nan_at(self, batch, **kwargs):
         out = real(self, batch, **kwargs)
         calls["n"] += 1
-        if calls["n"] == 7:
+        if calls["n"] == call:
             out["loss"] = out["loss"] * math.nan
         return out
 
-    monkeypatch.setattr(MinervaPolicy, "compute_loss", nan_at_step_7)
+    monkeypatch.setattr(MinervaPolicy, "compute_loss", nan_at)
+    return lambda: monkeypatch.setattr(MinervaPolicy, "compute_loss", real)
+
+
+def test_resume_after_a_failure_continues_bit_identically(tiny_root, tmp_path, monkeypatch):
+    """An uninterrupted run and one stopped by a NaN at step 7 then resumed log the same losses."""
+
+    cfg = _config(tiny_root, head="flow")  # flow: the resume must restore the noise RNG too
+    train(cfg, tmp_path / "straight", progress=False)
+
+    restore = _nan_loss_at_call(monkeypatch, 7)
     with pytest.raises(
         CapfloorError, match=r"loss became nan at step 7 \(the last good checkpoint \(step 4\)"
     ):
         train(cfg, tmp_path / "resumed", progress=False)
     assert json.loads((tmp_path / "resumed" / "state" / "state.json").read_text())["step"] == 4
-    monkeypatch.setattr(MinervaPolicy, "compute_loss", real)
+    restore()
     train(cfg, tmp_path / "resumed", progress=False)
     straight, resumed = _losses(tmp_path / "straight"), _losses(tmp_path / "resumed")
     assert len(straight) == 8 and resumed == straight
@@ -322,24 +329,13 @@ def test_an_ema_run_trains_the_same_weights_and_checkpoints_their_average(tiny_r
 
 
 def test_an_interrupted_ema_run_resumes_to_the_same_average(tiny_root, tmp_path, monkeypatch):
-    from minerva_models import MinervaPolicy
 
     cfg = _config(tiny_root, head="flow", ema=True)
     straight = train(cfg, tmp_path / "straight", progress=False)
-    real = MinervaPolicy.compute_loss
-    calls = {"n": 0}
-
-    def nan_at_step_7(self, batch, **kwargs):
-        out = real(self, batch, **kwargs)
-        calls["n"] += 1
-        if calls["n"] == 7:
-            out["loss"] = out["loss"] * math.nan
-        return out
-
-    monkeypatch.setattr(MinervaPolicy, "compute_loss", nan_at_step_7)
+    restore = _nan_loss_at_call(monkeypatch, 7)
     with pytest.raises(CapfloorError, match="loss became nan at step 7"):
         train(cfg, tmp_path / "resumed", progress=False)
-    monkeypatch.setattr(MinervaPolicy, "compute_loss", real)
+    restore()
     resumed = train(cfg, tmp_path / "resumed", progress=False)
     a, b = _tensors(straight / "model.safetensors"), _tensors(resumed / "model.safetensors")
     assert a.keys() == b.keys() and all(a[k].equal(b[k]) for k in a)
