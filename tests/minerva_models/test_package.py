@@ -6,6 +6,8 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import pytest
+
 import minerva_models
 
 
@@ -23,9 +25,5 @@ def test_every_public_name_resolves_to_its_module_s_object():
     assert minerva_models.EXECUTORS is executors.EXECUTORS
     assert all(getattr(minerva_models, name) is not None for name in minerva_models.__all__)
     assert set(minerva_models.__all__) <= set(dir(minerva_models))
-    try:
+    with pytest.raises(AttributeError, match="no attribute 'NoSuchThing'"):
         minerva_models.NoSuchThing  # noqa: B018 - the lookup is the test
-    except AttributeError as exc:
-        assert "no attribute 'NoSuchThing'" in str(exc)
-    else:
-        raise AssertionError("an unknown name resolved")
