@@ -30,7 +30,10 @@ What is int8 and what stays fp32 (chosen by measurement; ``benchmarks/latency.py
   the action, and it is a 7-wide matmul (keeping it fp32 costs little; not timed apart).
 - Besides, the head layers whose int8 error on the calibration set is largest are kept fp32, at most
   three weight groups, each only if keeping it alone cuts the head's mean error by 20%
-  (:func:`_sensitive_nodes`; the measurement goes into the manifest). On the tiny test policy one
+  (:func:`_sensitive_nodes`; the measurement goes into the manifest). A group is one Linear weight,
+  shared by a flow head's unrolled steps; products of two activations (attention) are no candidates.
+  That costs one quantization of the chunk graph per group: 39 for the 5M flow head, 3.7 minutes of
+  the 5M flow export's quantization (one core). On the tiny test policy one
   AdaLN-modulated channel-MLP input carried most of the error: mean |int8 - fp32| of the normalised
   actions over 200 demo steps 0.055 with only the output layer fp32, within the test's 0.03 after.
 - Activations uint8 (asymmetric), weights int8 (symmetric): MLAS's x86 int8 kernels are u8 x s8;
@@ -174,6 +177,24 @@ def _batches(n: int, size: int) -> list[slice]:
     return [slice(i, min(i + size, n)) for i in range(0, n, size)]
 
 
+_LAYOUT_OPS = ("Transpose", "Reshape", "Squeeze", "Unsqueeze", "Cast", "Identity")
+
+
+def _weight_of(node, producer: dict, inits: set[str]) -> str | None:
+    """The initialiser a MatMul/Gemm multiplies by, followed back through layout ops (the exporter
+    feeds most Linear weights through a Transpose); None for a product of two activations (attention's
+    scores and their weighted sum)."""
+    name = node.input[1] if len(node.input) > 1 else ""
+    for _ in range(8):
+        if name in inits:
+            return name
+        src = producer.get(name)
+        if src is None or src.op_type not in _LAYOUT_OPS:
+            return None
+        name = src.input[0]
+    return None
+
+
 def head_output_nodes(model) -> list[str]:
     """Names of the MatMul/Gemm nodes that write the chunk graph's actions: the first weighted ops met
     walking back from ``action_normalized`` (for flow, the last Euler step's velocity layer), and every
@@ -191,26 +212,30 @@ def head_output_nodes(model) -> list[str]:
         if node is None or node.name in seen:
             continue
         seen.add(node.name)
-        if node.op_type in ("MatMul", "Gemm"):
-            weights.update(i for i in node.input[1:] if i in inits)
+        weight = _weight_of(node, producer, inits) if node.op_type in ("MatMul", "Gemm") else None
+        if weight is not None:
+            weights.add(weight)
             continue
         todo.extend(node.input)
     return [
         n.name
         for n in model.graph.node
-        if n.op_type in ("MatMul", "Gemm") and any(i in weights for i in n.input[1:2])
+        if n.op_type in ("MatMul", "Gemm") and _weight_of(n, producer, inits) in weights
     ]
 
 
 def _weight_groups(model, skip: list[str]) -> list[list[str]]:
-    """The quantizable MatMul/Gemm nodes outside ``skip``, grouped by the weight they use (a flow
-    head's unrolled Euler steps share theirs)."""
+    """The weight layers (MatMul/Gemm by an initialiser) outside ``skip``, grouped by the weight they
+    use: a flow head's unrolled Euler steps share theirs, so the 5M flow head's 264 products are 40
+    groups (and 80 attention products of two activations, which are no layer to keep fp32)."""
+    producer = {out: node for node in model.graph.node for out in node.output}
     inits = {init.name for init in model.graph.initializer}
     groups: dict[str, list[str]] = {}
     for node in model.graph.node:
         if node.op_type in ("MatMul", "Gemm") and node.name not in skip:
-            weight = next((i for i in node.input if i in inits), node.name)
-            groups.setdefault(weight, []).append(node.name)
+            weight = _weight_of(node, producer, inits)
+            if weight is not None:
+                groups.setdefault(weight, []).append(node.name)
     return list(groups.values())
 
 
