@@ -19,6 +19,7 @@ from capfloor.search.backend import make_backend
 from capfloor.search.bar import search_bar
 from capfloor.search.decision import FloorState, decide_floor
 from capfloor.search.floor_int8 import measure_floor_int8
+from capfloor.search.floor_lerobot import export_floor_lerobot
 from capfloor.search.multiknob import decoupled_knobs, multiknob_state
 from capfloor.search.records import TrialRecord
 from capfloor.search.runner import Search
@@ -229,10 +230,12 @@ def _run_local_workers(storage: str | None, study: str, run_dir: Path, workers: 
 
 
 def _measure_floor(records: list[TrialRecord], cfg: StudyConfig, run_dir: Path, quantize: str | None) -> None:
-    """The floor's latency and sizes; with ``quantize="int8"`` also its int8 closed-loop success."""
+    """The floor's latency and sizes, and its lerobot ``pretrained_model``; with ``quantize="int8"``
+    also its int8 closed-loop success."""
     measure_floor_latency(records, cfg, run_dir, quantize=quantize)
+    ckpt = floor_checkpoint(records, cfg, run_dir)
+    export_floor_lerobot(ckpt, run_dir)
     if quantize == "int8":
-        ckpt = floor_checkpoint(records, cfg, run_dir)
         measure_floor_int8(ckpt, cfg.eval.runtime, run_dir, workers=cfg.eval.workers)
 
 

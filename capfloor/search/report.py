@@ -87,6 +87,7 @@ class FloorReport:
     rule: str = "seeds"  # decision.rule: how a size was decided
     per_task: dict[str, Any] | None = None  # capfloor.search.report_tasks.task_table at the floor's budget
     seed_sd: dict[str, Any] | None = None
+    lerobot_export: str | None = None  # the floor as a lerobot pretrained_model (search/floor_lerobot.py)
 
 
 def _role(g: Group, state: FloorState) -> str:
@@ -392,11 +393,13 @@ def report_run(run_dir: Path, storage: str | None = None, console: Any = None) -
         rep = build_report(cfg, records)
     from capfloor.search.entry import floor_checkpoint, floor_latency_of
     from capfloor.search.floor_int8 import floor_int8_eval_of
+    from capfloor.search.floor_lerobot import floor_lerobot_of
 
     # shown only for the floor named now: a resumed search may have moved it since the measurement
     ckpt = floor_checkpoint(records, cfg, run_dir)
     rep.latency = floor_latency_of(run_dir, ckpt)
     rep.size = floor_size(rep, ckpt)
+    rep.lerobot_export = floor_lerobot_of(run_dir, ckpt)
     if (rep.size or {}).get("onnx_int8_bytes") is not None:  # the search's --quantize int8 is on
         rep.int8 = floor_int8_eval_of(run_dir, ckpt)
     out = write_report(rep, run_dir)

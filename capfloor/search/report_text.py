@@ -315,7 +315,10 @@ def _size_lines(rep: Any) -> list[str]:
         if size.get("int8_vs_fp32_onnx") is not None:
             line += f" ({size['int8_vs_fp32_onnx']:.2f}x the fp32 export)"
         line += f": {size['onnx_int8_export']}"
-    return [line]
+    lines = [line]
+    if getattr(rep, "lerobot_export", None):
+        lines.append(f"lerobot pretrained_model: {rep.lerobot_export} (lerobot-eval --policy.path=<it>)")
+    return lines
 
 
 def _latency_lines(rep: Any) -> list[str]:

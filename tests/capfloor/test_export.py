@@ -421,6 +421,41 @@ def test_a_finished_search_reports_its_floors_latency_and_export(exported_l1, tm
     )
 
 
+def test_a_finished_search_exports_its_floor_as_a_lerobot_pretrained_model_once(exported_l1, tmp_path):
+    import shutil
+    from pathlib import Path
+
+    from capfloor.deploy.lerobot import import_lerobot, is_lerobot_pretrained
+    from capfloor.search import run_search
+    from capfloor.search.floor_lerobot import export_floor_lerobot, floor_lerobot_of
+    from capfloor.search.report import load_run, report_run
+    from minerva_models import load_checkpoint
+
+    _, ckpt, _ = exported_l1
+    cfg = _oracle_study("lerobot", 0.9)
+    run = tmp_path / "run"
+    state = run_search(cfg, run_dir=run, backend_spec={"kind": "oracle"}, progress=False)
+    assert not (run / "floor" / "pretrained_model").exists()  # the oracle trains no checkpoint
+    _, records = load_run(run)
+    first = min(state.floor.records, key=lambda r: r.seed)
+    floor = run / "trials" / first.key / "train" / "checkpoint"
+    shutil.copytree(ckpt, floor)
+    out = export_floor_lerobot(floor, run)
+    assert out == str(run / "floor" / "pretrained_model") and is_lerobot_pretrained(out)
+    # lerobot's format holds the floor's weights: imported back, they are the checkpoint's
+    back, _ = load_checkpoint(import_lerobot(out, tmp_path / "back"))
+    want, _ = load_checkpoint(floor)
+    got, ref = back.state_dict(), want.state_dict()
+    assert got.keys() == ref.keys() and all(got[k].equal(ref[k]) for k in ref)
+    stamp = (Path(out) / "model.safetensors").stat().st_mtime_ns
+    assert export_floor_lerobot(floor, run) == out  # the same floor: not written again
+    assert (Path(out) / "model.safetensors").stat().st_mtime_ns == stamp
+    assert floor_lerobot_of(run, run / "trials" / "9999" / "train" / "checkpoint") is None  # another floor
+    rep = report_run(run)
+    assert rep.lerobot_export == out
+    assert f"lerobot pretrained_model: {out}" in (run / "report" / "floor.md").read_text()
+
+
 def test_a_search_stopped_by_its_trial_budget_measures_its_best_floor_so_far(exported_l1, tmp_path):
     """A search that ends with its trial budget spent still hands back a checkpoint: run_search
     measures it (once), and the report shows a measurement only for the floor it names now."""
