@@ -39,7 +39,7 @@ def demos(
     noise: float = typer.Option(None, "--noise", help="Std of the expert's action noise."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing --out."),
     workers: int = typer.Option(
-        1, "--workers", help="LIBERO: suites recorded in parallel processes (rerun to resume a cut-off run)."
+        1, "--workers", help="LIBERO: tasks recorded in parallel processes (rerun to resume a cut-off run)."
     ),
 ):
     """Record scripted-expert demos as a LeRobot v3 dataset (video storage)."""

@@ -1,5 +1,6 @@
 """Scripted-expert demonstrations written as LeRobot v3 datasets, in one process or in parts."""
 
+from capfloor.demos.ensure import ensure_demos
 from capfloor.demos.parts import parts_dir, record_demos_in_parts
 from capfloor.demos.record import (
     DEFAULT_EPISODES_PER_TASK,
@@ -9,7 +10,6 @@ from capfloor.demos.record import (
     check_video_frames,
     default_demos_study,
     demo_features,
-    ensure_demos,
     record_demos,
 )
 

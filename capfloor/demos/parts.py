@@ -9,9 +9,11 @@ episode). When all parts are finished, lerobot's ``aggregate_datasets`` pools th
 ``<out>`` (the ``lerobot/libero`` schema of :mod:`capfloor.demos`, the instructions that
 ``capfloor train --tasks <set>`` maps to its task ids) and the parts are removed.
 
-Workers: ``workers > 1`` records the suites in parallel processes, each working through its suite's
-tasks (a LIBERO env pair per process, so memory grows with the workers); the progress bar counts kept
-episodes over all workers and its ETA is the rate so far times the episodes left.
+Workers: ``workers > 1`` records the unfinished tasks in that many parallel processes, dealt to them in
+turn (task i to worker i mod workers; a LIBERO env pair per process, so memory grows with the
+workers). A task's episodes do not depend on which process records it (its demo source is seeded by
+its task id). The progress bar counts kept episodes over all workers and its ETA is the rate so far
+times the episodes left.
 """
 
 from __future__ import annotations
@@ -65,8 +67,8 @@ def _part(parts: Path, task) -> Path:
     return parts / f"{task.task_id:04d}"
 
 
-def _record_suite(job: tuple) -> list[dict]:
-    """Worker: record the unfinished parts of one suite's tasks; returns their summaries."""
+def _record_tasks(job: tuple) -> list[dict]:
+    """Worker: record the parts of the tasks named in ``job``; returns their summaries."""
     taskset, names, parts, kwargs, queue = job
     by_name = {t.name: t for t in taskset.tasks}
     done = []
@@ -135,13 +137,8 @@ def record_demos_in_parts(
     parts.mkdir(parents=True, exist_ok=True)
     stamp.write_text(json.dumps(settings, indent=2))
     started = time.perf_counter()
-    todo: dict[str, list[str]] = {}
-    kept = 0
-    for task in taskset.tasks:
-        if _finished(_part(parts, task)):
-            kept += episodes_per_task
-        else:
-            todo.setdefault(task.suite, []).append(task.name)
+    todo = [t.name for t in taskset.tasks if not _finished(_part(parts, t))]
+    kept = episodes_per_task * (len(taskset.tasks) - len(todo))
     kwargs = {
         "episodes_per_task": episodes_per_task,
         "resolution": resolution,
@@ -164,27 +161,28 @@ def _run(taskset, todo, parts, kwargs, workers, progress, kept, total) -> None:
         MofNCompleteColumn(),
         TimeRemainingColumn(),
     )
-    jobs = list(todo.items())
+    n = max(1, min(workers, len(todo)))
+    jobs = [todo[i::n] for i in range(n)]  # the tasks dealt to the workers in turn
     # rich's speed is over its last 30 s by default: with a kept demo every 15-60 s that window often
     # holds one sample and the ETA shows -:--:--; over the whole run it is the rate so far
     with Progress(*columns, disable=not progress, transient=False, speed_estimate_period=ETA_WINDOW_S) as bar:
         resumed = f"resumed, {kept} kept" if kept else ""
         job = bar.add_task("demos", total=total, completed=kept, note=resumed)
-        if workers == 1 or len(jobs) <= 1:
-            for _, names in jobs:
+        if len(jobs) == 1:
+            for names in jobs:
 
                 class _Tick:
                     def put(self, _):
                         bar.update(job, advance=1)
 
-                _record_suite((taskset, names, str(parts), kwargs, _Tick()))
+                _record_tasks((taskset, names, str(parts), kwargs, _Tick()))
             return
         ctx = mp.get_context("spawn")  # MuJoCo and EGL state must not be forked
         with ctx.Manager() as manager:
             queue = manager.Queue()
-            with ctx.Pool(min(workers, len(jobs))) as pool:
+            with ctx.Pool(len(jobs)) as pool:
                 pending = pool.map_async(
-                    _record_suite, [(taskset, n, str(parts), kwargs, queue) for _, n in jobs]
+                    _record_tasks, [(taskset, names, str(parts), kwargs, queue) for names in jobs]
                 )
                 while not pending.ready():
                     pending.wait(0.5)

@@ -47,7 +47,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from capfloor.common.errors import CapfloorError
-from capfloor.tasksets.base import ACTION, OBS_STATE, TaskSet, image_key, task_list_change
+from capfloor.tasksets.base import ACTION, OBS_STATE, TaskSet, image_key
 
 if TYPE_CHECKING:
     from capfloor.configs.study import StudyConfig
@@ -58,7 +58,6 @@ __all__ = [
     "check_video_frames",
     "default_demos_study",
     "demo_features",
-    "ensure_demos",
     "record_demos",
 ]
 
@@ -449,36 +448,3 @@ def default_demos_study(tasks: str, taskset: TaskSet) -> StudyConfig | None:
     if study.demos is None:
         return None
     return dataclasses.replace(study, train={**study.train, "dataset": taskset.dataset})
-
-
-def ensure_demos(cfg: StudyConfig, taskset: TaskSet | None = None) -> None:
-    """Record the study's demos (``cfg.demos``) when its ``train.dataset`` path does not hold a finished
-    recording of the task set's current tasks yet.
-
-    A recording cut off by Ctrl-C or a crash (``record_demos`` leaves its ``meta/capfloor_demos.partial``
-    marker there) is recorded again from the start; so is one that ``record_demos`` made for another
-    task list (its ``meta/capfloor_demos.json`` names the tasks), as after an upgrade that changed the
-    task set. A dataset capfloor did not record is left alone. ``taskset``: ``cfg.tasks`` already
-    built, if the caller has it."""
-    dataset = cfg.train.get("dataset")
-    if cfg.demos is None or dataset is None:
-        return
-    from capfloor.tasksets.registry import get_taskset
-
-    path = Path(dataset)
-    taskset = taskset if taskset is not None else get_taskset(cfg.tasks)
-    if path.exists() and not (path / "meta" / "capfloor_demos.partial").exists():
-        summary = path / "meta" / "capfloor_demos.json"
-        if not summary.exists():
-            return
-        saved = json.loads(summary.read_text())
-        recorded = list(saved.get("per_task", {}))
-        names = [t.name for t in taskset.tasks]
-        why = task_list_change(recorded, names, saved.get("taskset_version", 1), taskset.version)
-        if not why:
-            return
-        print(f"{dataset} holds demos of an older {taskset.name} task list ({why}): recording them again")
-    try:
-        record_demos(taskset, dataset, overwrite=path.exists(), **cfg.demos)
-    except TypeError as exc:
-        raise CapfloorError(f"study demos section: {exc} (use record_demos arguments)") from exc

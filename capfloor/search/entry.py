@@ -14,7 +14,8 @@ from capfloor.common.dataset_root import looks_like_repo_id, resolve_dataset_roo
 from capfloor.common.errors import CapfloorError
 from capfloor.common.storage import open_storage, quiet_optuna
 from capfloor.configs.study import StudyConfig, study_from_dict
-from capfloor.demos.record import default_demos_study, ensure_demos
+from capfloor.demos.ensure import ensure_demos
+from capfloor.demos.record import default_demos_study
 from capfloor.search.backend import make_backend
 from capfloor.search.bar import search_bar
 from capfloor.search.decision import FloorState, decide_floor

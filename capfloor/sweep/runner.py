@@ -221,7 +221,7 @@ def _ensure_demos(cfg: SweepConfig) -> None:
     if cfg.demos is None or cfg.train.get("dataset") is None:
         return
     from capfloor.configs.study import StudyConfig
-    from capfloor.demos.record import ensure_demos
+    from capfloor.demos.ensure import ensure_demos
 
     ensure_demos(
         StudyConfig(name=cfg.name, tasks=cfg.tasks, target=0.5, train=dict(cfg.train), demos=cfg.demos)

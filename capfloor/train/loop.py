@@ -68,7 +68,8 @@ def _default_dataset(tasks: str, taskset) -> str:
     """The task set's default demos (``taskset.dataset``), recorded first where the default study
     records them on first use (tabletop's ``data/tabletop``, with the quick study's demos section),
     so that ``capfloor train`` needs no ``--dataset`` where ``capfloor search`` needs none."""
-    from capfloor.demos.record import default_demos_study, ensure_demos
+    from capfloor.demos.ensure import ensure_demos
+    from capfloor.demos.record import default_demos_study
 
     if taskset.dataset is None:
         raise CapfloorError(f"task set {taskset.name!r} has no default dataset (pass --dataset)")
