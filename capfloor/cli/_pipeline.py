@@ -159,14 +159,14 @@ def train_command(
     ),
 ):
     """Train a MINERVA policy on a task set's demos; resumes if --out holds an unfinished run."""
-    from capfloor.configs.train import TrainConfig, build_model_config
+    from capfloor.configs.train import TrainConfig, build_model_config, camera_pixels
     from capfloor.tasksets.registry import get_taskset
 
     ts = get_taskset(tasks)
     cfg = TrainConfig(
         tasks=tasks,
         dataset=dataset,
-        model=build_model_config(model, ts, head=head),
+        model=build_model_config(model, ts, head=head, resolution=camera_pixels(dataset)),
         steps=steps,
         batch_size=batch_size,
         lr=lr,
@@ -209,7 +209,7 @@ def distill_command(
     """Train a smaller student from a frozen teacher (flow: velocity distillation; l1: teacher chunks)."""
     from pathlib import Path
 
-    from capfloor.configs.train import TrainConfig, build_model_config
+    from capfloor.configs.train import TrainConfig, build_model_config, camera_pixels
     from capfloor.tasksets.registry import get_taskset
     from minerva_models import load_checkpoint
 
@@ -223,7 +223,9 @@ def distill_command(
     # trains l1 teachers, so a flow preset could not distil from the checkpoints it writes.
     if head is None and not student.endswith((".yaml", ".yml", ".json")):
         head = teacher_policy.config.head
-    model = build_model_config(student, ts, head=head, base=teacher_policy.config)
+    model = build_model_config(
+        student, ts, head=head, base=teacher_policy.config, resolution=camera_pixels(dataset)
+    )
     cfg = TrainConfig(
         tasks=tasks,
         dataset=dataset,

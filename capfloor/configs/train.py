@@ -24,6 +24,7 @@ __all__ = [
     "LONG_SUITE_WEIGHT",
     "TrainConfig",
     "build_model_config",
+    "camera_pixels",
     "check_model_matches",
     "default_image_sizes",
     "default_suite_weights",
@@ -195,17 +196,47 @@ def default_image_sizes(resolution: int) -> tuple[int, int]:
     return round(crop * 9 / 8), crop
 
 
+def camera_pixels(dataset: str | Path | None, demos: Mapping[str, Any] | None = None) -> int | None:
+    """The camera pixels a training will read: the study's ``demos.resolution`` when it records its
+    demos, else the views of ``dataset`` on disk (its ``meta/info.json``), else None (the task set's
+    own resolution applies)."""
+    import json
+
+    if demos and demos.get("resolution"):
+        return int(demos["resolution"])
+    if dataset is None:
+        return None
+    from capfloor.common.dataset_root import resolve_dataset_root
+
+    try:
+        info = json.loads((resolve_dataset_root(dataset) / "meta" / "info.json").read_text())
+    except (CapfloorError, OSError, ValueError):
+        return None  # not recorded yet, or not a dataset: the training's own checks say so later
+    shapes = [f["shape"] for k, f in info.get("features", {}).items() if k.startswith("observation.images.")]
+    if not shapes:
+        return None
+    shape = shapes[0]
+    return int(shape[0] if shape[-1] == 3 else shape[-1])
+
+
 def build_model_config(
-    spec: str, taskset, head: str | None = None, base: MinervaConfig | None = None
+    spec: str,
+    taskset,
+    head: str | None = None,
+    base: MinervaConfig | None = None,
+    resolution: int | None = None,
 ) -> MinervaConfig:
     """Resolve ``--model``/``STUDENT``: a preset name, a YAML config file, or a width scale of ``base``.
 
-    Task-set fields (tasks, views, sizes) always come from ``taskset``. A preset gets the task set's
-    image and crop sizes (:func:`default_image_sizes`). A YAML file names its ``base:`` preset and the
-    fields it changes (``minerva_models.config_from_mapping``; a file without ``base:`` is refused); it
-    gets the task set's image and crop sizes unless it names its own.
+    Task-set fields (tasks, views, sizes) always come from ``taskset``. A preset gets the image and
+    crop sizes (:func:`default_image_sizes`) of ``resolution``, the camera pixels of the demos it
+    trains on (:func:`camera_pixels`), or of the task set's own resolution when None. A YAML file
+    names its ``base:`` preset and the fields it changes (``minerva_models.config_from_mapping``; a
+    file without ``base:`` is refused); it gets the same sizes unless it names its own.
     """
     from minerva_models import config_from_mapping, get_preset, scale_config
+
+    pixels = resolution or taskset.resolution
 
     path = Path(spec)
     if spec.endswith((".yaml", ".yml", ".json")) or path.is_file():
@@ -219,7 +250,7 @@ def build_model_config(
             raise CapfloorError(f"model config {spec!r} does not parse: {str(exc).splitlines()[0]}") from None
         if not isinstance(raw, dict):
             raise CapfloorError(f"model config {spec!r} must be a mapping of MinervaConfig fields")
-        image_size, crop_size = default_image_sizes(taskset.resolution)
+        image_size, crop_size = default_image_sizes(pixels)
         raw.setdefault("image_size", image_size)
         raw.setdefault("crop_size", min(crop_size, raw["image_size"]))
         model = config_from_mapping(raw, source=f"model config {spec!r}")
@@ -235,7 +266,7 @@ def build_model_config(
                 )
             model = scale_config(base, width=width)
         else:
-            image_size, crop_size = default_image_sizes(taskset.resolution)
+            image_size, crop_size = default_image_sizes(pixels)
             model = get_preset(spec, image_size=image_size, crop_size=crop_size)
     if head is not None:
         model = model.replace(head=head)

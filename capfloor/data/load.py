@@ -191,7 +191,7 @@ def _view_resolution(meta, view_keys: Mapping[str, str], views, crop_size: int |
     if crop_size is not None and crop_size > data_resolution:
         raise CapfloorError(
             f"model crops {crop_size} px but dataset images are {data_resolution} px (use a model config for "
-            f"{data_resolution} px images, e.g. a preset, which takes its sizes from the task set)"
+            f"{data_resolution} px images, e.g. a preset, which takes its sizes from the dataset's)"
         )
     return data_resolution
 

@@ -32,12 +32,15 @@ class TrainEvalBackend:
         self.n_init_states = min(cfg.eval.max_inits, self.taskset.n_init_states)
 
     def _model_config(self, knobs: dict[str, float]) -> Any:
-        from capfloor.configs.train import build_model_config
+        from capfloor.configs.train import build_model_config, camera_pixels
         from minerva_models import scale_config
 
         space = self.cfg.space
         overrides = dict(space.overrides)
-        base = build_model_config(space.base, self.taskset, head=overrides.pop("head", None))
+        pixels = camera_pixels(self.cfg.train.get("dataset"), self.cfg.demos)  # e.g. 64 px LIBERO demos
+        base = build_model_config(
+            space.base, self.taskset, head=overrides.pop("head", None), resolution=pixels
+        )
         if overrides:
             base = base.replace(**overrides)
         width = float(knobs["width"])

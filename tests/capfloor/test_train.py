@@ -260,6 +260,24 @@ def test_a_model_file_overrides_its_base_preset_and_one_without_base_is_refused(
     assert "\n" not in str(err.value) and "chunk8.yaml" in str(err.value)
 
 
+def test_a_preset_takes_its_image_sizes_from_the_demos_it_trains_on(tmp_path):
+    """Demos recorded at other camera pixels than the task set's (64 px LIBERO demos, where LIBERO
+    renders 128): the preset resizes and crops for the demos, and trains on them."""
+    from capfloor.configs.train import camera_pixels, default_image_sizes
+
+    root = write_tiny_dataset(tmp_path / "tiny48", lengths=(12, 12, 12), resolution=48)
+    assert TinyTaskSet().resolution == 32 and camera_pixels(str(root)) == 48
+    assert camera_pixels(str(root), {"resolution": 64, "episodes_per_task": 2}) == 64  # a study's recording
+    assert camera_pixels(str(tmp_path / "not-recorded-yet")) is None and camera_pixels(None) is None
+    model = build_model_config("minerva-0.09m", TinyTaskSet(), head="l1", resolution=camera_pixels(str(root)))
+    assert (model.image_size, model.crop_size) == default_image_sizes(48) == (54, 48)
+    plain = build_model_config("minerva-0.09m", TinyTaskSet(), head="l1")
+    assert (plain.image_size, plain.crop_size) == default_image_sizes(32)
+    cfg = TrainConfig(tasks=TASKS, dataset=str(root), model=model, steps=2, batch_size=4, log_every=1)
+    checkpoint = train(cfg, tmp_path / "run", progress=False)
+    assert (checkpoint / "config.json").is_file()
+
+
 # TrainConfig.ema: the weight average that checkpoints hold, its decay and its exact resume
 
 
