@@ -38,6 +38,20 @@ def test_libero_study_is_the_papers_protocol():
     assert cfg.decision.seeds == 3 and cfg.decision.resolution == 1.25
 
 
+@pytest.mark.libero
+def test_the_libero_cpu_study_renders_and_trains_at_64_px_with_its_budget_check_on():
+    from capfloor.search.train_eval import TrainEvalBackend
+
+    cfg = load_study("libero_cpu")
+    assert cfg.tasks == "libero_object" and cfg.demos["resolution"] == 64 and cfg.demos["workers"] == 2
+    assert cfg.decision.budget_check == 2.0 and cfg.decision.rule == "seeds"
+    backend = TrainEvalBackend(cfg)
+    ends = [backend.describe({"width": w}) for w in cfg.space.first_anchors()]
+    assert [round(c.params / 1e6, 3) for c in ends] == [0.034, 0.538]
+    model = backend._model_config({"width": 1.0})
+    assert (model.image_size, model.crop_size) == (72, 64)  # from the demos' 64 px, not LIBERO's 128
+
+
 @pytest.mark.parametrize(
     "text, expected",
     [
