@@ -211,6 +211,23 @@ def test_flow_int8_actions_stay_within_tolerance_of_fp32_over_200_steps(flow_int
     assert len(quant["graphs"]["chunk"]["fp32_nodes"]) >= FLOW["flow_steps"]
 
 
+def test_the_sensitivity_search_weighs_each_linear_weight_once_over_the_unrolled_steps(flow_int8):
+    """The exporter feeds Linear weights through a Transpose: grouped by the weight behind it, the
+    flow head's layers are one candidate each, not one per unrolled step (the 5M flow head: 39 groups
+    where per-node grouping gave 254 quantizations and did not finish)."""
+    from minerva_models.onnx_quantize import _weight_groups, head_output_nodes
+
+    _, fp32, _, _ = flow_int8
+    model = onnx.load(str(fp32 / "chunk.onnx"))
+    output = head_output_nodes(model)
+    groups = _weight_groups(model, output)
+    steps = FLOW["flow_steps"]
+    assert len(output) == steps and any(len(g) == steps for g in groups)  # shared by all ten steps
+    assert all(len(g) in (1, steps) for g in groups)
+    products = [n for n in model.graph.node if n.op_type in ("MatMul", "Gemm") and n.name not in output]
+    assert len(groups) < len(products) / 2  # far fewer quantizations than weighted products
+
+
 def test_quantizing_without_demos_names_the_flag(int8_export, tmp_path):
     _, _, _, ckpt = int8_export
     from minerva_models import load_checkpoint
