@@ -190,6 +190,10 @@ def _run(taskset, todo, parts, kwargs, workers, progress, kept, total) -> None:
                         queue.get()
                         bar.update(job, advance=1)
                 pending.get()  # re-raises a worker's error (a task the expert cannot do, ...)
+                # leaving the block would terminate() the workers, and the resource tracker then
+                # warns at exit of 2 leaked semaphores: let them exit on their own
+                pool.close()
+                pool.join()
 
 
 def _pool(taskset, parts: Path, out: Path, started: float) -> DemoSummary:
