@@ -12,8 +12,8 @@
 #   17 minutes; a recording cut off resumes from its finished tasks).
 # - Budget and target: 2,000 steps of batch 32, lr 1e-3 (the quick study's recipe, 1.3x its steps).
 #   Both ends measured first at that budget, 50 rollouts each (5 inits x 10 tasks): the 0.54M scored
-#   94% [83.8, 97.9] and the 0.034M 22% [12.8, 35.2]. The target, 60% with a zone of +-10 points,
-#   lies 34 points below the one and 38 above the other.
+#   94% [83.8, 97.9], and a 0.034M (3.5% above the 0.033M anchor) 22% [12.8, 35.2]. The target,
+#   60% with a zone of +-10 points, lies 34 points below the one and 38 above the other.
 # - Evaluation: 10 rollouts per batch (one init per task), at most 5 inits (50 rollouts), on two
 #   simulator workers. Rollouts are the cost: 0.16 s per control step on one core, 82% of it the two
 #   cameras' software rendering (llvmpipe), so a failing size's 280-step rollouts take 45 s each.
@@ -23,7 +23,7 @@ tasks: libero_object
 target: 0.6
 space:
   base: minerva-0.5m
-  width: [0.1, 1.0]         # 0.034M .. 0.54M parameters
+  width: [0.1, 1.0]         # 0.033M .. 0.54M parameters
   anchors: [0.1, 1.0]       # both ends first: the transition must lie between them
   overrides: {head: l1}
 train:

@@ -47,7 +47,7 @@ def test_the_libero_cpu_study_renders_and_trains_at_64_px_with_its_budget_check_
     assert cfg.decision.budget_check == 2.0 and cfg.decision.rule == "seeds"
     backend = TrainEvalBackend(cfg)
     ends = [backend.describe({"width": w}) for w in cfg.space.first_anchors()]
-    assert [round(c.params / 1e6, 3) for c in ends] == [0.034, 0.538]
+    assert [round(c.params / 1e6, 3) for c in ends] == [0.033, 0.538]
     model = backend._model_config({"width": 1.0})
     assert (model.image_size, model.crop_size) == (72, 64)  # from the demos' 64 px, not LIBERO's 128
 
