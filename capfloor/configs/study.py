@@ -280,7 +280,10 @@ class StudyConfig:
             distils every trial from it.
         demos: when ``train.dataset`` is a missing local path, record the task set's scripted-expert
             demos there first with these ``capfloor.demos.record_demos`` arguments
-            (``episodes_per_task``, ``noise``); None means the dataset must exist.
+            (``episodes_per_task``, ``noise``, ``resolution``: the camera pixels, which the
+            candidates' image sizes follow); a task set with its own demo source (LIBERO) records
+            in resumable per-task parts, ``workers`` of them at once
+            (``capfloor.demos.ensure``). None means the dataset must exist.
         seed: base seed (GP sampler, training seeds are ``seed + i``).
     """
 
