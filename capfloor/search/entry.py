@@ -22,7 +22,7 @@ from capfloor.search.decision import FloorState, decide_floor
 from capfloor.search.floor_int8 import measure_floor_int8
 from capfloor.search.floor_lerobot import export_floor_lerobot
 from capfloor.search.multiknob import decoupled_knobs, multiknob_state
-from capfloor.search.records import TrialRecord
+from capfloor.search.records import TrialRecord, same_trial_checkpoint
 from capfloor.search.runner import Search
 from capfloor.search.storage import ATTR_BACKEND, ATTR_CONFIG, check_task_list
 from capfloor.search.train_eval import TrainEvalBackend
@@ -321,6 +321,4 @@ def floor_latency_of(run_dir: Path, checkpoint: Path | None) -> dict[str, Any] |
         latency = json.loads(path.read_text())
     except (OSError, ValueError):
         return None
-    # by the trial's own tail (trials/KEY/train/checkpoint): the run folder may be named another way
-    measured = Path(str(latency.get("checkpoint", ""))).parts[-4:]
-    return latency if measured == Path(checkpoint).parts[-4:] else None
+    return latency if same_trial_checkpoint(latency.get("checkpoint"), checkpoint) else None

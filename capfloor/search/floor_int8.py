@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from capfloor.common.stats import wilson_interval
+from capfloor.search.records import same_trial_checkpoint
 
 __all__ = ["floor_int8_eval_of", "measure_floor_int8"]
 
@@ -87,5 +88,4 @@ def floor_int8_eval_of(run_dir: Path, checkpoint: Path | None) -> dict[str, Any]
         measured = json.loads(path.read_text())
     except (OSError, ValueError):
         return None
-    same = Path(str(measured.get("checkpoint", ""))).parts[-4:] == Path(checkpoint).parts[-4:]
-    return measured if same else None
+    return measured if same_trial_checkpoint(measured.get("checkpoint"), checkpoint) else None

@@ -18,6 +18,7 @@ import tempfile
 from pathlib import Path
 
 from capfloor.common.errors import CapfloorError
+from capfloor.search.records import same_trial_checkpoint
 
 __all__ = ["export_floor_lerobot", "floor_lerobot_of"]
 
@@ -34,8 +35,7 @@ def floor_lerobot_of(run_dir: Path, checkpoint: Path | None) -> str | None:
         source = json.loads((out / SOURCE).read_text()).get("checkpoint", "")
     except (OSError, ValueError):
         return None
-    # by the trial's own tail (trials/KEY/train/checkpoint): the run folder may have been moved
-    return str(out) if Path(source).parts[-4:] == Path(checkpoint).parts[-4:] else None
+    return str(out) if same_trial_checkpoint(source, checkpoint) else None
 
 
 def export_floor_lerobot(checkpoint: Path | None, run_dir: Path) -> str | None:

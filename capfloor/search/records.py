@@ -17,6 +17,7 @@ __all__ = [
     "TrialRecord",
     "knob_key",
     "same_budget",
+    "same_trial_checkpoint",
     "trainings_used",
 ]
 
@@ -85,3 +86,11 @@ def trainings_used(records: Sequence[TrialRecord]) -> int:
         if r.state in COUNTED:
             keys.add(r.key if r.key is not None else f"#{r.number}")
     return len(keys)
+
+
+def same_trial_checkpoint(recorded: object, checkpoint: object) -> bool:
+    """Whether a path recorded in a floor measurement names ``checkpoint``: compared by the trial's
+    own tail (``trials/KEY/train/checkpoint``), since the run folder may have been moved or renamed."""
+    from pathlib import Path
+
+    return Path(str(recorded or "")).parts[-4:] == Path(str(checkpoint)).parts[-4:]

@@ -30,6 +30,9 @@ class TrainEvalBackend:
         self.cfg = cfg
         self.taskset = get_taskset(cfg.tasks)
         self.n_init_states = min(cfg.eval.max_inits, self.taskset.n_init_states)
+        # the demos' camera pixels, once known (None inside: not recorded yet, so the task set's own,
+        # which is also what a recording without demos.resolution uses)
+        self._pixels: list[int | None] | None = None
 
     def _model_config(self, knobs: dict[str, float]) -> Any:
         from capfloor.configs.train import build_model_config, camera_pixels
@@ -37,9 +40,10 @@ class TrainEvalBackend:
 
         space = self.cfg.space
         overrides = dict(space.overrides)
-        pixels = camera_pixels(self.cfg.train.get("dataset"), self.cfg.demos)  # e.g. 64 px LIBERO demos
+        if self._pixels is None:  # read once: every describe() of the planner builds a config
+            self._pixels = [camera_pixels(self.cfg.train.get("dataset"), self.cfg.demos)]  # 64 px LIBERO
         base = build_model_config(
-            space.base, self.taskset, head=overrides.pop("head", None), resolution=pixels
+            space.base, self.taskset, head=overrides.pop("head", None), resolution=self._pixels[0]
         )
         if overrides:
             base = base.replace(**overrides)
