@@ -18,9 +18,12 @@ times the episodes left.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import multiprocessing as mp
 import shutil
+import sys
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -208,13 +211,21 @@ def _pool(taskset, parts: Path, out: Path, started: float) -> DemoSummary:
         shutil.rmtree(out)  # an aggregation cut off before it finished
     level = logging.getLogger().level
     logging.getLogger().setLevel(logging.WARNING)
+    # aggregate_datasets draws two tqdm bars of its own, seconds long, that a log shows as one line of
+    # carriage returns each; tqdm takes sys.stderr when a bar is made (lerobot passes no ``disable``),
+    # so the bars go to a buffer that is printed only if the pooling fails
+    bars = io.StringIO()
     try:
-        aggregate_datasets(
-            repo_ids=[f"capfloor/part-{r.name}" for r in roots],
-            aggr_repo_id=f"capfloor/{taskset.name}",
-            roots=roots,
-            aggr_root=out,
-        )
+        with contextlib.redirect_stderr(bars):
+            aggregate_datasets(
+                repo_ids=[f"capfloor/part-{r.name}" for r in roots],
+                aggr_repo_id=f"capfloor/{taskset.name}",
+                roots=roots,
+                aggr_root=out,
+            )
+    except BaseException:
+        sys.stderr.write(bars.getvalue())
+        raise
     finally:
         logging.getLogger().setLevel(level)
     check_video_frames(out)

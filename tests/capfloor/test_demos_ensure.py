@@ -49,10 +49,12 @@ def _episodes(root):
     return data.action, data.frames
 
 
-def test_two_workers_record_the_same_episodes_as_one(tmp_path):
+def test_two_workers_record_the_same_episodes_as_one(tmp_path, capfd):
     one, two = tmp_path / "one", tmp_path / "two"
     ensure_demos(_study(one), _taskset())
     ensure_demos(_study(two, workers=2), _taskset())
+    # the pooling's own tqdm bars (lerobot's aggregate_datasets) stay out of the user's log
+    assert "Copy data and videos" not in capfd.readouterr().err
     for root in (one, two):
         saved = json.loads((root / "meta" / "capfloor_demos.json").read_text())
         assert saved["per_task"] == dict.fromkeys(TASKS, 1)
