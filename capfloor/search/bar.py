@@ -41,11 +41,15 @@ class SearchBar:
         recs = self.search.records()
         done = sum(1 for r in recs if r.state == "complete")
         state = decide_floor(recs, self.cfg)
-        bracket = ""
-        if state.hi is not None:
-            bracket = f" floor<={state.hi.params / 1e6:.3g}M"
-        if state.lo is not None:
-            bracket += f" fail>={state.lo.params / 1e6:.3g}M"
+        # where the floor can still lie: above the largest failure, at or below the smallest pass
+        lo = None if state.lo is None else f"{state.lo.params / 1e6:.3g}M"
+        hi = None if state.hi is None else f"{state.hi.params / 1e6:.3g}M"
+        bracket = {
+            (False, False): "",
+            (True, False): f" floor>{lo}",
+            (False, True): f" floor<={hi}",
+            (True, True): f" floor in ({lo}, {hi}]",
+        }[(lo is not None, hi is not None)]
         self._base, self._doing = f"search {self.cfg.name}{bracket}", doing
         desc = self._base + (f" | {doing}" if doing else "")
         self.progress.update(self.task, completed=done, description=desc)

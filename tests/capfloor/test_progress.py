@@ -83,3 +83,36 @@ def test_a_rollout_step_updates_the_search_line_without_rereading_the_study():
         )
         bar.event("train 0002", None)  # anything else is a full refresh
         assert search.reads == 3 and progress.tasks[0].description == "search tabletop | train 0002"
+
+
+def test_the_search_line_says_where_the_floor_can_still_lie():
+    # "fail>=0.033M" read as if every size from 0.033M up failed; the line names the floor's interval.
+    from capfloor.configs.study import resolve_study
+    from capfloor.search.bar import SearchBar
+    from capfloor.search.records import TrialRecord
+
+    def rec(n, params, seed, k, rollouts):
+        verdict = "pass" if k / rollouts >= 0.3 else "fail"
+        width = 0.1 if params < 100_000 else 1.0
+        return TrialRecord(
+            number=n, state="complete", key=f"{n:04d}", knobs={"width": width}, seed=seed, role="search",
+            params=params, successes=k, rollouts=rollouts, success=k / rollouts, verdict=verdict,
+            rule="budget", steps=1500,
+        )  # fmt: skip
+
+    class Records:
+        def __init__(self, recs):
+            self.recs = recs
+
+        def records(self):
+            return self.recs
+
+    cfg = resolve_study(None, "tabletop")
+    small = [rec(0, 33_000, 0, 0, 100), rec(1, 33_000, 1, 1, 100)]
+    large = [rec(2, 538_000, 0, 90, 100), rec(3, 538_000, 1, 88, 100)]
+    lines = []
+    for recs in (small, small + large):
+        with Progress(TextColumn("{task.description}"), console=Console(file=io.StringIO())) as progress:
+            SearchBar(cfg, progress).attach(Records(recs))
+            lines.append(progress.tasks[0].description)
+    assert lines == ["search tabletop floor>0.033M", "search tabletop floor in (0.033M, 0.538M]"]
