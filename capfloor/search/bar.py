@@ -66,7 +66,10 @@ class SearchBar:
             self.progress.console.print(
                 f"trial {rec.number:>3} {rec.role:<7} params={rec.params / 1e6:7.3f}M seed={rec.seed} "
                 f"success={rec.success:.3f} [{rec.low:.3f}, {rec.high:.3f}] n={rec.rollouts} "
-                f"{rec.verdict} ({rec.rule})"
+                f"{rec.verdict} ({rec.rule})",
+                soft_wrap=True,  # one line per trial in a log too (rich wraps at 80 columns off a terminal)
+                markup=False,
+                highlight=False,
             )
             self.refresh()
         else:

@@ -116,3 +116,28 @@ def test_the_search_line_says_where_the_floor_can_still_lie():
             SearchBar(cfg, progress).attach(Records(recs))
             lines.append(progress.tasks[0].description)
     assert lines == ["search tabletop floor>0.033M", "search tabletop floor in (0.033M, 0.538M]"]
+
+
+def test_a_finished_trial_is_one_line_in_a_log():
+    # Off a terminal rich wraps at 80 columns: "... n=10 fail" and "(sprt)" came out on two lines.
+    from capfloor.configs.study import resolve_study
+    from capfloor.search.bar import SearchBar
+    from capfloor.search.records import TrialRecord
+
+    rec = TrialRecord(
+        number=0, state="complete", key="0000", knobs={"width": 0.1}, seed=0, role="anchor",
+        params=33_213, successes=3, rollouts=10, success=0.3, low=0.108, high=0.603, verdict="fail",
+        rule="sprt", steps=2000,
+    )  # fmt: skip
+
+    class Records:
+        def records(self):
+            return [rec]
+
+    console = Console(file=io.StringIO(), force_terminal=False, width=80)
+    with Progress(TextColumn("{task.description}"), console=console) as progress:
+        bar = SearchBar(resolve_study(None, "tabletop"), progress)
+        bar.attach(Records())
+        bar.event("trial", rec)
+    lines = [x for x in console.file.getvalue().splitlines() if x.startswith("trial")]
+    assert lines == ["trial   0 anchor  params=  0.033M seed=0 success=0.300 [0.108, 0.603] n=10 fail (sprt)"]
