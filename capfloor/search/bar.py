@@ -44,12 +44,10 @@ class SearchBar:
         # where the floor can still lie: above the largest failure, at or below the smallest pass
         lo = None if state.lo is None else f"{state.lo.params / 1e6:.3g}M"
         hi = None if state.hi is None else f"{state.hi.params / 1e6:.3g}M"
-        bracket = {
-            (False, False): "",
-            (True, False): f" floor>{lo}",
-            (False, True): f" floor<={hi}",
-            (True, True): f" floor in ({lo}, {hi}]",
-        }[(lo is not None, hi is not None)]
+        if lo and hi:
+            bracket = f" floor in ({lo}, {hi}]"
+        else:
+            bracket = f" floor>{lo}" if lo else f" floor<={hi}" if hi else ""
         self._base, self._doing = f"search {self.cfg.name}{bracket}", doing
         desc = self._base + (f" | {doing}" if doing else "")
         self.progress.update(self.task, completed=done, description=desc)
