@@ -10,8 +10,10 @@ gives two recipes on the same seed:
 
 ``--recipe NAME:field=value,...`` adds a recipe whose trainings change ``TrainConfig`` fields (for
 example ``--recipe warmup100:warmup_steps=100`` or ``--recipe lr3e-4:lr=3e-4``); each such training
-gives ``NAME`` and ``NAME+ema``. Every checkpoint is evaluated on the same init states (``--inits``
-per task, all 20 tasks: 100 rollouts at 5), so two recipes of one seed are paired rollout by rollout.
+gives ``NAME`` and ``NAME+ema``; with ``--no-ema`` it trains without the average and gives ``NAME``
+alone (half the evaluations; ``baseline`` keeps the average, so an earlier ``--out`` is reused).
+Every checkpoint is evaluated on the same init states (``--inits`` per task, all 20 tasks: 100
+rollouts at 5), so two recipes of one seed are paired rollout by rollout.
 
 Prints one JSON object: per recipe and size, each seed's success, the seed mean and the between-seed
 SD (sample SD over seeds), the SD pooled over sizes, and per recipe against ``baseline`` the mean
@@ -75,16 +77,22 @@ def _evaluate(checkpoint: Path, tasks: str, inits: int, workers: int, path: Path
 
 
 def _train_and_evaluate(args, backend, width: float, seed: int, recipe: str, changes: dict) -> dict:
-    """One training (with the average) and its two evaluations: ``{recipe: rate, recipe+ema: rate}``."""
+    """One training and its evaluations: ``{recipe: rate, recipe+ema: rate}`` (``{recipe: rate}``
+    for a recipe trained without the average, ``--no-ema``)."""
     candidate = backend.describe({"width": width})
     run_dir = Path(args.out) / f"{recipe}-w{width:.3f}-s{seed}"
-    backend.cfg.train.update({"ema": True, **changes})
+    ema = recipe == "baseline" or not args.no_ema
+    backend.cfg.train.update({"ema": ema, **changes})
     start = time.perf_counter()
     checkpoint = backend.train(candidate, seed, run_dir)
     train_s = time.perf_counter() - start
-    live, average = _live_checkpoint(run_dir / "train"), checkpoint
     out = {"params": candidate.params, "train_s": train_s}
-    for name, ckpt in ((recipe, live), ("ema" if recipe == "baseline" else f"{recipe}+ema", average)):
+    if ema:
+        average = "ema" if recipe == "baseline" else f"{recipe}+ema"
+        evaluations = [(recipe, _live_checkpoint(run_dir / "train")), (average, checkpoint)]
+    else:
+        evaluations = [(recipe, checkpoint)]
+    for name, ckpt in evaluations:
         result = _evaluate(ckpt, backend.cfg.tasks, args.inits, args.workers, run_dir / f"eval-{name}.json")
         out[name] = {
             "success": result.overall,
@@ -135,6 +143,9 @@ def main() -> None:
     parser.add_argument("--recipe", action="append", default=[], help="NAME:field=value,... (repeatable)")
     parser.add_argument(
         "--steps", type=int, default=None, help="override the study's train.steps (smoke runs)"
+    )
+    parser.add_argument(
+        "--no-ema", action="store_true", help="train the --recipe runs without the weight average"
     )
     parser.add_argument("--out", default="runs/seed_spread")
     args = parser.parse_args()
