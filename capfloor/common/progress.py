@@ -5,7 +5,10 @@ bars once, when they stop, so a 30-minute demo recording or training looks hung 
 :class:`Progress` is rich's, plus one plain line per unfinished task every ``log_every`` seconds
 (default 60, or ``$CAPFLOOR_LOG_EVERY``; 0 turns the lines off) when its console is not a terminal::
 
-    train 4100/12000 loss 0.142 98 samples/s 0:22:07 0:42:31
+    train 4100/12000 loss 0.142 98 samples/s elapsed 0:22:07 left 0:42:31
+
+On a terminal the two clocks sit at fixed places; in a log line they are labelled, ``elapsed`` and
+``left``, since a lone ``0:15:28`` could be either.
 """
 
 from __future__ import annotations
@@ -13,13 +16,14 @@ from __future__ import annotations
 import os
 import threading
 
-from rich.progress import BarColumn
+from rich.progress import BarColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.progress import Progress as _RichProgress
 from rich.text import Text
 
 __all__ = ["Progress", "DEFAULT_LOG_EVERY"]
 
 DEFAULT_LOG_EVERY = 60.0  # seconds between plain progress lines off a terminal
+_CLOCK_LABELS = ((TimeElapsedColumn, "elapsed"), (TimeRemainingColumn, "left"))
 
 
 def _log_every_from_env() -> float:
@@ -65,8 +69,9 @@ class Progress(_RichProgress):
             rendered = column.format(task=task) if isinstance(column, str) else column(task)
             text = Text.from_markup(rendered) if isinstance(rendered, str) else rendered
             plain = text.plain if isinstance(text, Text) else str(text)
+            label = next((name for kind, name in _CLOCK_LABELS if isinstance(column, kind)), None)
             if plain.strip():
-                parts.append(plain.strip())
+                parts.append(f"{label} {plain.strip()}" if label else plain.strip())
         return " ".join(parts)
 
     def _log_loop(self) -> None:

@@ -36,6 +36,26 @@ def test_off_a_terminal_progress_is_logged_as_plain_lines_while_running():
     assert "\x1b[" not in logged and "━" not in logged  # no markup, styles or bar glyphs
 
 
+def test_a_plain_line_labels_its_clocks_as_elapsed_and_left():
+    # "demos 40/100 0:15:28" in a log: the reader could not tell the time spent from the time left.
+    from rich.progress import TimeElapsedColumn, TimeRemainingColumn
+
+    console = Console(file=io.StringIO(), force_terminal=False, width=200)
+    bar = Progress(
+        TextColumn("demos"),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+        console=console,
+        log_every=0,
+    )
+    job = bar.add_task("demos", total=100)
+    bar.update(job, completed=40)
+    line = bar.plain_line(bar.tasks[job])
+    assert line.startswith("demos 40/100 elapsed 0:00:0")
+    assert " left " in line and line.count(":") == 4
+
+
 def test_no_plain_lines_on_a_terminal_or_when_switched_off(monkeypatch):
     for console, kwargs in (
         (Console(file=io.StringIO(), force_terminal=True, width=200), {"log_every": 0.02}),
