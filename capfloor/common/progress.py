@@ -75,7 +75,13 @@ class Progress(_RichProgress):
         return " ".join(parts)
 
     def _log_loop(self) -> None:
+        said: dict[int, str] = {}  # task id -> its last plain line
         while not self._log_stop.wait(self.log_every):
             # rich's public ``tasks`` copies the list under the progress's own lock
-            for task in [t for t in self.tasks if t.visible and not t.finished]:
-                self.console.print(self.plain_line(task), markup=False, highlight=False, soft_wrap=True)
+            for task in [t for t in self.tasks if t.visible]:
+                line = self.plain_line(task)
+                # a task at its total is done, unless its line still changes (a bar counting a budget
+                # goes on working once the count is spent)
+                if not task.finished or said.get(task.id) not in (None, line):
+                    self.console.print(line, markup=False, highlight=False, soft_wrap=True)
+                said[task.id] = line

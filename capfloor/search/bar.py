@@ -11,6 +11,7 @@ from rich.progress import BarColumn
 
 from capfloor.common.progress import Progress
 from capfloor.search.decision import decide_floor
+from capfloor.search.records import trainings_used
 
 if TYPE_CHECKING:
     from capfloor.configs.study import StudyConfig
@@ -39,7 +40,9 @@ class SearchBar:
         if self.progress is None or self.search is None:
             return
         recs = self.search.records()
-        done = sum(1 for r in recs if r.state == "complete")
+        # trainings finished, as the budget counts them: an ``extend`` trial evaluates a training
+        # again (counting trials, the LIBERO study's bar read 10/10 with its last training to go)
+        done = trainings_used([r for r in recs if r.state not in ("running", "waiting")])
         state = decide_floor(recs, self.cfg)
         # where the floor can still lie: above the largest failure, at or below the smallest pass
         lo = None if state.lo is None else f"{state.lo.params / 1e6:.3g}M"

@@ -56,6 +56,21 @@ def test_a_plain_line_labels_its_clocks_as_elapsed_and_left():
     assert " left " in line and line.count(":") == 4
 
 
+def test_a_task_at_its_total_is_still_logged_while_its_line_changes():
+    # The search's bar counts trainings against the budget; the last one spent, it still evaluates.
+    out = io.StringIO()
+    with _progress(Console(file=out, force_terminal=False, width=200), log_every=0.02) as bar:
+        job = bar.add_task("train", total=2, loss="-")
+        bar.update(job, completed=2, loss="0.250")
+        time.sleep(0.1)
+        bar.update(job, loss="0.125")
+        _wait_for(lambda: "loss 0.125" in out.getvalue())
+        time.sleep(0.1)
+        logged = out.getvalue().splitlines()
+    assert "train 2/2 loss 0.125" in logged
+    assert logged.count("train 2/2 loss 0.125") == 1 and "train 2/2 loss 0.250" not in logged
+
+
 def test_no_plain_lines_on_a_terminal_or_when_switched_off(monkeypatch):
     for console, kwargs in (
         (Console(file=io.StringIO(), force_terminal=True, width=200), {"log_every": 0.02}),
@@ -136,6 +151,30 @@ def test_the_search_line_says_where_the_floor_can_still_lie():
             SearchBar(cfg, progress).attach(Records(recs))
             lines.append(progress.tasks[0].description)
     assert lines == ["search tabletop floor>0.033M", "search tabletop floor in (0.033M, 0.538M]"]
+
+
+def test_the_search_bar_counts_trainings_not_trials():
+    # An extend trial evaluates a finished training again: it is not a training of the budget.
+    import dataclasses
+
+    from capfloor.configs.study import resolve_study
+    from capfloor.search.bar import SearchBar
+    from capfloor.search.records import TrialRecord
+
+    first = TrialRecord(
+        number=0, state="complete", key="0000", knobs={"width": 0.1}, seed=0, role="anchor",
+        params=33_213, successes=3, rollouts=10, success=0.3, verdict="fail", rule="sprt", steps=1500,
+    )  # fmt: skip
+    extend = dataclasses.replace(first, number=1, role="extend", successes=18, rollouts=50, success=0.36)
+    running = dataclasses.replace(first, number=2, state="running", key="0002", knobs={"width": 1.0})
+
+    class Records:
+        def records(self):
+            return [first, extend, running]
+
+    with Progress(TextColumn("{task.description}"), console=Console(file=io.StringIO())) as progress:
+        SearchBar(resolve_study(None, "tabletop"), progress).attach(Records())
+        assert progress.tasks[0].completed == 1
 
 
 def test_a_finished_trial_is_one_line_in_a_log():
