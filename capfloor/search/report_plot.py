@@ -200,7 +200,10 @@ def _label_axes(ax: Any, rep: Any) -> None:
     ax.set_ylabel("success rate (%)")
     kind = rep.floor_kind.replace("_", "-")
     on = "" if rep.tasks == rep.study else f" ({rep.tasks})"  # the default study is named after its task set
-    ax.set_title(f"{rep.study}: success over training seeds vs parameters{on}; floor {kind}", fontsize=10)
+    # from the axes' left edge: centred over axes narrowed by the legend, a long title ran off the figure
+    ax.set_title(
+        f"{rep.study}: success over training seeds vs parameters{on}; floor {kind}", fontsize=10, loc="left"
+    )
     ax.grid(True, which="both", alpha=0.25)
     handles, labels = ax.get_legend_handles_labels()
     order = sorted(range(len(labels)), key=lambda i: _legend_rank(labels[i]))

@@ -248,8 +248,9 @@ def _table(rep: Any, terse: bool) -> Any:
 
     table = Table(
         title=f"{rep.study}: target {rep.target:.0%} on {rep.tasks} (success in %)",
-        caption="seeds: each training seed's success (its rollouts; 20->100: stopped early at 20, then "
-        "evaluated on the rest of the init states); SD: between seeds, measured (assumed by the seed test)",
+        caption="seeds: each training seed's success (its rollouts; A->B: stopped early at A, then "
+        "evaluated on the rest of the init states, B in all); SD: between seeds, measured (assumed by the "
+        "seed test)",
     )
     columns = _columns(*suite_columns(rep.candidates), _seed_short, "\n", terse=terse)
     for header, _ in columns:
