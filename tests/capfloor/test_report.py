@@ -301,3 +301,18 @@ def test_report_of_the_quick_study_on_the_oracle_draws_seeds_and_a_curve_through
     assert float(fit(largest["params"])) == pytest.approx(largest["seed_mean"], abs=0.05)
     png = (tmp_path / "report" / "scaling.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20_000
+
+
+def test_a_moved_run_finds_its_floor_export_again(tmp_path, monkeypatch):
+    # latency.json records the export as the search saw it, "runs/libero_cpu/floor/onnx"; a run folder
+    # copied elsewhere lost the export's size and named a path that was not there.
+    from capfloor.search.report import in_run_dir
+
+    run = tmp_path / "copied" / "libero_cpu"
+    (run / "floor" / "onnx").mkdir(parents=True)
+    monkeypatch.chdir(tmp_path)
+    assert in_run_dir("runs/libero_cpu/floor/onnx", run) == str(run / "floor" / "onnx")
+    assert in_run_dir("runs/libero_cpu/floor/onnx_int8", run) == "runs/libero_cpu/floor/onnx_int8"
+    assert in_run_dir(None, run) is None
+    (tmp_path / "runs" / "libero_cpu" / "floor" / "onnx").mkdir(parents=True)
+    assert in_run_dir("runs/libero_cpu/floor/onnx", run) == "runs/libero_cpu/floor/onnx"
