@@ -1,9 +1,11 @@
 """The floor report's per-task table: each task's success at each size of the floor's budget, and
 the tasks in the order they fail as the size shrinks.
 
-A task "fails from" the largest size below which it never again meets the target: scanning the sizes
-from the largest down, the first whose seed-mean success on that task is under the target. Tasks that
-fail from a larger size come first; a task that meets the target at every size fails from none.
+A task "fails from" the largest size at and below which it never again meets the target: scanning the
+sizes from the smallest up, the last of the run whose seed-mean success on that task is under the
+target. Tasks that fail from a larger size come first; a task that meets the target at the smallest
+size fails from none, whatever a larger size scored (the LIBERO study's 0.54M, on 2 rollouts a task,
+scored 0 of 2 on a task every smaller size met).
 With a few rollouts per task and seed (the quick study's 100 rollouts spread over 20 tasks) each cell
 is a coarse estimate: read the ordering, not single cells.
 """
@@ -43,10 +45,12 @@ def task_table(rows: Sequence[dict[str, Any]], target: float) -> dict[str, Any] 
     for name in names:
         success = [r["per_task"].get(name) for r in rows]
         fails_from = None
-        for r, rate in zip(reversed(rows), reversed(success), strict=True):
-            if rate is not None and rate < target:
-                fails_from = r["params"]
+        for r, rate in zip(rows, success, strict=True):
+            if rate is None:
+                continue  # not rolled out at this size
+            if rate >= target:
                 break
+            fails_from = r["params"]
         tasks.append({"task": name, "success": success, "fails_from": fails_from})
     order = {name: i for i, name in enumerate(names)}
     tasks.sort(key=lambda t: (-(t["fails_from"] or 0), order[t["task"]]))

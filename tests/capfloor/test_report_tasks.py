@@ -30,6 +30,15 @@ def test_tasks_are_ordered_by_the_largest_size_they_fail_from():
     assert "| stack | 0 | 20 | 50 | 0.2M |" in lines and "| pick | 80 | 90 | 90 | none |" in lines
 
 
+def test_a_task_that_meets_the_target_below_a_failing_size_fails_from_none():
+    # LIBERO: 0 of 2 at 0.54M (a seed stopped at 20 rollouts), 60-73% at every smaller size
+    rates = {33_000: (0.6, 0.2), 63_000: (0.73, 0.4), 122_000: (0.7, 0.7), 538_000: (0.0, 1.0)}
+    rows = [_row(p, {"juice": juice, "soup": soup}) for p, (juice, soup) in rates.items()]
+    table = task_table(rows, target=0.6)
+    assert {t["task"]: t["fails_from"] for t in table["tasks"]} == {"soup": 63_000, "juice": None}
+    assert [t["task"] for t in table["tasks"]] == ["soup", "juice"]
+
+
 def test_a_task_missing_at_a_size_is_a_dash_and_no_per_task_rates_give_no_table():
     table = task_table([_row(1, {"a": 0.5}), _row(2, {"a": 0.1, "b": 0.9})], target=0.3)
     assert [t["success"] for t in table["tasks"]] == [[0.5, 0.1], [None, 0.9]]
