@@ -147,9 +147,14 @@ def main() -> None:
     parser.add_argument(
         "--no-ema", action="store_true", help="train the --recipe runs without the weight average"
     )
+    parser.add_argument(
+        "--no-baseline", action="store_true", help="train only the --recipe runs (no paired baseline)"
+    )
     parser.add_argument("--out", default="runs/seed_spread")
     args = parser.parse_args()
-    recipes = [("baseline", {})] + [_parse_recipe(r) for r in args.recipe]
+    recipes = [("baseline", {})] * (not args.no_baseline) + [_parse_recipe(r) for r in args.recipe]
+    if not recipes:
+        raise SystemExit("--no-baseline leaves no recipe: add one with --recipe NAME:field=value")
     runs = []
     for recipe, changes in recipes:
         study = load_study(args.study)
