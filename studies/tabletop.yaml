@@ -1,8 +1,10 @@
 # The embedded quick study: `capfloor search` with no arguments. Sized for a 2-core CPU: small
 # trainings, small evaluation batches, a coarse bracket, sizes decided on training seeds. At this
-# budget (1,500 steps of batch 32, 20 demos per task) the 0.54M preset scored 60% over
-# the 20 tasks and the 0.034M 0% (20 rollouts each, task-set version 2), so the quick target is 30%;
-# the paper's 95% needs a GPU-scale budget (studies/libero.yaml). Measured runs: docs/results.md.
+# budget (1,500 steps of batch 32, lr 2e-3, 20 demos per task) the 0.54M preset scored 66% over the
+# 20 tasks and the 0.034M 0% and 1% (two seeds; 100 rollouts each, task-set version 2), so the
+# quick target is 30%; the paper's 95% needs a GPU-scale budget (studies/libero.yaml).
+# lr 2e-3, not 1e-3: at equal steps the seeds agree more and score higher (4 seeds x 100 rollouts,
+# benchmarks/seed_spread.py, docs/results.md "A recipe whose seeds agree"). Measured runs: docs/results.md.
 name: tabletop
 tasks: tabletop
 target: 0.3
@@ -20,7 +22,7 @@ train:
   dataset: data/tabletop    # recorded by the scripted expert on first use (see demos)
   steps: 1500
   batch_size: 32
-  lr: 1.0e-3
+  lr: 2.0e-3
   checkpoint_every: 500
 demos:
   episodes_per_task: 20
@@ -30,10 +32,12 @@ eval:
   workers: 2
 decision:
   indifference: 0.1         # the seed test tells a seed mean of 20% from 40%
-  # A size is decided on its training seeds (capfloor.search.statistics.SeedTest): at this budget two
-  # seeds of one size differ by up to 28 points (between-seed SD ~0.12, the default seed_sd at 1,500
-  # steps), so a clear size is decided on one seed, the floor on at least 2, and a size the seeds
-  # cannot decide gets up to 4. Its error rates: a size whose seed mean is 20% or less passes with
+  # A size is decided on its training seeds (capfloor.search.statistics.SeedTest): at this budget and
+  # lr 1e-3 two seeds of one size differed by up to 28 points (between-seed SD ~0.12, the default
+  # seed_sd at 1,500 steps); at lr 2e-3 four seeds of the 0.236M and of the 0.357M spread by 6 points
+  # (SD 0.06 with the rollouts' noise, 0.04 without). The test keeps the default 0.12, which errs on
+  # the safe side, and narrows it with the study's own seeds. A clear size is decided on one seed, the
+  # floor on at least 2, and a size the seeds cannot decide gets up to 4. Its error rates: a size whose seed mean is 20% or less passes with
   # probability <= alpha, one at 40% or more fails with <= beta (a failed good size costs one step up
   # the bracket; a passed bad one is a wrong floor). On the oracle with that noise
   # (benchmarks/search_efficiency.py, capfloor_seeds.*) this names a right floor in ~92% of searches.
