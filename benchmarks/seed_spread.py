@@ -121,15 +121,23 @@ def _summarise(runs: list[dict]) -> dict[str, Any]:
             }
         pooled = (sum(s * s for s in sds) / len(sds)) ** 0.5 if sds else None
         by_recipe[recipe] = {"sizes": sizes, "sd_pooled": pooled}
+    # the same size and seed under two recipes: one training (baseline / ema) or two (--recipe)
+    rate: dict[tuple[str, float, int], float] = {
+        (recipe, r["width"], r["seed"]): value for r in runs for recipe, value in r["rates"].items()
+    }
     paired = {}
     for recipe in recipes:
         diffs = [
-            r["rates"][recipe] - r["rates"]["baseline"]
-            for r in runs
-            if {"baseline", recipe} <= set(r["rates"])
+            value - rate[("baseline", width, seed)]
+            for (name, width, seed), value in rate.items()
+            if name == recipe and ("baseline", width, seed) in rate
         ]
         if recipe != "baseline" and diffs:
-            paired[recipe] = {"mean_diff_vs_baseline": statistics.mean(diffs), "seeds": len(diffs)}
+            paired[recipe] = {
+                "mean_diff_vs_baseline": statistics.mean(diffs),
+                "seeds": len(diffs),
+                "higher": sum(d > 0 for d in diffs),
+            }
     return {"recipes": by_recipe, "paired": paired}
 
 
