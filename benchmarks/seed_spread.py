@@ -160,7 +160,9 @@ def main() -> None:
     )
     parser.add_argument("--out", default="runs/seed_spread")
     args = parser.parse_args()
-    recipes = [("baseline", {})] * (not args.no_baseline) + [_parse_recipe(r) for r in args.recipe]
+    recipes = [_parse_recipe(r) for r in args.recipe]
+    if not args.no_baseline:
+        recipes.insert(0, ("baseline", {}))
     if not recipes:
         raise SystemExit("--no-baseline leaves no recipe: add one with --recipe NAME:field=value")
     runs = []

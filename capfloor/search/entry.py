@@ -313,7 +313,9 @@ def measure_floor_latency(
 
 def floor_latency_of(run_dir: Path, checkpoint: Path | None) -> dict[str, Any] | None:
     """``run_dir/floor/latency.json`` if it measured ``checkpoint``; None if it is missing, unreadable
-    or of an earlier floor (a resumed search moved it)."""
+    or of an earlier floor (a resumed search moved it). The exports it names are found in
+    ``run_dir/floor/`` when the recorded path (relative to where the search ran) names nothing: the
+    run folder was copied or renamed since."""
     path = Path(run_dir) / "floor" / "latency.json"
     if checkpoint is None or not path.is_file():
         return None
@@ -321,4 +323,11 @@ def floor_latency_of(run_dir: Path, checkpoint: Path | None) -> dict[str, Any] |
         latency = json.loads(path.read_text())
     except (OSError, ValueError):
         return None
-    return latency if same_trial_checkpoint(latency.get("checkpoint"), checkpoint) else None
+    if not same_trial_checkpoint(latency.get("checkpoint"), checkpoint):
+        return None
+    for key in ("onnx_export", "onnx_int8_export"):
+        recorded = latency.get(key)
+        here = path.parent / Path(recorded).name if recorded else None
+        if here is not None and not Path(recorded).exists() and here.exists():
+            latency[key] = str(here)
+    return latency

@@ -54,7 +54,6 @@ __all__ = [
     "FloorReport",
     "fit_curve",
     "floor_size",
-    "in_run_dir",
     "build_report",
     "write_report",
     "print_report",
@@ -342,15 +341,6 @@ def floor_size(rep: FloorReport, checkpoint: Path | None) -> dict[str, Any] | No
     return size
 
 
-def in_run_dir(recorded: str | None, run_dir: Path) -> str | None:
-    """A path the floor's measurement recorded (relative to where the search ran), found again in
-    ``run_dir/floor/`` when the run folder was moved or renamed since; else as recorded."""
-    if not recorded or Path(recorded).exists():
-        return recorded
-    moved = Path(run_dir) / "floor" / Path(recorded).name
-    return str(moved) if moved.exists() else recorded
-
-
 def write_report(rep: FloorReport, run_dir: Path) -> Path:
     """Write ``report/floor.md``, ``floor.json`` and ``scaling.png``; returns the report dir."""
     out = Path(run_dir) / "report"
@@ -408,11 +398,6 @@ def report_run(run_dir: Path, storage: str | None = None, console: Any = None) -
     # shown only for the floor named now: a resumed search may have moved it since the measurement
     ckpt = floor_checkpoint(records, cfg, run_dir)
     rep.latency = floor_latency_of(run_dir, ckpt)
-    if rep.latency is not None:
-        rep.latency = {
-            **rep.latency,
-            **{k: in_run_dir(rep.latency.get(k), run_dir) for k in ("onnx_export", "onnx_int8_export")},
-        }
     rep.size = floor_size(rep, ckpt)
     rep.lerobot_export = floor_lerobot_of(run_dir, ckpt)
     if (rep.size or {}).get("onnx_int8_bytes") is not None:  # the search's --quantize int8 is on

@@ -306,13 +306,23 @@ def test_report_of_the_quick_study_on_the_oracle_draws_seeds_and_a_curve_through
 def test_a_moved_run_finds_its_floor_export_again(tmp_path, monkeypatch):
     # latency.json records the export as the search saw it, "runs/libero_cpu/floor/onnx"; a run folder
     # copied elsewhere lost the export's size and named a path that was not there.
-    from capfloor.search.report import in_run_dir
+    import json
+
+    from capfloor.search.entry import floor_latency_of
 
     run = tmp_path / "copied" / "libero_cpu"
     (run / "floor" / "onnx").mkdir(parents=True)
+    recorded = {
+        "checkpoint": "runs/libero_cpu/trials/0002/train/checkpoint",
+        "onnx_export": "runs/libero_cpu/floor/onnx",
+        "onnx_int8_export": "runs/libero_cpu/floor/onnx_int8",  # not in the copy: left as recorded
+    }
+    (run / "floor" / "latency.json").write_text(json.dumps(recorded))
     monkeypatch.chdir(tmp_path)
-    assert in_run_dir("runs/libero_cpu/floor/onnx", run) == str(run / "floor" / "onnx")
-    assert in_run_dir("runs/libero_cpu/floor/onnx_int8", run) == "runs/libero_cpu/floor/onnx_int8"
-    assert in_run_dir(None, run) is None
-    (tmp_path / "runs" / "libero_cpu" / "floor" / "onnx").mkdir(parents=True)
-    assert in_run_dir("runs/libero_cpu/floor/onnx", run) == "runs/libero_cpu/floor/onnx"
+    ckpt = run / "trials" / "0002" / "train" / "checkpoint"
+    latency = floor_latency_of(run, ckpt)
+    assert latency["onnx_export"] == str(run / "floor" / "onnx")
+    assert latency["onnx_int8_export"] == "runs/libero_cpu/floor/onnx_int8"
+    assert floor_latency_of(run, run / "trials" / "0003" / "train" / "checkpoint") is None
+    (tmp_path / "runs" / "libero_cpu" / "floor" / "onnx").mkdir(parents=True)  # where the search ran
+    assert floor_latency_of(run, ckpt)["onnx_export"] == "runs/libero_cpu/floor/onnx"
