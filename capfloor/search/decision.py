@@ -360,10 +360,11 @@ def _propose(
             return "run", Proposal({"width": a}, 0, "anchor")
     lo, hi = state.lo, state.hi
     if state.closed:
-        # Decide an undecided failure below the floor first: if it passes, it is the new floor.
-        for group, floor in ((lo, False), (hi, True)):
-            if group is None:
-                continue
+        # Decide the undecided edge nearest its flip first (fewest standard errors from the target):
+        # a failure below the floor that passes is the new floor, and a floor that fails makes the
+        # evidence on the size below it moot. On a tie the failure goes first.
+        edges = [(g, floor) for g, floor in ((lo, False), (hi, True)) if g is not None]
+        for group, floor in sorted(edges, key=lambda e: (e[0].decided, e[0].margin)):
             action, proposal = next_evidence(group, records, cfg, floor=floor)
             if action == "run":
                 return "run", proposal

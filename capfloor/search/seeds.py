@@ -3,12 +3,14 @@
 :func:`groups_of` groups finished trials by candidate (one record per training seed: its fullest
 evaluation) and decides each with the seed-level test (``capfloor.search.statistics.SeedTest``), or
 with the ``pooled`` rule it replaced; :func:`next_evidence` says what an undecided size needs next:
-a seed stopped early evaluated on the rest of the init states (an ``extend`` trial, no training),
-or another training seed.
+a seed stopped early evaluated on the rest of the init states (an ``extend`` trial, no training;
+skipped when no outcome of them could change the size's verdict), or another training seed.
 """
 
 from __future__ import annotations
 
+import itertools
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -39,7 +41,8 @@ class Group:
     seed-level test's verdict (:class:`~capfloor.search.statistics.SeedTest`) when ``decided``, else
     its leaning (the sign of the likelihood ratio so far); ``confirmed`` when decided on at least
     ``decision.seeds`` seeds, as the floor must be. ``mean``, ``low`` and ``high`` are the seed mean
-    and its seed-aware 95% interval, ``seed_sd`` the between-seed SD the test assumed.
+    and its seed-aware 95% interval, ``seed_sd`` the between-seed SD the test assumed, ``margin``
+    the seed mean's distance from the target in standard errors (how far from flipping its leaning).
     """
 
     knobs: dict[str, float]
@@ -54,6 +57,7 @@ class Group:
     high: float = 1.0
     seed_sd: float = 0.0
     max_seeds: int = 1
+    margin: float = math.inf
 
     @property
     def width(self) -> float:
@@ -117,7 +121,8 @@ def _decide_group(
     recs: list[TrialRecord], cfg: StudyConfig, seeds: list[list[SeedRate]] | None = None, check: bool = False
 ) -> Group:
     """One candidate's seeds decided: the seed-level test on every seed, each evaluated in full
-    before seeds are combined; at ``max_seeds`` (``seeds`` for a budget check) the leaning decides.
+    before seeds are combined (or, :func:`_settled`, when no outcome of its remaining init states
+    changes the verdict); at ``max_seeds`` (``seeds`` for a budget check) the leaning decides.
     ``seeds``: every size's seed rates at this budget (see :func:`seed_test`)."""
     d = cfg.decision
     first = recs[0]
@@ -127,12 +132,12 @@ def _decide_group(
     test = seed_test(cfg, first.steps, seeds)
     rates = [seed_rate(r) for r in recs]
     llr = test.llr(rates)
-    verdict = None
     if len(rates) == 1 or all(s.full for s in rates):
-        verdict = test.check(rates)
-        if verdict is None and len(rates) >= cap and all(s.full for s in rates):
-            verdict = test.final(rates)
+        verdict = _verdict(test, rates, cap)
+    else:
+        verdict = _settled(test, rates, cap)
     mean, low, high = test.interval(rates)
+    se = math.sqrt(sum(test.variance(s) for s in rates)) / len(rates)
     status = verdict or ("pass" if llr >= 0 else "fail")
     decided = verdict is not None
     confirmed = decided and (len(rates) >= d.seeds or d.seeds <= 1)
@@ -149,8 +154,50 @@ def _decide_group(
         high=high,
         seed_sd=test.seed_sd,
         max_seeds=cap,
+        margin=abs(mean - cfg.target) / se if se > 0 else math.inf,
         _target=cfg.target,
     )
+
+
+def _verdict(test: SeedTest, rates: list[SeedRate], cap: int) -> str | None:
+    """The seed test's verdict on ``rates``; at ``cap`` seeds evaluated in full, the leaning's."""
+    verdict = test.check(rates)
+    if verdict is None and len(rates) >= cap and all(s.full for s in rates):
+        verdict = test.final(rates)
+    return verdict
+
+
+# The most outcomes :func:`_settled` weighs (the product of the stopped seeds' remaining rollouts).
+_MAX_OUTCOMES = 100_000
+
+
+def _settled(test: SeedTest, rates: list[SeedRate], cap: int) -> str | None:
+    """The verdict of seeds some of which stopped early, if every outcome of the stopped seeds'
+    remaining init states (each evaluated as far as its fullest sibling) gives the same one; else None.
+
+    Evaluating such a seed in full cannot change the size's verdict then, so it is not run (on
+    LIBERO a 20/20 seed's extension to 50 rollouts cost 9 minutes). A stopped seed's rate after ``j``
+    more successes in ``m`` more rollouts is taken as ``(rate * n + j) / (n + m)``: its suites get the
+    rest of their init states in the proportions they had.
+    """
+    full_n = max((s.n for s in rates if s.full), default=0)
+    stopped = [s for s in rates if not s.full and s.n < full_n]
+    if not stopped or math.prod(full_n - s.n + 1 for s in stopped) > _MAX_OUTCOMES:
+        return None
+    done = [s if s.full or s.n >= full_n else None for s in rates]
+    verdicts: set[str | None] = set()
+    for js in itertools.product(*(range(full_n - s.n + 1) for s in stopped)):
+        more = iter(zip(stopped, js, strict=True))
+        whole = []
+        for s in done:
+            if s is None:
+                r, j = next(more)
+                s = SeedRate(r.seed, (r.rate * r.n + j) / full_n, r.k + j, full_n)
+            whole.append(s)
+        verdicts.add(_verdict(test, whole, cap))
+        if len(verdicts) > 1 or None in verdicts:
+            return None
+    return verdicts.pop()
 
 
 def _pooled_group(recs: list[TrialRecord], cfg: StudyConfig) -> Group:
@@ -235,7 +282,7 @@ def next_evidence(
         return "ok", None
     partial = group.partial if d.rule == "seeds" else []
     phase2 = any(r.role in PHASE2_ROLES for r in group.records)
-    if partial and (len(group.records) > 1 or not group.decided):
+    if partial and not group.decided:
         r = partial[0]
         role = "multiknob-extend" if phase2 else "extend"
         return "run", Proposal(dict(group.knobs), r.seed, role, group.budget, key=r.key)

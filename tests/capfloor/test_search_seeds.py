@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -9,9 +10,9 @@ import pytest
 
 from capfloor.configs.study import DecisionConfig, EvalBudget, SpaceConfig, StudyConfig, resolve_study
 from capfloor.search import OracleBackend, Search, TrialRecord, open_storage
-from capfloor.search.decision import decide_floor
+from capfloor.search.decision import decide_floor, plan
 from capfloor.search.records import trainings_used
-from capfloor.search.seeds import groups_of, next_evidence
+from capfloor.search.seeds import groups_of, next_evidence, seed_rate
 from capfloor.search.statistics import SeedRate, SeedTest, seed_sd_at, updated_seed_sd
 
 
@@ -66,6 +67,45 @@ def test_the_extended_seed_counts_once_and_decides_with_its_sibling():
     assert group.status == "fail" and not group.decided
     action, proposal = next_evidence(group, records, cfg, floor=True)
     assert action == "run" and proposal.role == "confirm" and proposal.seed == 2
+
+
+def test_a_stopped_seed_that_cannot_change_the_verdict_is_not_extended():
+    # Seed 0 stopped at 20/20 beside seed 1 at 90/100 (target 30%): at its worst (0 of its last 80)
+    # seed 0 scores 20% and the size still passes, so its last 80 rollouts are not run.
+    cfg = resolve_study(None, "tabletop")
+    records = [_rec(0, 0, 20, 20, "sprt"), _rec(1, 1, 90, 100, "budget", "confirm")]
+    (group,) = groups_of(records, cfg)
+    assert group.decided and group.status == "pass" and group.partial
+    assert next_evidence(group, records, cfg, floor=True) == ("ok", None)
+    # At 2/20 beside 30/100 the rest of seed 0 decides it either way: it is evaluated.
+    records = [_rec(0, 0, 2, 20, "sprt"), _rec(1, 1, 30, 100, "budget", "confirm")]
+    (group,) = groups_of(records, cfg)
+    assert not group.decided
+    action, proposal = next_evidence(group, records, cfg, floor=True)
+    assert action == "run" and proposal.role == "extend" and proposal.seed == 0
+
+
+def test_the_closed_brackets_edge_nearest_its_flip_is_decided_first():
+    # The floor's two seeds sit on the target (30%, 32%); the failure below it has one seed stopped at
+    # 1/10, far below. A third seed of the floor comes first: if the floor fails, the failure's
+    # evidence is moot (the LIBERO run extended such a failure first, 14 minutes of rollouts).
+    cfg = resolve_study(None, "tabletop")
+
+    def rec(n: int, width: float, params: int, seed: int, k: int, rollouts: int, rule: str) -> TrialRecord:
+        r = _rec(n, seed, k, rollouts, rule, "search" if seed == 0 else "confirm")
+        return dataclasses.replace(r, knobs={"width": width}, params=params)
+
+    records = [
+        rec(0, 0.1, 33_700, 0, 0, 20, "sprt"),
+        rec(1, 1.0, 539_000, 0, 60, 100, "budget"),
+        rec(2, 0.6, 236_000, 0, 30, 100, "budget"),
+        rec(3, 0.4, 122_000, 0, 1, 10, "sprt"),
+        rec(4, 0.6, 236_000, 1, 32, 100, "budget"),
+    ]
+    action, proposal, state = plan(records, cfg, lambda w: int(539_000 * w * w))
+    assert state.closed and state.lo.width == 0.4 and state.hi.width == 0.6
+    assert not state.lo.decided and not state.hi.decided and state.hi.margin < state.lo.margin
+    assert action == "run" and proposal.knobs == {"width": 0.6} and proposal.seed == 2
 
 
 def test_seed_sd_follows_the_training_budget_and_the_seeds_seen():
@@ -136,7 +176,14 @@ def test_an_early_stopped_seed_is_extended_on_the_same_training(tmp_path):
     for r in extended:
         assert r.key in originals and r.rollouts == 100 > originals[r.key].rollouts
     assert trainings_used(records) == len(originals) <= cfg.decision.max_trainings
+    test = SeedTest(cfg.target, 0.1, seed_sd_at(1500))
     for g in decide_floor(records, cfg).groups:
         if len(g.records) > 1 and g.decided:
-            assert all(r.rollouts == 100 for r in g.records)
+            # A seed left stopped could not have changed the verdict: not at its worst, not at its best.
+            for r in g.partial:
+                others = [seed_rate(o) for o in g.records if o.seed != r.seed]
+                rest = 100 - r.rollouts
+                for j in (0, rest):
+                    whole = SeedRate(r.seed, (r.success * r.rollouts + j) / 100, r.successes + j, 100)
+                    assert test.llr(others + [whole]) * (1 if g.status == "pass" else -1) > 0
     assert state.done and state.floor is not None and len(state.floor.records) >= 2
