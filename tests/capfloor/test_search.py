@@ -272,8 +272,10 @@ def test_killed_worker_trial_is_retried_on_the_journal_storage(tmp_path):
 
 
 def test_two_local_workers_share_one_journal_study(tmp_path):
-    # Seeds that agree (SD 0.002, assumed and drawn): the sharing is the subject, not seed noise.
-    cfg = _paper_study("two-workers", seed=6, seed_sd=0.002)
+    # Seeds that agree (SD 0.002, assumed and drawn): the sharing is the subject, not seed noise. Two
+    # workers bisect speculatively, so how many trainings the bracket takes depends on their timing; on
+    # a loaded machine it passed the default 16 (trial budget spent). The budget is not the subject.
+    cfg = _paper_study("two-workers", seed=6, seed_sd=0.002, max_trainings=40)
     spec = {
         "kind": "oracle",
         "oracle_seed": 6,
