@@ -21,10 +21,13 @@ Calibration (the constants are the defaults of :class:`OracleBackend`):
   Fitted to the ratios success(1.5k) / success(12k): 0.54M 0.58, 0.24M 0.41, 0.09M 0 (delay 2.2k
   steps). The absolute levels stay the paper curve's (68.3% at 0.09M, not tabletop's 84%): the
   oracle is the paper's family trained at the paper's budget when ``steps == full_steps``.
-- **Seeds**: a training seed moves the true success by ``N(0, sd)``, ``sd`` the between-seed SD
-  measured at the training's steps (``seed_sd_at``: 0.12 at the tabletop quick budget of 1,500 steps,
-  where two seeds of one size differed by 26-28 points on two CPUs; 0.01 at 12,000, where three 0.54M
-  seeds agreed within 0.7 points and the paper's seeds within about a point); ``seed_sd`` overrides it.
+- **Seeds**: a training seed moves the true success by ``N(0, sd)``, ``sd`` the between-seed SD the
+  studies' training recipe (lr 2e-3) gave at the training's steps (``seed_sd_at`` on
+  ``RECIPE_SEED_SD_POINTS``: 0.06 at the tabletop quick budget of 1,500 steps, where 4 seeds x 100
+  rollouts of two sizes spread by a pooled 5.9 points; 0.01 at 12,000, where three 0.54M seeds agreed
+  within 0.7 points and the paper's seeds within about a point); ``seed_sd`` overrides it. The lr-1e-3
+  recipe spread twice as much (0.12, two seeds of one size 26-28 points apart on two CPUs): a study
+  assumes that one by default (``capfloor.search.statistics.SEED_SD_POINTS``).
 """
 
 from __future__ import annotations
@@ -41,7 +44,7 @@ from typing import Any
 import numpy as np
 
 from capfloor.search.backend import Candidate, register_backend
-from capfloor.search.statistics import Counts, seed_sd_at, stable_seed
+from capfloor.search.statistics import RECIPE_SEED_SD_POINTS, Counts, seed_sd_at, stable_seed
 
 __all__ = ["OracleBackend", "PAPER_CURVE"]
 
@@ -88,8 +91,8 @@ class OracleBackend:
 
     def seed_sd_at(self, steps: float) -> float:
         """The between-seed SD of a training of ``steps``: ``seed_sd``, else the measured one
-        (:func:`capfloor.search.statistics.seed_sd_at`)."""
-        return float(self.seed_sd) if self.seed_sd is not None else seed_sd_at(steps)
+        (:func:`capfloor.search.statistics.seed_sd_at` on ``RECIPE_SEED_SD_POINTS``)."""
+        return float(self.seed_sd) if self.seed_sd is not None else seed_sd_at(steps, RECIPE_SEED_SD_POINTS)
 
     def true_success(self, params: float) -> float:
         """The curve at ``params`` (a uniform split trained ``full_steps``; mean over training seeds)."""

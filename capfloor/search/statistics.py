@@ -17,9 +17,10 @@ target on average over training seeds". Two tests serve it:
   indifference`` or above with at most ``beta`` (Wald's bounds; the truncation adds a little);
   ``benchmarks/search_efficiency.py`` measures both.
 
-:func:`seed_sd_at` is the between-seed SD measured at a training budget, the default of
-``decision.seed_sd`` and of the oracle's. Rollout intervals are :func:`capfloor.common.stats.wilson_interval`;
-a size's seed-aware interval is :meth:`SeedTest.interval`.
+:func:`seed_sd_at` is the between-seed SD measured at a training budget: of the noisiest recipe
+measured, the default of ``decision.seed_sd``, or of the recipe the studies train, the oracle's.
+Rollout intervals are :func:`capfloor.common.stats.wilson_interval`; a size's seed-aware interval
+is :meth:`SeedTest.interval`.
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ from capfloor.configs.study import StudyConfig
 
 __all__ = [
     "Counts",
+    "RECIPE_SEED_SD_POINTS",
     "SeedRate",
     "SeedTest",
     "SequentialTest",
@@ -153,15 +155,23 @@ class SequentialTest:
 
 
 # Between-seed SD of closed-loop success against training steps, measured on tabletop (batch 32, 20
-# demos per task): at 1,500 steps 0.122M 10% vs 36%, 0.357M 29% vs 57% (AVX2) and 45% vs 61%
-# (AVX-512), an SD of about 0.10-0.15; at 12,000 steps three 0.54M seeds within 0.7 points, and the
-# paper's own seeds about 0.01. Log-linear between the two budgets, held constant outside them.
+# demos per task), log-linear between two budgets and held constant outside them.
+# SEED_SD_POINTS, what a study assumes unless it sets ``decision.seed_sd``: the noisiest recipe
+# measured, lr 1e-3. At 1,500 steps 0.122M 10% vs 36%, 0.357M 29% vs 57% (AVX2) and 45% vs 61%
+# (AVX-512); 4 seeds x 100 rollouts of 0.236M and 0.357M pooled SD 0.165: about 0.10-0.15. At 12,000
+# steps three 0.54M seeds within 0.7 points, and the paper's own seeds about 0.01.
 SEED_SD_POINTS: tuple[tuple[float, float], ...] = ((1500.0, 0.12), (12000.0, 0.01))
+# RECIPE_SEED_SD_POINTS, the oracle's default: the recipe studies/tabletop.yaml trains (lr 2e-3). At
+# 1,500 steps, 4 seeds x 100 rollouts of 0.236M (43/52/53/50%) and 0.357M (53/67/52/61%), pooled SD
+# 0.059 with the rollouts' binomial noise in it, 0.036 without (benchmarks/seed_spread.py,
+# docs/results.md); 0.06 taken. 12,000 steps not measured at lr 2e-3: the lr-1e-3 point kept.
+RECIPE_SEED_SD_POINTS: tuple[tuple[float, float], ...] = ((1500.0, 0.06), (12000.0, 0.01))
 
 
-def seed_sd_at(steps: float) -> float:
-    """The between-seed SD of success expected after ``steps`` training steps (:data:`SEED_SD_POINTS`)."""
-    (s0, v0), (s1, v1) = SEED_SD_POINTS
+def seed_sd_at(steps: float, points: tuple[tuple[float, float], ...] = SEED_SD_POINTS) -> float:
+    """The between-seed SD of success expected after ``steps`` training steps (``points``: the
+    assumed :data:`SEED_SD_POINTS`, or the adopted recipe's :data:`RECIPE_SEED_SD_POINTS`)."""
+    (s0, v0), (s1, v1) = points
     t = (math.log(max(steps, 1.0)) - math.log(s0)) / (math.log(s1) - math.log(s0))
     t = min(1.0, max(0.0, t))
     return float(math.exp(math.log(v0) + t * (math.log(v1) - math.log(v0))))

@@ -13,7 +13,7 @@ from capfloor.search import OracleBackend, Search, TrialRecord, open_storage
 from capfloor.search.decision import decide_floor, plan
 from capfloor.search.records import trainings_used
 from capfloor.search.seeds import groups_of, next_evidence, seed_rate
-from capfloor.search.statistics import SeedRate, SeedTest, seed_sd_at, updated_seed_sd
+from capfloor.search.statistics import RECIPE_SEED_SD_POINTS, SeedRate, SeedTest, seed_sd_at, updated_seed_sd
 
 
 def _rec(n: int, seed: int, k: int, rollouts: int, rule: str, role: str = "search", key: str | None = None):
@@ -111,6 +111,12 @@ def test_the_closed_brackets_edge_nearest_its_flip_is_decided_first():
 def test_seed_sd_follows_the_training_budget_and_the_seeds_seen():
     assert seed_sd_at(1500) == pytest.approx(0.12) and seed_sd_at(12000) == pytest.approx(0.01)
     assert seed_sd_at(1500) > seed_sd_at(3000) > seed_sd_at(12000)
+    # The oracle draws the recipe the studies train (lr 2e-3: half the lr-1e-3 spread at 1,500 steps).
+    assert OracleBackend(steps=1500).seed_sd_at(1500) == pytest.approx(
+        seed_sd_at(1500, RECIPE_SEED_SD_POINTS)
+    )
+    assert seed_sd_at(1500, RECIPE_SEED_SD_POINTS) == pytest.approx(0.06)
+    assert OracleBackend(seed_sd=0.2).seed_sd_at(1500) == 0.2
     agreeing = [[SeedRate(0, 0.95, 1900, 2000), SeedRate(1, 0.951, 1902, 2000)]]
     apart = [[SeedRate(0, 0.93, 1860, 2000), SeedRate(1, 0.70, 1400, 2000)]]
     assert updated_seed_sd(0.005, agreeing) < 0.005
@@ -147,8 +153,9 @@ def test_the_seed_test_keeps_its_error_rates_at_the_assumed_sd(alpha, beta):
 
 
 def test_an_early_stopped_seed_is_extended_on_the_same_training(tmp_path):
-    # A search on the calibrated oracle (seed SD 0.12 at 1,500 steps): every size with two or more
-    # seeds was decided on seeds each evaluated in full, and an extend trial trained nothing.
+    # A search on the calibrated oracle (the studies' recipe, seed SD 0.06 at 1,500 steps; the study
+    # assumes 0.12): a seed left stopped in a decided size could not have changed its verdict, and
+    # an extend trial trained nothing.
     backend = OracleBackend(steps=1500, suites=("a", "b", "c", "d"), tasks_per_suite=5, n_init_states=5)
     cfg = StudyConfig(
         name="seeds",
