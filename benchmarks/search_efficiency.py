@@ -20,8 +20,10 @@ The seed rules, on the same repeats (``quick.*`` and ``paper.*``): ``capfloor_se
 size on its training seeds (``decision.rule: seeds``), ``pooled_rule`` pools them (the rule before).
 ``quick`` is the quick study's protocol (studies/tabletop.yaml's decision: target 0.30, zone 0.1) on
 the oracle trained 1,500 steps (20 tasks, 5 inits: 100 rollouts a seed), ``paper`` the paper's
-(target 0.95, the paper curve at 12,000 steps). The oracle's between-seed SD is the measured one at
-its steps (0.12 at 1,500, 0.01 at 12,000; ``--seed-sd`` overrides it). A search is *right* when its
+(target 0.95, the paper curve at 12,000 steps). The oracle's between-seed SD is the one the studies'
+training recipe (lr 2e-3) gave at its steps (``RECIPE_SEED_SD_POINTS``: 0.06 at 1,500, 0.01 at
+12,000; ``--seed-sd`` overrides it); the seed test assumes the study's ``decision.seed_sd``, by default
+the lr-1e-3 recipe's 0.12 at 1,500 steps (``--assumed-sd`` overrides it). A search is *right* when its
 floor's mean over seeds is at least ``target - indifference / 2`` and it lies within one resolution
 step of the true floor; *undecided* when it ends without a floor decision.
 
@@ -45,6 +47,7 @@ import numpy as np
 
 from capfloor.configs.study import DecisionConfig, EvalBudget, SpaceConfig, StudyConfig, resolve_study
 from capfloor.search import PAPER_CURVE, OracleBackend, Search, open_storage
+from capfloor.search.seeds import assumed_seed_sd
 
 TARGET = 0.95
 
@@ -110,7 +113,7 @@ def _right(backend: OracleBackend, cfg: StudyConfig, state, steps: int) -> bool:
 
 
 def _protocol(
-    part: str, seed: int, seed_sd: float | None, rule: str
+    part: str, seed: int, seed_sd: float | None, rule: str, assumed: float | None = None
 ) -> tuple[OracleBackend, StudyConfig, int]:
     if part == "quick":
         quick = resolve_study(None, "tabletop")
@@ -128,19 +131,24 @@ def _protocol(
             target=quick.target,
             space=SpaceConfig(base="oracle", width=quick.space.width, anchors=quick.space.anchors),
             eval=quick.eval,
-            decision=dataclasses.replace(quick.decision, rule=rule),
+            decision=dataclasses.replace(
+                quick.decision, rule=rule, seed_sd=quick.decision.seed_sd if assumed is None else assumed
+            ),
             seed=seed,
         )
         return backend, cfg, QUICK_STEPS
     backend = OracleBackend(oracle_seed=seed, seed_sd=seed_sd)
     # The default decision (3 seeds, resolution 1.25, 16 trainings), its budget check off.
-    decision = DecisionConfig(budget_check=0.0, rule=rule)
+    decision = DecisionConfig(budget_check=0.0, rule=rule, seed_sd=assumed)
     return backend, _paper_study(f"paper-{rule}-{seed}", TARGET, backend, decision, seed), backend.steps
 
 
-def run_rule(part: str, seed: int, seed_sd: float | None, rule: str, tmp: Path) -> dict:
-    """One search of protocol ``part`` (``quick`` or ``paper``) under ``rule``."""
-    backend, cfg, steps = _protocol(part, seed, seed_sd, rule)
+def run_rule(
+    part: str, seed: int, seed_sd: float | None, rule: str, tmp: Path, assumed: float | None = None
+) -> dict:
+    """One search of protocol ``part`` (``quick`` or ``paper``) under ``rule``; ``assumed``: the
+    seed test's SD (``decision.seed_sd``), else the protocol's."""
+    backend, cfg, steps = _protocol(part, seed, seed_sd, rule, assumed)
     search = Search(cfg, backend, tmp / cfg.name, open_storage(":memory:", tmp))
     state = search.work()
     recs = [r for r in search.records() if r.state == "complete"]
@@ -154,12 +162,12 @@ def run_rule(part: str, seed: int, seed_sd: float | None, rule: str, tmp: Path) 
     }
 
 
-def rules_summary(part: str, repeats: int, seed_sd: float | None) -> dict:
+def rules_summary(part: str, repeats: int, seed_sd: float | None, assumed: float | None = None) -> dict:
     """``capfloor_seeds`` and ``pooled_rule`` on the same repeats (oracle seeds) of one protocol."""
     out: dict = {}
     with tempfile.TemporaryDirectory() as tmp:
         for key, rule in (("capfloor_seeds", "seeds"), ("pooled_rule", "pooled")):
-            rows = [run_rule(part, i, seed_sd, rule, Path(tmp)) for i in range(repeats)]
+            rows = [run_rule(part, i, seed_sd, rule, Path(tmp), assumed) for i in range(repeats)]
             out[key] = {
                 "right_rate": float(np.mean([r["right"] for r in rows])),
                 "undecided_rate": float(np.mean([r["undecided"] for r in rows])),
@@ -169,7 +177,7 @@ def rules_summary(part: str, repeats: int, seed_sd: float | None) -> dict:
                 "seeds_at_floor_median": float(np.median([r["seeds_at_floor"] for r in rows])),
                 "floors": dict(Counter(f"{(r['floor'] or 0) / 1e6:.3g}M" for r in rows).most_common(5)),
             }
-    backend, cfg, steps = _protocol(part, 0, seed_sd, "seeds")
+    backend, cfg, steps = _protocol(part, 0, seed_sd, "seeds", assumed)
     d = cfg.decision
     out["protocol"] = {
         "target": cfg.target,
@@ -183,6 +191,7 @@ def rules_summary(part: str, repeats: int, seed_sd: float | None) -> dict:
         "budget_check": d.budget_check,
         "oracle_steps": steps,
         "oracle_seed_sd": backend.seed_sd_at(steps),
+        "assumed_seed_sd": assumed_seed_sd(cfg, steps),
         "true_floor_params": backend.floor_at(cfg.target, steps),
     }
     return out
@@ -450,6 +459,12 @@ def main() -> None:
         default=None,
         help="training-seed SD of success (default: the measured one at the oracle's steps)",
     )
+    ap.add_argument(
+        "--assumed-sd",
+        type=float,
+        default=None,
+        help="the seed test's between-seed SD in the quick and paper protocols (default: the study's)",
+    )
     ap.add_argument("--seeds", type=int, default=3, help="confirmation seeds (--seeds of capfloor search)")
     ap.add_argument("--resolution", type=float, default=1.25)
     ap.add_argument("--decision", default="{}", help="extra DecisionConfig fields as JSON")
@@ -463,7 +478,9 @@ def main() -> None:
     parts = set(args.parts.split(","))
     start = time.time()
     rules = {
-        part: rules_summary(part, args.repeats, args.seed_sd) for part in ("quick", "paper") if part in parts
+        part: rules_summary(part, args.repeats, args.seed_sd, args.assumed_sd)
+        for part in ("quick", "paper")
+        if part in parts
     }
     decision = DecisionConfig(
         seeds=args.seeds, resolution=args.resolution, max_trainings=12, **json.loads(args.decision)
@@ -477,7 +494,9 @@ def main() -> None:
     out = {
         "oracle": {
             "curve": PAPER_CURVE,
-            "seed_sd": args.seed_sd if args.seed_sd is not None else "measured at the steps (seed_sd_at)",
+            "seed_sd": args.seed_sd
+            if args.seed_sd is not None
+            else "the studies' recipe's at the steps (RECIPE_SEED_SD_POINTS)",
             "target": TARGET,
             "true_crossing_params": OracleBackend().crossing(TARGET),
         },
