@@ -165,7 +165,8 @@ class DecisionConfig:
             its bounds. Default ``seeds + 1``.
         seed_sd: the between-seed SD of success the seed-level test assumes; its error rates
             (``alpha``, ``beta``) hold at this SD. Default: the SD measured at the trial's training
-            steps (``capfloor.search.statistics.seed_sd_at``: 0.12 at 1,500 steps, 0.01 at 12,000).
+            steps with lr 1e-3, the noisiest recipe measured (``capfloor.search.statistics.seed_sd_at``:
+            0.12 at 1,500 steps, 0.01 at 12,000; lr 2e-3 spread 0.06 at 1,500).
             The test updates it with the spread of the study's own seeds (4 seeds' worth of weight
             for the assumed value); the report shows both.
         rule: ``seeds`` (the default): sizes are decided by the seed-level test above. ``pooled``: the
