@@ -10,6 +10,7 @@ from __future__ import annotations
 import atexit
 import contextlib
 import weakref
+from xml.etree import ElementTree
 
 import numpy as np
 
@@ -35,6 +36,7 @@ __all__ = [
     "NUM_WAIT_STEPS",
     "LiberoEnv",
     "libero_state",
+    "no_msaa",
     "quat_to_axis_angle",
 ]
 
@@ -94,6 +96,25 @@ def _track(env: LiberoEnv) -> None:
     atexit.register(_close_live_envs)
 
 
+def no_msaa(xml: str) -> str:
+    """The MJCF ``xml`` with the offscreen buffer's multisampling off (``<visual><quality
+    offsamples="0"/>``; MuJoCo's default is 4).
+
+    On llvmpipe MSAA is about 40% of a 64 px render (docs/results.md, LIBERO sizing), and a render is
+    most of a LIBERO step. The frames change (edges are not smoothed), so demos and rollouts of one
+    study must render alike: the ``*_noaa`` task sets render both this way.
+    """
+    root = ElementTree.fromstring(xml)
+    visual = root.find("visual")
+    if visual is None:
+        visual = ElementTree.SubElement(root, "visual")
+    quality = visual.find("quality")
+    if quality is None:
+        quality = ElementTree.SubElement(visual, "quality")
+    quality.set("offsamples", "0")
+    return ElementTree.tostring(root, encoding="unicode")
+
+
 def _black_sensor(frame: np.ndarray, modality: str):
     """A robosuite sensor (a function of the observation cache with a ``__modality__``) returning
     ``frame``."""
@@ -135,10 +156,12 @@ class LiberoEnv:
         init_states: np.ndarray,
         resolution: int,
         cameras: bool = True,
+        msaa: bool = True,
     ):
         self.task = task
         self.resolution = int(resolution)
         self.cameras = bool(cameras)
+        self.msaa = bool(msaa)
         self._bddl_file = bddl_file
         self._init_states = np.asarray(init_states)
         self._env = None
@@ -160,6 +183,11 @@ class LiberoEnv:
                         camera_heights=self.resolution,
                         camera_widths=self.resolution,
                     )
+                    if not self.msaa:
+                        # robosuite's public hook on the scene XML of every (hard) reset; the reset
+                        # rebuilds the sim and its render context from it.
+                        self._env.env.set_xml_processor(no_msaa)
+                        self._env.reset()
                 else:
                     self._env = control_env_class()(
                         bddl_file_name=self._bddl_file,

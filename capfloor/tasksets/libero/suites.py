@@ -15,6 +15,7 @@ from capfloor.tasksets.base import Task, normalize_instruction
 from capfloor.tasksets.libero.sim import INSTALL_HINT, import_libero, suite_benchmark
 
 __all__ = [
+    "NOAA",
     "PRO_PERTURBATIONS",
     "STANDARD_SUITES",
     "SUITE_MAX_STEPS",
@@ -44,7 +45,12 @@ SUITE_MAX_STEPS = {
 def taskset_names() -> list[str]:
     """Every LIBERO task set :mod:`capfloor.tasksets.libero` registers, in order."""
     pro = [f"{suite}_{p}" for suite in STANDARD_SUITES for p in PRO_PERTURBATIONS]
-    return ["libero", *STANDARD_SUITES, "libero_90", *pro]
+    plain = ["libero", *STANDARD_SUITES, "libero_90"]
+    return [*plain, *pro, *(f"{name}{NOAA}" for name in plain)]
+
+
+# The suffix of a task set rendered without multisampling (``LiberoTaskSet(msaa=False)``).
+NOAA = "_noaa"
 
 
 def base_suite(benchmark: str) -> str:

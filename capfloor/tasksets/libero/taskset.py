@@ -13,6 +13,10 @@ Task sets (``--tasks NAME``):
   base suite's task id and dataset instruction (so a policy trained on the base suite runs unchanged);
   the perturbed instruction the env states (``env.language_instruction``) is :attr:`LiberoTask.prompt`.
   LIBERO-PRO's ``_env`` suites ship no scene files or init states in the package and are not offered.
+- ``<set>_noaa`` for ``libero``, the four suites and ``libero_90``: the same tasks, the cameras
+  rendered without multisampling (MSAA), about 0.7x the time of a step on a software renderer
+  (``studies/libero_cpu.yaml``). The frames differ from LIBERO's, so these sets record their own demos
+  (no default dataset).
 
 Task ids follow the instruction strings: ``task_id`` is the index of the task's (normalised) instruction
 among the task set's distinct instructions, in task order. ``Task.instruction`` is the string the
@@ -58,6 +62,7 @@ from capfloor.tasksets.libero.init_states import (
 )
 from capfloor.tasksets.libero.sim import INSTALL_HINT, availability, quiet, require, suite_benchmark
 from capfloor.tasksets.libero.suites import (
+    NOAA,
     PRO_PERTURBATIONS,
     STANDARD_SUITES,
     SUITE_MAX_STEPS,
@@ -110,6 +115,10 @@ class LiberoTaskSet(TaskSetBase):
         dataset: default demo location; ``lerobot/libero`` for the standard suites and their
             perturbations (the 1,693 demos of the four suites). LIBERO-90 has no default: pass
             ``--dataset`` with a LeRobot conversion of its demos.
+        msaa: render the cameras with MuJoCo's multisampling, as LIBERO does. ``False`` (the
+            ``*_noaa`` task sets) renders without it, about 0.7x the time of a LIBERO step on a
+            software renderer, on frames whose edges are not smoothed: demos recorded one way and
+            rolled out the other see different pixels. Such a task set has no default dataset.
     """
 
     views = tuple(CAMERAS)
@@ -127,10 +136,18 @@ class LiberoTaskSet(TaskSetBase):
     fps = CONTROL_HZ
     n_init_states = N_INIT_STATES
 
-    def __init__(self, name: str, suites: tuple[str, ...], tasks=None, dataset: str | None = DATASET_REPO):
+    def __init__(
+        self,
+        name: str,
+        suites: tuple[str, ...],
+        tasks=None,
+        dataset: str | None = DATASET_REPO,
+        msaa: bool = True,
+    ):
         for suite in suites:
             base_suite(suite)
         self.name = name
+        self.msaa = bool(msaa)
         self.suites = tuple(suites)
         self.dataset = dataset
         self._task_filter = tuple(tasks) if tasks else None
@@ -173,6 +190,7 @@ class LiberoTaskSet(TaskSetBase):
             init_states=init_states,
             resolution=resolution or self.resolution,
             cameras=cameras,
+            msaa=self.msaa,
         )
 
     def make_expert(self, env: LiberoEnv, noise: float = 0.0, seed: int = 0):
@@ -231,14 +249,14 @@ def find_libero_dataset(
 
 def make_libero(name: str = "libero", tasks=None) -> LiberoTaskSet:
     """The LIBERO task set ``name`` (see the module docstring), optionally restricted to ``tasks``."""
-    if name == "libero":
-        suites = STANDARD_SUITES
-    elif name in taskset_names():
-        suites = (name,)
-    else:
+    if name not in taskset_names():
         raise CapfloorError(f"unknown LIBERO task set {name!r} (valid: {', '.join(taskset_names())})")
-    dataset = None if name == "libero_90" else DATASET_REPO
-    return LiberoTaskSet(name, suites, tasks=tasks, dataset=dataset)
+    msaa = not name.endswith(NOAA)
+    base = name if msaa else name[: -len(NOAA)]
+    suites = STANDARD_SUITES if base == "libero" else (base,)
+    # The hub's demos were rendered as LIBERO renders: a no-MSAA set records its own.
+    dataset = None if base == "libero_90" or not msaa else DATASET_REPO
+    return LiberoTaskSet(name, suites, tasks=tasks, dataset=dataset, msaa=msaa)
 
 
 for _name in taskset_names():

@@ -37,10 +37,13 @@ def _fresh_availability(monkeypatch, missing: str | None):
 
 def test_every_libero_taskset_is_registered():
     names = taskset_names()
-    expected = ["libero", *lib.STANDARD_SUITES, "libero_90"] + [
-        f"{s}_{p}" for s in lib.STANDARD_SUITES for p in ("lan", "object", "swap", "task")
-    ]
+    plain = ["libero", *lib.STANDARD_SUITES, "libero_90"]
+    pro = [f"{s}_{p}" for s in lib.STANDARD_SUITES for p in ("lan", "object", "swap", "task")]
+    expected = plain + pro + [f"{n}_noaa" for n in plain]
     assert [n for n in names if n.startswith("libero")] == expected
+    noaa = lib.make_libero("libero_object_noaa")
+    assert not noaa.msaa and noaa.suites == ("libero_object",) and noaa.dataset is None
+    assert lib.make_libero("libero_object").msaa
     with pytest.raises(CapfloorError, match="unknown LIBERO task set"):
         lib.make_libero("libero_spatial_env")  # LIBERO-PRO ships no scenes for the _env suites
 
@@ -119,6 +122,38 @@ def test_task_lists_ids_and_instructions():
     assert lan.task_id_for_instruction(obj.tasks[3].instruction.upper()) == 3
     swapped = get_taskset("libero_goal_swap")
     assert [t.prompt for t in swapped.tasks] == [t.instruction for t in swapped.tasks]
+
+
+def test_no_msaa_turns_the_offscreen_multisampling_off_and_keeps_the_rest():
+    from xml.etree import ElementTree
+
+    xml = '<mujoco><visual><map znear="0.001"/><quality shadowsize="2048"/></visual><worldbody/></mujoco>'
+    root = ElementTree.fromstring(lib_env.no_msaa(xml))
+    assert root.find("visual/quality").attrib == {"shadowsize": "2048", "offsamples": "0"}
+    assert root.find("visual/map").get("znear") == "0.001" and root.find("worldbody") is not None
+    bare = ElementTree.fromstring(lib_env.no_msaa("<mujoco><worldbody/></mujoco>"))
+    assert bare.find("visual/quality").get("offsamples") == "0"
+
+
+@libero
+def test_a_noaa_env_renders_without_multisampling_from_its_first_frame():
+    # The same scene and init state, with and without MSAA: same state, other pixels. The no-MSAA
+    # env is built without it before any reset, so a demo re-rendered without a reset is too.
+    frames = {}
+    for name in ("libero_object", "libero_object_noaa"):
+        ts = get_taskset(name)
+        env = ts.make_env(ts.tasks[0], resolution=64)
+        try:
+            assert env.raw_env.sim.model.vis.quality.offsamples == (4 if ts.msaa else 0)
+            obs = env.reset(0)
+            assert env.raw_env.sim.model.vis.quality.offsamples == (4 if ts.msaa else 0)
+            frames[name] = obs
+        finally:
+            env.close()
+    a, b = frames["libero_object"], frames["libero_object_noaa"]
+    np.testing.assert_array_equal(a[OBS_STATE], b[OBS_STATE])
+    assert a[IMAGE].shape == b[IMAGE].shape and not np.array_equal(a[IMAGE], b[IMAGE])
+    assert np.abs(a[IMAGE].astype(int) - b[IMAGE].astype(int)).mean() < 20  # the same scene
 
 
 @pytest.fixture(scope="module")
