@@ -16,12 +16,12 @@ def _full_length_demos(full: LiberoTaskSet, task, **kwargs):
 
 
 def libero_object_two_short() -> LiberoTaskSet:
-    """The first two LIBERO-Object tasks, each policy rollout cut to 30 control steps (a tenth of the
-    suite's 280): the study's whole pipeline in minutes, success or not. Demos are recorded at full
-    length."""
-    names = [t.name for t in make_libero("libero_object").tasks][:2]
-    full = make_libero("libero_object", tasks=names)
-    ts = make_libero("libero_object", tasks=names)
+    """The first two LIBERO-Object tasks as the study renders them (no MSAA), each policy rollout
+    cut to 30 control steps (a tenth of the suite's 280): the study's whole pipeline in minutes,
+    success or not. Demos are recorded at full length."""
+    names = [t.name for t in make_libero("libero_object_noaa").tasks][:2]
+    full = make_libero("libero_object_noaa", tasks=names)
+    ts = make_libero("libero_object_noaa", tasks=names)
     ts._tasks = [dataclasses.replace(task, max_steps=30) for task in full.tasks]  # a test-only task set
     ts.make_demo_source = functools.partial(_full_length_demos, full)
     return ts
