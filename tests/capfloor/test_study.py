@@ -39,11 +39,11 @@ def test_libero_study_is_the_papers_protocol():
 
 
 @pytest.mark.libero
-def test_the_libero_cpu_study_renders_and_trains_at_64_px_with_its_budget_check_on():
+def test_the_libero_cpu_study_renders_at_64_px_without_msaa_and_trains_with_its_budget_check_on():
     from capfloor.search.train_eval import TrainEvalBackend
 
     cfg = load_study("libero_cpu")
-    assert cfg.tasks == "libero_object" and cfg.demos["resolution"] == 64 and cfg.demos["workers"] == 2
+    assert cfg.tasks == "libero_object_noaa" and cfg.demos["resolution"] == 64 and cfg.demos["workers"] == 2
     assert cfg.decision.budget_check == 2.0 and cfg.decision.rule == "seeds"
     backend = TrainEvalBackend(cfg)
     ends = [backend.describe({"width": w}) for w in cfg.space.first_anchors()]
