@@ -285,7 +285,9 @@ class StudyConfig:
             candidates' image sizes follow); a task set with its own demo source (LIBERO) records
             in resumable per-task parts, ``workers`` of them at once
             (``capfloor.demos.ensure``). None means the dataset must exist.
-        seed: base seed (GP sampler, training seeds are ``seed + i``).
+        seed: base seed (GP sampler, training seeds are ``seed + i``). Studies at two offsets less
+            than ``decision.max_seeds`` apart share trainings (seed 1's seed 1 is seed 2's seed 0):
+            for independent replicates, space the offsets ``max_seeds`` or more apart.
     """
 
     name: str
