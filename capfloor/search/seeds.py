@@ -9,7 +9,6 @@ skipped when no outcome of them could change the size's verdict), or another tra
 
 from __future__ import annotations
 
-import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -137,7 +136,7 @@ def _decide_group(
     else:
         verdict = _settled(test, rates, cap)
     mean, low, high = test.interval(rates)
-    se = math.sqrt(sum(test.variance(s) for s in rates)) / len(rates)
+    se = test.standard_error(rates)
     status = verdict or ("pass" if llr >= 0 else "fail")
     decided = verdict is not None
     confirmed = decided and (len(rates) >= d.seeds or d.seeds <= 1)
@@ -167,37 +166,31 @@ def _verdict(test: SeedTest, rates: list[SeedRate], cap: int) -> str | None:
     return verdict
 
 
-# The most outcomes :func:`_settled` weighs (the product of the stopped seeds' remaining rollouts).
-_MAX_OUTCOMES = 100_000
-
-
 def _settled(test: SeedTest, rates: list[SeedRate], cap: int) -> str | None:
-    """The verdict of seeds some of which stopped early, if every outcome of the stopped seeds'
-    remaining init states (each evaluated as far as its fullest sibling) gives the same one; else None.
+    """The verdict of seeds one of which stopped early, if every outcome of its remaining init states
+    (evaluated as far as its fullest sibling) gives the same one; else None.
 
-    Evaluating such a seed in full cannot change the size's verdict then, so it is not run (on
-    LIBERO a 20/20 seed's extension to 50 rollouts cost 9 minutes). A stopped seed's rate after ``j``
-    more successes in ``m`` more rollouts is taken as ``(rate * n + j) / (n + m)``: its suites get the
-    rest of their init states in the proportions they had.
+    Evaluating that seed in full cannot change the size's verdict then, so it is not run (on LIBERO a
+    20/20 seed's extension to 50 rollouts cost 9 minutes). Under the seeds rule only a size's first
+    seed stops early (``capfloor.search.runner.Search``), so there is at most one; with more, None.
+    Its rate after ``j`` more successes in ``m`` more rollouts is taken as ``(rate * n + j) / (n +
+    m)``: its suites get the rest of their init states in the proportions they had.
     """
     full_n = max((s.n for s in rates if s.full), default=0)
-    stopped = [s for s in rates if not s.full and s.n < full_n]
-    if not stopped or math.prod(full_n - s.n + 1 for s in stopped) > _MAX_OUTCOMES:
+    stopped = [i for i, s in enumerate(rates) if not s.full and s.n < full_n]
+    if len(stopped) != 1:
         return None
-    done = [s if s.full or s.n >= full_n else None for s in rates]
-    verdicts: set[str | None] = set()
-    for js in itertools.product(*(range(full_n - s.n + 1) for s in stopped)):
-        more = iter(zip(stopped, js, strict=True))
-        whole = []
-        for s in done:
-            if s is None:
-                r, j = next(more)
-                s = SeedRate(r.seed, (r.rate * r.n + j) / full_n, r.k + j, full_n)
-            whole.append(s)
-        verdicts.add(_verdict(test, whole, cap))
-        if len(verdicts) > 1 or None in verdicts:
-            return None
-    return verdicts.pop()
+    (i,) = stopped
+    r = rates[i]
+    verdicts = {
+        _verdict(
+            test,
+            [*rates[:i], SeedRate(r.seed, (r.rate * r.n + j) / full_n, r.k + j, full_n), *rates[i + 1 :]],
+            cap,
+        )
+        for j in range(full_n - r.n + 1)
+    }
+    return verdicts.pop() if len(verdicts) == 1 else None
 
 
 def _pooled_group(recs: list[TrialRecord], cfg: StudyConfig) -> Group:

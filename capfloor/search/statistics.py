@@ -245,6 +245,10 @@ class SeedTest:
         lower = math.log(self.beta / (1 - self.alpha))
         return "pass" if self.llr(seeds) >= (upper + lower) / 2 else "fail"
 
+    def standard_error(self, seeds: list[SeedRate]) -> float:
+        """The seed mean's standard error: each seed weighs the same, its variance :meth:`variance`."""
+        return math.sqrt(sum(self.variance(s) for s in seeds)) / len(seeds)
+
     def interval(self, seeds: list[SeedRate], confidence: float = 0.95) -> tuple[float, float, float]:
         """``(mean, low, high)`` of the seed mean: each seed weighs the same, its variance
         :meth:`variance` (so one seed's interval is as wide as the seeds are known to spread)."""
@@ -253,7 +257,7 @@ class SeedTest:
         if not seeds:
             return 0.0, 0.0, 1.0
         mean = float(np.mean([s.rate for s in seeds]))
-        se = math.sqrt(sum(self.variance(s) for s in seeds)) / len(seeds)
+        se = self.standard_error(seeds)
         z = float(norm.ppf(0.5 + confidence / 2))
         return mean, max(0.0, mean - z * se), min(1.0, mean + z * se)
 
