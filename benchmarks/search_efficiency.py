@@ -23,11 +23,13 @@ the oracle trained 1,500 steps (20 tasks, 5 inits: 100 rollouts a seed), ``paper
 (target 0.95, the paper curve at 12,000 steps). The oracle's between-seed SD is the one the studies'
 training recipe (lr 2e-3) gave at its steps (``RECIPE_SEED_SD_POINTS``: 0.06 at 1,500, 0.01 at
 12,000; ``--seed-sd`` overrides it); the seed test assumes the study's ``decision.seed_sd``, by default
-the lr-1e-3 recipe's 0.12 at 1,500 steps (``--assumed-sd`` overrides it). A search is *right* when its
-floor's mean over seeds is at least ``target - indifference / 2`` and it lies within one resolution
-step of the true floor; *undecided* when it ends without a floor decision.
+the lr-1e-3 recipe's 0.12 at 1,500 steps (``--assumed-sd`` overrides it; ``--protocol-decision``
+changes other fields of both protocols' decision). A search is *right* when its floor's mean over
+seeds is at least ``target - indifference / 2`` and it lies within one resolution step of the true
+floor; *undecided* when it ends without a floor decision.
 
     .venv/bin/python benchmarks/search_efficiency.py --repeats 200 --parts quick,paper
+    .venv/bin/python benchmarks/search_efficiency.py --parts paper --protocol-decision '{"resolution": 2}'
     .venv/bin/python benchmarks/search_efficiency.py --repeats 200
     .venv/bin/python benchmarks/search_efficiency.py --repeats 100 --parts multiknob,multiknob_check_off
 """
@@ -113,8 +115,11 @@ def _right(backend: OracleBackend, cfg: StudyConfig, state, steps: int) -> bool:
 
 
 def _protocol(
-    part: str, seed: int, seed_sd: float | None, rule: str, assumed: float | None = None
+    part: str, seed: int, seed_sd: float | None, rule: str, overrides: dict | None = None
 ) -> tuple[OracleBackend, StudyConfig, int]:
+    """The oracle, study and oracle steps of protocol ``part`` under ``rule``; ``overrides``: fields of
+    its decision to change (``seed_sd``: the seed test's SD, ``--assumed-sd``)."""
+    overrides = {k: v for k, v in (overrides or {}).items() if v is not None}
     if part == "quick":
         quick = resolve_study(None, "tabletop")
         backend = OracleBackend(
@@ -131,24 +136,21 @@ def _protocol(
             target=quick.target,
             space=SpaceConfig(base="oracle", width=quick.space.width, anchors=quick.space.anchors),
             eval=quick.eval,
-            decision=dataclasses.replace(
-                quick.decision, rule=rule, seed_sd=quick.decision.seed_sd if assumed is None else assumed
-            ),
+            decision=dataclasses.replace(quick.decision, rule=rule, **overrides),
             seed=seed,
         )
         return backend, cfg, QUICK_STEPS
     backend = OracleBackend(oracle_seed=seed, seed_sd=seed_sd)
     # The default decision (3 seeds, resolution 1.25, 16 trainings), its budget check off.
-    decision = DecisionConfig(budget_check=0.0, rule=rule, seed_sd=assumed)
+    decision = DecisionConfig(**{"budget_check": 0.0, **overrides, "rule": rule})
     return backend, _paper_study(f"paper-{rule}-{seed}", TARGET, backend, decision, seed), backend.steps
 
 
 def run_rule(
-    part: str, seed: int, seed_sd: float | None, rule: str, tmp: Path, assumed: float | None = None
+    part: str, seed: int, seed_sd: float | None, rule: str, tmp: Path, overrides: dict | None = None
 ) -> dict:
-    """One search of protocol ``part`` (``quick`` or ``paper``) under ``rule``; ``assumed``: the
-    seed test's SD (``decision.seed_sd``), else the protocol's."""
-    backend, cfg, steps = _protocol(part, seed, seed_sd, rule, assumed)
+    """One search of protocol ``part`` (``quick`` or ``paper``) under ``rule`` (see :func:`_protocol`)."""
+    backend, cfg, steps = _protocol(part, seed, seed_sd, rule, overrides)
     search = Search(cfg, backend, tmp / cfg.name, open_storage(":memory:", tmp))
     state = search.work()
     recs = [r for r in search.records() if r.state == "complete"]
@@ -162,12 +164,12 @@ def run_rule(
     }
 
 
-def rules_summary(part: str, repeats: int, seed_sd: float | None, assumed: float | None = None) -> dict:
+def rules_summary(part: str, repeats: int, seed_sd: float | None, overrides: dict | None = None) -> dict:
     """``capfloor_seeds`` and ``pooled_rule`` on the same repeats (oracle seeds) of one protocol."""
     out: dict = {}
     with tempfile.TemporaryDirectory() as tmp:
         for key, rule in (("capfloor_seeds", "seeds"), ("pooled_rule", "pooled")):
-            rows = [run_rule(part, i, seed_sd, rule, Path(tmp), assumed) for i in range(repeats)]
+            rows = [run_rule(part, i, seed_sd, rule, Path(tmp), overrides) for i in range(repeats)]
             out[key] = {
                 "right_rate": float(np.mean([r["right"] for r in rows])),
                 "undecided_rate": float(np.mean([r["undecided"] for r in rows])),
@@ -177,7 +179,7 @@ def rules_summary(part: str, repeats: int, seed_sd: float | None, assumed: float
                 "seeds_at_floor_median": float(np.median([r["seeds_at_floor"] for r in rows])),
                 "floors": dict(Counter(f"{(r['floor'] or 0) / 1e6:.3g}M" for r in rows).most_common(5)),
             }
-    backend, cfg, steps = _protocol(part, 0, seed_sd, "seeds", assumed)
+    backend, cfg, steps = _protocol(part, 0, seed_sd, "seeds", overrides)
     d = cfg.decision
     out["protocol"] = {
         "target": cfg.target,
@@ -465,6 +467,12 @@ def main() -> None:
         default=None,
         help="the seed test's between-seed SD in the quick and paper protocols (default: the study's)",
     )
+    ap.add_argument(
+        "--protocol-decision",
+        default="{}",
+        help="DecisionConfig fields to change in the quick and paper protocols, as JSON "
+        "(e.g. '{\"resolution\": 2.0}')",
+    )
     ap.add_argument("--seeds", type=int, default=3, help="confirmation seeds (--seeds of capfloor search)")
     ap.add_argument("--resolution", type=float, default=1.25)
     ap.add_argument("--decision", default="{}", help="extra DecisionConfig fields as JSON")
@@ -478,7 +486,12 @@ def main() -> None:
     parts = set(args.parts.split(","))
     start = time.time()
     rules = {
-        part: rules_summary(part, args.repeats, args.seed_sd, args.assumed_sd)
+        part: rules_summary(
+            part,
+            args.repeats,
+            args.seed_sd,
+            {**json.loads(args.protocol_decision), "seed_sd": args.assumed_sd},
+        )
         for part in ("quick", "paper")
         if part in parts
     }
