@@ -175,7 +175,9 @@ class DecisionConfig:
             their pooled successes over pooled rollouts reach ``target - confirm_margin``.
         confirm_margin: the ``pooled`` rule's margin below the target.
         resolution: stop when the floor and the largest failing candidate below it differ by at most
-            this parameter ratio, ``--resolution``.
+            this parameter ratio, ``--resolution``. Where the curve is flat at the target, sizes a
+            step apart can both lie inside the indifference zone and be decided on noise (the report
+            says so); the floor is then known only to the sizes the zone spans (docs/statistics.md).
         max_trainings: the trial budget, ``--trials``: every training the study runs, confirmation
             seeds, the budget check and the multi-knob phase included (not a ``teacher: auto``
             teacher). The bracket leaves what its budget check may still need (at most

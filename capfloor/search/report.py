@@ -305,13 +305,26 @@ def _budget_check(
 
 def _seed_spread(cfg: StudyConfig, floor_row: dict | None, lo_row: dict | None) -> dict[str, Any]:
     """Each training seed's success at the floor and the largest failure; a spread wider than the
-    indifference zone (``target +- indifference``) means one seed can decide the floor."""
-    zone = 2 * cfg.decision.indifference
-    out: dict[str, Any] = {"zone": zone}
+    indifference zone (``target +- indifference``) means one seed can decide the floor.
+
+    ``bracket_in_zone``: both seed means lie inside the zone. The test promises nothing there, so
+    which of the two passes rests on noise: on a curve that flat, the floor is resolved no finer than
+    the sizes the zone spans, whatever ``decision.resolution`` asks (docs/statistics.md).
+    """
+    d = cfg.decision.indifference
+    out: dict[str, Any] = {"zone": 2 * d}
     for name, row in (("floor", floor_row), ("largest_fail", lo_row)):
         seeds = [s for s in (row or {}).get("seed_success", []) if s is not None]
         spread = max(seeds) - min(seeds) if len(seeds) > 1 else 0.0
-        out[name] = {"seed_success": seeds, "spread": spread, "wider_than_zone": spread > zone}
+        out[name] = {
+            "seed_success": seeds,
+            "seed_mean": (row or {}).get("seed_mean"),
+            "spread": spread,
+            "wider_than_zone": spread > 2 * d,
+        }
+    means = [out[name]["seed_mean"] for name in ("floor", "largest_fail")]
+    out["bracket_in_zone"] = all(m is not None and abs(m - cfg.target) < d for m in means)
+    out["zone_low"], out["zone_high"] = cfg.target - d, cfg.target + d
     return out
 
 

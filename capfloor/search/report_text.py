@@ -166,6 +166,14 @@ def _seed_lines(rep: Any) -> list[str]:
                 f"{_pct(sp['zone'])}: one seed can move this result across the target)"
             )
         lines.append(line)
+    if sp.get("bracket_in_zone"):
+        lines.append(
+            f"the floor ({_pct(sp['floor']['seed_mean'])}%) and the largest failure below it "
+            f"({_pct(sp['largest_fail']['seed_mean'])}%) both lie INSIDE the indifference zone "
+            f"({_pct(sp['zone_low'])}-{_pct(sp['zone_high'])}%): which one passes rests on noise, so the "
+            "floor is resolved no finer than the sizes the zone spans (a coarser decision.resolution, "
+            "or more seeds and a narrower zone, resolves it)"
+        )
     return lines
 
 

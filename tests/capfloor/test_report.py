@@ -179,6 +179,31 @@ def test_report_files_describe_the_floor(oracle_run):
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20_000
 
 
+def test_report_says_when_the_floor_and_the_failure_below_it_are_both_inside_the_zone(oracle_run, tmp_path):
+    from rich.console import Console
+
+    # The paper curve is flat above 0.54M (0.6 points a 1.25x step, seeds 1 point apart): here the
+    # 95% +- 1 zone holds both ends of the closed bracket (0.696M passes at 95.8%, 0.601M fails at
+    # 94.3%, though its true mean is 95.4%), and which of the two passes is noise.
+    cfg = _oracle_study("zone", budget_check=0.0)
+    state = run_search(
+        cfg, run_dir=tmp_path, backend_spec={"kind": "oracle", "oracle_seed": 17}, progress=False
+    )
+    console = Console(record=True, width=250)
+    report_run(tmp_path, console=console)
+    spread = json.loads((tmp_path / "report" / "floor.json").read_text())["seed_spread"]
+    means = (spread["floor"]["seed_mean"], spread["largest_fail"]["seed_mean"])
+    assert means == pytest.approx((state.floor.mean, state.lo.mean))
+    assert spread["bracket_in_zone"] and all(0.94 < m < 0.96 for m in means)
+    assert "both lie INSIDE the indifference zone (94.0-96.0%)" in console.export_text()
+    assert "INSIDE the indifference zone" in (tmp_path / "report" / "floor.md").read_text()
+    # The fixture's failure scored 92.1%, below the zone: nothing to say.
+    run_dir, state = oracle_run
+    assert state.lo.mean < 0.94
+    assert not report_run(run_dir, console=Console(record=True, width=250)).seed_spread["bracket_in_zone"]
+    assert "INSIDE the indifference zone" not in (run_dir / "report" / "floor.md").read_text()
+
+
 def test_report_of_a_non_run_dir_is_a_one_line_error(tmp_path):
     with pytest.raises(CapfloorError, match="not a search run directory"):
         report_run(tmp_path)
