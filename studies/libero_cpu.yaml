@@ -2,8 +2,8 @@
 # one command: `capfloor search --study studies/libero_cpu.yaml` (needs `pip install -e '.[libero]'`).
 # Sized for 2.5 hours on the 2-core AVX2 EPYC the project runs on; measured runs are in
 # docs/results.md. The full run with LIBERO's own rendering took 3 h 47 min (not idle; 66% of it
-# rollouts). Rendering without MSAA (about 0.72x a step) and the search's skipped extensions (70 of
-# its 420 rollouts) should bring it to about 2.5 hours; no full run has measured that yet.
+# rollouts). Without MSAA and with the search's skipped extensions, a clean-clone run took 2 h 22 min
+# (8,498 s, demos included; 2026-12-25): floor 0.122M, capacity-bound, 8 trainings, 330 rollouts.
 # Why each choice (measured there, 2026-12-24):
 #
 # - Suite: LIBERO-Object, 10 tasks, one scene layout with the object to pick named by the instruction
