@@ -46,7 +46,7 @@ from capfloor.search.report_plot import CurveFit, fit_curve, plot_scaling
 from capfloor.search.report_tasks import seed_mean_per_task, task_table
 from capfloor.search.report_text import print_report, to_markdown
 from capfloor.search.seeds import Group, assumed_seed_sd, seed_test
-from capfloor.search.statistics import measured_seed_sd
+from capfloor.search.statistics import measured_seed_sd, zone
 from capfloor.search.storage import ATTR_BACKEND, records_from_study
 
 __all__ = [
@@ -322,9 +322,10 @@ def _seed_spread(cfg: StudyConfig, floor_row: dict | None, lo_row: dict | None) 
             "spread": spread,
             "wider_than_zone": spread > 2 * d,
         }
+    low, high = zone(cfg.target, d)  # the seed test's own (p0, p1)
     means = [out[name]["seed_mean"] for name in ("floor", "largest_fail")]
-    out["bracket_in_zone"] = all(m is not None and abs(m - cfg.target) < d for m in means)
-    out["zone_low"], out["zone_high"] = cfg.target - d, cfg.target + d
+    out["bracket_in_zone"] = all(m is not None and low < m < high for m in means)
+    out["zone_low"], out["zone_high"] = low, high
     return out
 
 
