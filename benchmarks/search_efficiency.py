@@ -20,7 +20,8 @@ The seed rules, on the same repeats (``quick.*`` and ``paper.*``): ``capfloor_se
 size on its training seeds (``decision.rule: seeds``), ``pooled_rule`` pools them (the rule before).
 ``quick`` is the quick study's protocol (studies/tabletop.yaml's decision: target 0.30, zone 0.1) on
 the oracle trained 1,500 steps (20 tasks, 5 inits: 100 rollouts a seed), ``paper`` the paper's
-(target 0.95, the paper curve at 12,000 steps). The oracle's between-seed SD is the one the studies'
+(studies/libero.yaml's decision: target 0.95, zone 0.01, resolution 2; the paper curve at 12,000
+steps). The oracle's between-seed SD is the one the studies'
 training recipe (lr 2e-3) gave at its steps (``RECIPE_SEED_SD_POINTS``: 0.06 at 1,500, 0.01 at
 12,000; ``--seed-sd`` overrides it); the seed test assumes the study's ``decision.seed_sd``, by default
 the lr-1e-3 recipe's 0.12 at 1,500 steps (``--assumed-sd`` overrides it; ``--protocol-decision``
@@ -29,7 +30,7 @@ seeds is at least ``target - indifference / 2`` and it lies within one resolutio
 floor; *undecided* when it ends without a floor decision.
 
     .venv/bin/python benchmarks/search_efficiency.py --repeats 200 --parts quick,paper
-    .venv/bin/python benchmarks/search_efficiency.py --parts paper --protocol-decision '{"resolution": 2}'
+    .venv/bin/python benchmarks/search_efficiency.py --parts paper --protocol-decision '{"resolution": 1.25}'
     .venv/bin/python benchmarks/search_efficiency.py --repeats 200
     .venv/bin/python benchmarks/search_efficiency.py --repeats 100 --parts multiknob,multiknob_check_off
 """
@@ -141,8 +142,10 @@ def _protocol(
         )
         return backend, cfg, QUICK_STEPS
     backend = OracleBackend(oracle_seed=seed, seed_sd=seed_sd)
-    # The default decision (3 seeds, resolution 1.25, 16 trainings), its budget check off.
-    decision = DecisionConfig(**{"budget_check": 0.0, **overrides, "rule": rule})
+    # studies/libero.yaml's decision (3 seeds, resolution 2, 16 trainings), its budget check off: the
+    # oracle's space has no decoupled knob, so the multi-knob phase does not run.
+    paper = resolve_study(None, "libero").decision
+    decision = dataclasses.replace(paper, **{"budget_check": 0.0, **overrides, "rule": rule})
     return backend, _paper_study(f"paper-{rule}-{seed}", TARGET, backend, decision, seed), backend.steps
 
 

@@ -25,7 +25,11 @@ eval:
 decision:
   indifference: 0.01
   seeds: 3
-  resolution: 1.25
+  # The paper curve is flat at 95% (about 0.6 points a 1.25x step, seeds 1 point apart): a 1.25x
+  # bracket is decided on noise (right in 69% of benchmarks/search_efficiency.py's paper protocol),
+  # a 2x one in 99.5% (docs/results.md). The head_width phase still probes 1.25x below the floor.
+  resolution: 2.0
+  multiknob_step: 1.25
   # Every training of the study: the bracket leaves what its budget check may still need, at most 5
   # (3 seeds at 2x the steps, then the failure's 2 missing seeds; its own confirmation seeds count
   # towards them), and the head_width phase gets what is left (benchmarks/search_efficiency.py's

@@ -192,6 +192,11 @@ class DecisionConfig:
         multiknob_patience: when the space has decoupled knobs (``keypoints``, ``head_width``), the
             multi-knob phase after the uniform floor stops after this many proposals in a row
             without a smaller passing config (``capfloor.search.multiknob``); 0 turns it off.
+        multiknob_step: how much smaller (a parameter ratio) than the current floor a multi-knob
+            candidate is cut; default ``resolution``. A finer step than the bracket's suits a curve
+            that is flat at the target: the bracket can only resolve the uniform floor coarsely there,
+            while a candidate one fine step below it is still decided on its own seeds (a confirmed
+            pass is a smaller floor, whether its split or the coarse bracket made it pass).
     """
 
     indifference: float = 0.01
@@ -208,6 +213,7 @@ class DecisionConfig:
     budget_check: float = 2.0
     budget_doublings: int = 0
     multiknob_patience: int = 2
+    multiknob_step: float | None = None
 
     def __post_init__(self) -> None:
         if not (0 < self.indifference < 0.5):
@@ -245,6 +251,15 @@ class DecisionConfig:
                 f"decision.budget_check={bc!r} (give a budget multiple > 1, e.g. 2.0, or 0 for off)"
             )
         self.budget_check = float(bc)
+        if self.multiknob_step is None:
+            self.multiknob_step = self.resolution
+        step = self.multiknob_step
+        if isinstance(step, bool) or not isinstance(step, (int, float)) or not step > 1:
+            raise ValueError(
+                f"decision.multiknob_step={step!r} (must be a parameter ratio > 1, e.g. 1.25, or null for"
+                " the resolution)"
+            )
+        self.multiknob_step = float(step)
         bd = self.budget_doublings
         if isinstance(bd, bool) or not isinstance(bd, int) or bd < 0:
             raise ValueError(f"decision.budget_doublings={bd!r} (must be an integer >= 0)")

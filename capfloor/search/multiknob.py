@@ -6,15 +6,19 @@ the width; ``keypoints``, the keypoint count), a config with fewer parameters bu
 lighter head, fewer keypoints) may pass where the uniform one at that size fails. Phase 2 looks for one:
 
 1. one probe per decoupled knob, in the order of :data:`DECOUPLED`: that knob at the low end of its
-   range, the others uniform (1.0), the width cut so that the probe is one ``resolution`` step below
-   the current floor;
+   range, the others uniform (1.0), the width cut so that the probe is one ``multiknob_step`` (by
+   default the ``resolution``) below the current floor;
 2. then Optuna's ``GPSampler`` proposes (constrained expected improvement over every finished trial of
    both phases, refit on an in-memory copy so that a proposal is a deterministic function of the trials:
    a resumed search or a second worker proposes the same config), its width cut in the same way.
 
-"Smaller" is one ``resolution`` step: the uniform floor is only known to within that ratio, so a config
-less than one step below it is not a finding. A proposal that passes its sequential test is confirmed
-with the study's training seeds like the uniform floor; a confirmed pass is the new floor. The phase stops
+"Smaller" is one ``multiknob_step``, by default the ``resolution``: the uniform floor is only known to
+within the bracket's ratio, so a config less than one step below it is not a finding. A study on a
+curve that is flat at its target (the paper's protocol, studies/libero.yaml) brackets coarsely
+(resolution 2) and probes finer (step 1.25): a candidate there is decided on its own seeds, and a
+confirmed pass is a smaller floor, though it does not tell the split's gain from the bracket's
+coarseness. A proposal that passes its sequential test is confirmed with the study's training seeds
+like the uniform floor; a confirmed pass is the new floor. The phase stops
 after ``decision.multiknob_patience`` proposals in a row without one, or when what is left of
 ``decision.max_trainings`` (the whole study's trainings; the bracket and the budget check drew theirs
 first, see :mod:`~capfloor.search.decision`) could not confirm another pass.
@@ -276,7 +280,7 @@ def next_multiknob(
         # One phase-2 candidate at a time: the next proposal depends on this one's verdict.
         return "wait", None, state
     space = cfg.space
-    cap = state.floor.params / d.resolution
+    cap = state.floor.params / d.multiknob_step
     tried = {knob_key(r.knobs) for r in phase2}
     for name in decoupled_knobs(space):
         low = getattr(space, name)[0]

@@ -90,6 +90,20 @@ def test_first_proposal_is_a_head_light_probe_one_resolution_step_below_the_floo
     assert 0.97 * cap <= _params(proposal.knobs) <= cap
 
 
+@pytest.mark.parametrize(
+    ("decision", "step"), [({"resolution": 2.0}, 2.0), ({"resolution": 2.0, "multiknob_step": 1.25}, 1.25)]
+)
+def test_the_probe_is_cut_one_multiknob_step_below_the_floor_which_defaults_to_the_resolution(decision, step):
+    # A coarse bracket (2x, studies/libero.yaml) with a finer phase-2 step: the probe is cut 1.25x
+    # below the floor, not 2x; without multiknob_step it follows the resolution.
+    cfg = _cfg(**decision)
+    assert cfg.decision.multiknob_step == step
+    action, proposal, _ = next_multiknob(_phase1(), cfg, _params, _no_sampler)
+    assert action == "run" and proposal.role == "multiknob-probe"
+    cap = 100000 / step
+    assert 0.97 * cap <= _params(proposal.knobs) <= cap
+
+
 def test_the_phase_starts_once_the_budget_check_has_decided_the_floor():
     cfg = _cfg(budget_check=2.0)
     records = _phase1()

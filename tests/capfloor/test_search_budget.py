@@ -184,6 +184,8 @@ def test_the_failures_own_seeds_count_towards_its_check():
         ("budget_check", -2, "budget_check=-2"),
         ("budget_doublings", -1, "budget_doublings=-1"),
         ("budget_doublings", 1.5, "budget_doublings=1.5"),
+        ("multiknob_step", 1.0, "multiknob_step=1.0 .must be a parameter ratio > 1"),
+        ("multiknob_step", "fine", "multiknob_step='fine'"),
         ("max_trainings", 5, "max_trainings=5 leaves the bracket no training beside the budget check's 5"),
     ],
 )

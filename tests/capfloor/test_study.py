@@ -35,7 +35,9 @@ def test_libero_study_is_the_papers_protocol():
     cfg = load_study("libero")
     assert cfg.target == 0.95 and cfg.eval.max_inits == 50 and cfg.train["batch_size"] == 128
     assert 90_000 <= cfg.train["steps"] <= 120_000
-    assert cfg.decision.seeds == 3 and cfg.decision.resolution == 1.25
+    assert cfg.decision.seeds == 3 and cfg.decision.indifference == 0.01
+    # A 2x bracket (the curve is flat at 95%: 1.25x steps are decided on noise), a 1.25x head_width probe.
+    assert cfg.decision.resolution == 2.0 and cfg.decision.multiknob_step == 1.25
 
 
 @pytest.mark.libero
