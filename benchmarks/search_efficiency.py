@@ -50,6 +50,7 @@ import numpy as np
 
 from capfloor.configs.study import DecisionConfig, EvalBudget, SpaceConfig, StudyConfig, resolve_study
 from capfloor.search import PAPER_CURVE, OracleBackend, Search, open_storage
+from capfloor.search.records import EXTEND_ROLES, trainings_used
 from capfloor.search.seeds import assumed_seed_sd
 
 TARGET = 0.95
@@ -236,14 +237,15 @@ STUDY_MAX_TRAININGS = DecisionConfig().max_trainings
 
 def _check_trainings(recs: list) -> int:
     """Trainings the budget check added: those at another budget, and the checked failure's seeds at
-    the study's budget trained after the check began (its missing seeds, run once the check passed)."""
+    the study's budget trained after the check began (its missing seeds, run once the check passed).
+    An ``extend`` trial evaluates a training again and is not counted."""
     checks = [r for r in recs if r.role == "budget_check"]
     if not checks:
         return 0
     first = min(r.number for r in checks)
     knobs = [r.knobs for r in checks]
     late = [r for r in recs if r.budget == 1.0 and r.number > first and r.knobs in knobs]
-    return sum(r.budget != 1.0 for r in recs) + len(late)
+    return sum(r.role not in EXTEND_ROLES for r in [r for r in recs if r.budget != 1.0] + late)
 
 
 def run_budget_check(seed: int, kind: str, seed_sd: float, decision: DecisionConfig, tmp: Path) -> dict:
@@ -257,7 +259,7 @@ def run_budget_check(seed: int, kind: str, seed_sd: float, decision: DecisionCon
     return {
         "kind": state.kind,
         "added": _check_trainings(recs),
-        "trainings": len(recs),
+        "trainings": trainings_used(recs),
         "true_floor_ratio": backend.floor_at(target, steps) / backend.floor_at(target, 2 * steps),
     }
 
@@ -324,8 +326,9 @@ def run_capfloor_multiknob(seed: int, seed_sd: float, decision: DecisionConfig, 
         true = backend.success(first.vision_params, first.head_params)
     smaller = floor is not None and uniform is not None and floor.params <= uniform.params / 1.25 * (1 + 1e-9)
     return {
-        "trainings": len(recs),
-        "phase2_trainings": sum(r.role.startswith("multiknob") for r in recs),
+        # An ``extend`` trial evaluates a training again: trainings count the distinct ones.
+        "trainings": trainings_used(recs),
+        "phase2_trainings": trainings_used([r for r in recs if r.role.startswith("multiknob")]),
         "smaller": smaller,
         "passing": true is not None and true >= MULTIKNOB_TARGET - 0.01,
         "ratio": floor.params / uniform.params if floor is not None and uniform is not None else None,
