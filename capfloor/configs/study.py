@@ -251,15 +251,14 @@ class DecisionConfig:
                 f"decision.budget_check={bc!r} (give a budget multiple > 1, e.g. 2.0, or 0 for off)"
             )
         self.budget_check = float(bc)
-        if self.multiknob_step is None:
-            self.multiknob_step = self.resolution
         step = self.multiknob_step
-        if isinstance(step, bool) or not isinstance(step, (int, float)) or not step > 1:
-            raise ValueError(
-                f"decision.multiknob_step={step!r} (must be a parameter ratio > 1, e.g. 1.25, or null for"
-                " the resolution)"
-            )
-        self.multiknob_step = float(step)
+        if step is not None:
+            if isinstance(step, bool) or not isinstance(step, (int, float)) or not step > 1:
+                raise ValueError(
+                    f"decision.multiknob_step={step!r} (must be a parameter ratio > 1, e.g. 1.25, or null"
+                    " for the resolution)"
+                )
+            self.multiknob_step = float(step)
         bd = self.budget_doublings
         if isinstance(bd, bool) or not isinstance(bd, int) or bd < 0:
             raise ValueError(f"decision.budget_doublings={bd!r} (must be an integer >= 0)")
@@ -279,6 +278,12 @@ class DecisionConfig:
         then up to ``seeds - 1`` more of it at the study's (``capfloor.search.decision.check_need``).
         0 with the check off."""
         return 0 if self.budget_check == 0 else 2 * self.seeds - 1
+
+    @property
+    def probe_step(self) -> float:
+        """The multi-knob phase's cut below the floor: ``multiknob_step``, else the ``resolution``
+        (resolved here, not in ``__post_init__``, so that a copy with another resolution follows it)."""
+        return self.multiknob_step if self.multiknob_step is not None else self.resolution
 
 
 @dataclass

@@ -280,7 +280,7 @@ def next_multiknob(
         # One phase-2 candidate at a time: the next proposal depends on this one's verdict.
         return "wait", None, state
     space = cfg.space
-    cap = state.floor.params / d.multiknob_step
+    cap = state.floor.params / d.probe_step
     tried = {knob_key(r.knobs) for r in phase2}
     for name in decoupled_knobs(space):
         low = getattr(space, name)[0]

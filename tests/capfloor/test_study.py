@@ -37,7 +37,7 @@ def test_libero_study_is_the_papers_protocol():
     assert 90_000 <= cfg.train["steps"] <= 120_000
     assert cfg.decision.seeds == 3 and cfg.decision.indifference == 0.01
     # A 2x bracket (the curve is flat at 95%: 1.25x steps are decided on noise), a 1.25x head_width probe.
-    assert cfg.decision.resolution == 2.0 and cfg.decision.multiknob_step == 1.25
+    assert cfg.decision.resolution == 2.0 and cfg.decision.probe_step == 1.25
 
 
 @pytest.mark.libero
