@@ -13,6 +13,7 @@ import json
 import numpy as np
 import onnx
 import pytest
+import torch
 from _tasksets import QUANTIZE_TASKS
 from test_export import TINY, _policy
 
@@ -40,8 +41,11 @@ def demos(tmp_path_factory):
     return load_demos(root, ts, ts.resolution, progress=False), root
 
 
-def _checkpoint(demos, root, head: str, **overrides):
-    """A tiny policy of ``head`` normalised on the demos, saved as `capfloor train` would."""
+def _checkpoint(demos, root, head: str, outlier: str | None = None, **overrides):
+    """A tiny policy of ``head`` normalised on the demos, saved as `capfloor train` would.
+
+    ``outlier``: a Linear layer whose first weight is set to :data:`OUTLIER` times its largest, so that
+    the per-tensor int8 scale rounds the layer's other weights to zero."""
     from capfloor.tasksets import get_taskset
     from capfloor.train import default_image_sizes
 
@@ -50,6 +54,10 @@ def _checkpoint(demos, root, head: str, **overrides):
     image_size, crop_size = default_image_sizes(ts.resolution)
     policy = _policy(head, n_tasks=len(ts.tasks), image_size=image_size, crop_size=crop_size, **overrides)
     policy.set_normalization(data.stats)
+    if outlier is not None:
+        with torch.no_grad():
+            weight = dict(policy.named_modules())[outlier].weight
+            weight[0, 0] = OUTLIER * weight.abs().max()
     extra = {"tasks": TASKSET, "dataset": str(demo_root), "data_resolution": ts.resolution}
     task_map = {t.task_id: t.instruction for t in ts.tasks}
     return save_checkpoint(root / "ck", policy, task_map=task_map, extra=extra)
@@ -63,6 +71,20 @@ def int8_export(demos, tmp_path_factory):
     fp32 = export(ckpt, "onnx", root / "fp32")
     int8 = export_onnx_int8(ckpt, root / "int8", calib_frames=CALIB_WINDOWS)
     return demos[0], fp32, int8, ckpt
+
+
+# The last channel-MLP of the L1 head: every op after it (residual, AdaLN, the output layer) is fp32, so
+# the int8 error its ruined scale adds is undone by keeping this one layer fp32.
+OUTLIER_LAYER = "head.net.blocks.1.mlp.2"
+OUTLIER = 200.0
+
+
+@pytest.fixture(scope="module")
+def outlier_int8(demos, tmp_path_factory):
+    """The int8 export dir of the tiny L1 policy with an outlier weight in :data:`OUTLIER_LAYER`."""
+    root = tmp_path_factory.mktemp("quantize_outlier")
+    ckpt = _checkpoint(demos, root, "l1", outlier=OUTLIER_LAYER)
+    return export_onnx_int8(ckpt, root / "int8", calib_frames=CALIB_WINDOWS)
 
 
 # The flow policy: the deployed 10 Euler steps, and a CNN wide enough (42k vision parameters) that its
@@ -95,7 +117,11 @@ def test_manifest_records_the_calibration_and_what_stays_fp32(int8_export):
     chunk_fp32 = quant["graphs"]["chunk"]["fp32_nodes"]
     measured = quant["graphs"]["chunk"]["sensitivity"]
     assert 1 <= len(chunk_fp32) <= 4  # the L1 head's output layer and at most 3 sensitive ones
-    assert measured["error_kept"] < measured["error_int8"]
+    # Whether a layer of this random tiny policy passes the 20% bar depends on the demos' ranges (none
+    # did with MuJoCo 3.17 and ONNX Runtime 1.32): test_a_layer_whose_int8_scale_is_ruined_stays_fp32
+    # plants one that must.
+    assert set(measured["kept"]) <= set(chunk_fp32)
+    assert measured["error_kept"] <= measured["error_int8"] * (1 + 1e-6)
     chunk = onnx.load(str(int8 / "chunk.onnx"))
     kept = [n for n in chunk.graph.node if n.name in chunk_fp32]
     assert len(kept) == len(chunk_fp32) and all(n.op_type in ("MatMul", "Gemm") for n in kept)
@@ -104,6 +130,31 @@ def test_manifest_records_the_calibration_and_what_stays_fp32(int8_export):
         assert {"QuantizeLinear", "DequantizeLinear"} <= ops, graph
     tables = np.load(int8 / "encode_task.npz")
     assert any(tables[n].dtype == np.int8 for n in tables.files)  # the per-task int8 depthwise weights
+
+
+def test_a_layer_whose_int8_scale_is_ruined_is_measured_and_kept_fp32(outlier_int8):
+    """The sensitivity measurement finds the layer that carries the int8 error: the planted outlier
+    makes the per-tensor scale round the rest of :data:`OUTLIER_LAYER` to zero (measured: mean error
+    0.143 all-int8 but the output layer, 0.021 with the planted layer fp32 too)."""
+    quant = json.loads((outlier_int8 / MANIFEST).read_text())["quantization"]
+    measured = quant["graphs"]["chunk"]["sensitivity"]
+    assert measured["error_kept"] < 0.5 * measured["error_int8"], measured
+    chunk = onnx.load(str(outlier_int8 / "chunk.onnx"))
+    weights = {init.name: onnx.numpy_helper.to_array(init) for init in chunk.graph.initializer}
+    planted = [
+        n.name
+        for n in chunk.graph.node
+        if n.op_type in ("MatMul", "Gemm")
+        and any(
+            i in weights
+            and weights[i].dtype == np.float32
+            and weights[i].ravel().size > 1
+            and np.abs(weights[i]).max() > 10
+            for i in n.input
+        )
+    ]
+    # the layer with the outlier (the only fp32 weight above 10) is the one measured and kept
+    assert planted == measured["kept"], (planted, measured)
 
 
 def _demo_observations(data, views, steps: int, episode_row: int):
