@@ -21,7 +21,8 @@ coarseness. A proposal that passes its sequential test is confirmed with the stu
 like the uniform floor; a confirmed pass is the new floor. The phase stops
 after ``decision.multiknob_patience`` proposals in a row without one, or when what is left of
 ``decision.max_trainings`` (the whole study's trainings; the bracket and the budget check drew theirs
-first, see :mod:`~capfloor.search.decision`) could not confirm another pass.
+first, see :mod:`~capfloor.search.decision`) could not confirm another pass; a candidate still being
+confirmed gets no seed beyond that budget (it then stays unconfirmed: "trial budget spent").
 
 Everything here is a pure function of the trial records except :func:`gp_suggest` (Optuna, in memory).
 """
@@ -35,7 +36,14 @@ from typing import Any
 
 from capfloor.configs.study import SpaceConfig, StudyConfig
 from capfloor.search.decision import decide_floor
-from capfloor.search.records import PHASE2_ROLES, Proposal, TrialRecord, knob_key, trainings_used
+from capfloor.search.records import (
+    EXTEND_ROLES,
+    PHASE2_ROLES,
+    Proposal,
+    TrialRecord,
+    knob_key,
+    trainings_used,
+)
 from capfloor.search.seeds import Group, next_evidence, phase2_groups
 from capfloor.search.statistics import stable_seed
 
@@ -213,6 +221,12 @@ def multiknob_state(records: Sequence[TrialRecord], cfg: StudyConfig) -> MultiKn
         else:
             since += 1
     d = cfg.decision
+    if pending is not None and d.max_trainings - trainings_used(records) < 1:
+        # A leaning pass that needs another seed the budget cannot train stays unconfirmed (an
+        # evaluation of a seed stopped early is no training and still runs).
+        action, proposal = next_evidence(pending, records, cfg, floor=True)
+        if action == "run" and proposal is not None and proposal.role not in EXTEND_ROLES:
+            return MultiKnobState(uniform, groups, best, None, since, True, "trial budget spent")
     if pending is None and since >= d.multiknob_patience:
         return MultiKnobState(
             uniform, groups, best, None, since, True, f"{since} proposals without a smaller floor"

@@ -154,6 +154,22 @@ def test_a_failed_confirmation_is_no_floor_and_counts_against_patience():
     assert state.done and "without a smaller floor" in state.reason
 
 
+def test_a_leaning_pass_gets_no_seed_beyond_the_trial_budget():
+    # Phase 1 drew 5 trainings, the probe and its first confirmation 2 more: the budget of 7 is spent
+    # while the two seeds (93%, 88%) cannot yet decide. A third seed would be an 8th training.
+    cfg = _cfg(max_trainings=7)
+    records = _phase1()
+    _, probe, _ = next_multiknob(records, cfg, _params, _no_sampler)
+    records.append(_rec(5, probe.knobs, 0.93, "pass", "multiknob-probe", rollouts=2000))
+    records.append(_rec(6, probe.knobs, 0.88, "fail", "multiknob-confirm", seed=1, rollouts=2000))
+    wider = _cfg(max_trainings=8)
+    action, proposal, state = next_multiknob(records, wider, _params, _no_sampler)
+    assert action == "run" and proposal.role == "multiknob-confirm" and proposal.seed == 2
+    action, proposal, state = next_multiknob(records, cfg, _params, _no_sampler)
+    assert action == "done" and proposal is None and state.reason == "trial budget spent"
+    assert state.floor is state.uniform and state.best is None
+
+
 def test_after_the_probes_the_sampler_proposes_and_its_width_is_cut_to_one_step_below():
     cfg = _cfg()
     records = _phase1()
