@@ -36,9 +36,10 @@ What is int8 and what stays fp32 (chosen by measurement; ``benchmarks/latency.py
   the 5M flow export's quantization (one core). On the tiny test policy one
   AdaLN-modulated channel-MLP input once carried most of the error (mean |int8 - fp32| of the
   normalised actions over 200 demo steps 0.055 with only the output layer fp32, within the test's
-  0.03 after); in a fresh install of 2026-12-25 its all-int8 error is 0.020 and no layer passes the
-  bar (the same with ONNX Runtime 1.30 to 1.32 and onnx 1.23 or 1.24; the cause is not isolated), so
-  the test plants an outlier weight whose layer must be kept (0.143 to 0.021).
+  0.03 after, on the AVX2 host); on a Zen 5 host (AVX-512 VNNI) with a fresh install of 2026-12-25
+  its all-int8 error is 0.020 and no layer passes the bar (the same with ONNX Runtime 1.30 to 1.32 and
+  onnx 1.23 or 1.24; CPU or other packages, the cause is not isolated), so the test plants an outlier
+  weight whose layer must be kept (0.143 to 0.021 there).
 - Activations uint8 (asymmetric), weights int8 (symmetric): MLAS's x86 int8 kernels are u8 x s8;
   s8 activations ran the 0.54M encoder about 2x slower here.
 - Per-tensor weight scales by default. Per-channel is a setting (``per_channel=True``); measured on
