@@ -117,9 +117,9 @@ def test_manifest_records_the_calibration_and_what_stays_fp32(int8_export):
     chunk_fp32 = quant["graphs"]["chunk"]["fp32_nodes"]
     measured = quant["graphs"]["chunk"]["sensitivity"]
     assert 1 <= len(chunk_fp32) <= 4  # the L1 head's output layer and at most 3 sensitive ones
-    # Whether a layer of this random tiny policy passes the 20% bar depends on the demos' ranges (none
-    # did on a Zen 5 host with a fresh install of 2026-12-25): test_a_layer_whose_int8_scale_is_ruined_is_measured_and_kept_fp32
-    # plants one that must.
+    # Whether a layer of this random tiny policy passes the 20% bar depends on the CPU and the demos'
+    # ranges (none did on a Zen 5 host with a fresh install of 2026-12-25): the test below with the
+    # planted outlier checks the measurement on a layer that must pass it.
     assert set(measured["kept"]) <= set(chunk_fp32)
     assert measured["error_kept"] <= measured["error_int8"] * (1 + 1e-6)
     chunk = onnx.load(str(int8 / "chunk.onnx"))
