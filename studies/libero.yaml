@@ -33,6 +33,6 @@ decision:
   # Every training of the study: the bracket leaves what its budget check may still need, at most 5
   # (3 seeds at 2x the steps, then the failure's 2 missing seeds; its own confirmation seeds count
   # towards them), and the head_width phase gets what is left (benchmarks/search_efficiency.py's
-  # capfloor_multiknob: median 14, at most 16).
+  # capfloor_multiknob: median 14, at most 16, at this bracket and probe step too).
   max_trainings: 16
 seed: 1000
