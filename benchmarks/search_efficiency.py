@@ -50,7 +50,7 @@ import numpy as np
 
 from capfloor.configs.study import DecisionConfig, EvalBudget, SpaceConfig, StudyConfig, resolve_study
 from capfloor.search import PAPER_CURVE, OracleBackend, Search, open_storage
-from capfloor.search.records import EXTEND_ROLES, trainings_used
+from capfloor.search.records import trainings_used
 from capfloor.search.seeds import assumed_seed_sd
 
 TARGET = 0.95
@@ -237,15 +237,15 @@ STUDY_MAX_TRAININGS = DecisionConfig().max_trainings
 
 def _check_trainings(recs: list) -> int:
     """Trainings the budget check added: those at another budget, and the checked failure's seeds at
-    the study's budget trained after the check began (its missing seeds, run once the check passed).
-    An ``extend`` trial evaluates a training again and is not counted."""
+    the study's budget trained after the check began (its missing seeds, run once the check passed),
+    each training once (an ``extend`` trial evaluates one again)."""
     checks = [r for r in recs if r.role == "budget_check"]
     if not checks:
         return 0
     first = min(r.number for r in checks)
     knobs = [r.knobs for r in checks]
     late = [r for r in recs if r.budget == 1.0 and r.number > first and r.knobs in knobs]
-    return sum(r.role not in EXTEND_ROLES for r in [r for r in recs if r.budget != 1.0] + late)
+    return trainings_used([r for r in recs if r.budget != 1.0] + late)
 
 
 def run_budget_check(seed: int, kind: str, seed_sd: float, decision: DecisionConfig, tmp: Path) -> dict:

@@ -91,15 +91,18 @@ def test_first_proposal_is_a_head_light_probe_one_resolution_step_below_the_floo
 
 
 @pytest.mark.parametrize(
-    ("decision", "step"), [({"resolution": 2.0}, 2.0), ({"resolution": 2.0, "multiknob_step": 1.25}, 1.25)]
+    ("decision", "step", "step_at_1_5"),
+    [({"resolution": 2.0}, 2.0, 1.5), ({"resolution": 2.0, "multiknob_step": 1.25}, 1.25, 1.25)],
 )
-def test_the_probe_is_cut_one_multiknob_step_below_the_floor_which_defaults_to_the_resolution(decision, step):
+def test_the_probe_is_cut_one_multiknob_step_below_the_floor_which_defaults_to_the_resolution(
+    decision, step, step_at_1_5
+):
     # A coarse bracket (2x, studies/libero.yaml) with a finer phase-2 step: the probe is cut 1.25x
     # below the floor, not 2x; without multiknob_step it follows the resolution.
     cfg = _cfg(**decision)
     assert cfg.decision.probe_step == step
     # the default follows a later change of the resolution (--resolution on the command line)
-    assert cfg.with_overrides(resolution=1.5).decision.probe_step == (1.5 if len(decision) == 1 else step)
+    assert cfg.with_overrides(resolution=1.5).decision.probe_step == step_at_1_5
     action, proposal, _ = next_multiknob(_phase1(), cfg, _params, _no_sampler)
     assert action == "run" and proposal.role == "multiknob-probe"
     cap = 100000 / step
